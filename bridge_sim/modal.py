@@ -1,0 +1,178 @@
+"""Modal models of the deck: mass-normalised mode shapes, frequencies and damping (§2.1–2.2, §3.1).
+
+* :class:`PlateModalModel` — the N-span Kirchhoff plate by Rayleigh–Ritz (eqs 10–14): the eigenproblem
+  C A = lambda B A with lambda = m omega^2 a^4 / D, solved by ``scipy.linalg.eigh``.
+* :class:`ContinuousBeamModalModel` — the Euler–Bernoulli beam on rigid supports of Table 1 (exact modes,
+  EI = E b h^3 / 12, mass m b per unit length); its shapes do not depend on y.
+
+Both expose the same interface: ``angular_frequencies_rad_s``, ``damping_ratios``, ``kinds`` and
+``shapes(x, y, x_order, y_order)``, the mass-normalised Phi_k of eq 3 and its derivatives, zero off the deck.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+from bridge_sim.beam_functions import FreeFreeBeamFunctions, MultiSpanBeamFunctions, overlap_integrals
+from vbi_common.scenario import Bridge, ExplicitDamping, RayleighDamping
+
+FLEXURAL = "flexural"
+TORSIONAL = "torsional"
+
+
+def rayleigh_coefficients(
+    omega_a: float, ratio_a: float, omega_b: float, ratio_b: float
+) -> tuple[float, float]:
+    """alpha, beta of eq 4 such that eq 5, 2 zeta omega = alpha + beta omega^2, holds at two modes."""
+    matrix = np.array([[1.0, omega_a**2], [1.0, omega_b**2]])
+    alpha, beta = np.linalg.solve(matrix, [2.0 * ratio_a * omega_a, 2.0 * ratio_b * omega_b])
+    return float(alpha), float(beta)
+
+
+def modal_damping_ratios(damping: RayleighDamping | ExplicitDamping, omegas: np.ndarray) -> np.ndarray:
+    """zeta_k of every mode: eq 5 with Rayleigh coefficients fitted to two modes, or explicit ratios."""
+    if isinstance(damping, ExplicitDamping):
+        return np.asarray(damping.ratios[: omegas.size], dtype=float)
+    alpha, beta = rayleigh_coefficients(
+        omegas[damping.mode_a - 1], damping.ratio_a, omegas[damping.mode_b - 1], damping.ratio_b
+    )
+    ratios = 0.5 * (alpha / omegas + beta * omegas)
+    if np.any(ratios < 0) or np.any(ratios >= 1):
+        raise ValueError(
+            "bridge.damping: the Rayleigh fit gives modal damping ratios outside [0, 1) "
+            f"({ratios.min():.3g} .. {ratios.max():.3g}); choose other modes or ratios"
+        )
+    return ratios
+
+
+@dataclass(frozen=True)
+class _ModalBase:
+    length_m: float
+    width_m: float
+    angular_frequencies_rad_s: np.ndarray
+    damping_ratios: np.ndarray
+    kinds: tuple[str, ...]
+
+    @property
+    def modal_frequencies_hz(self) -> np.ndarray:
+        return self.angular_frequencies_rad_s / (2.0 * np.pi)
+
+    @property
+    def mode_count(self) -> int:
+        return self.angular_frequencies_rad_s.size
+
+    def _on_deck(self, x_m: np.ndarray) -> np.ndarray:
+        return (x_m >= 0.0) & (x_m <= self.length_m)
+
+
+@dataclass(frozen=True)
+class PlateModalModel(_ModalBase):
+    """Rayleigh–Ritz modes of the N-span plate (eqs 12–14); coefficients A_ij mass-normalised (eq 3)."""
+
+    x_functions: MultiSpanBeamFunctions
+    y_functions: FreeFreeBeamFunctions
+    coefficients: np.ndarray  # (I*J, modes), index i*J + j
+
+    def shapes(self, x_m, y_m, x_order: int = 0, y_order: int = 0) -> np.ndarray:
+        """d^(p+q) Phi_k / dx^p dy^q at the points (x, y); shape (points, modes), zero off the deck."""
+        x_m, y_m = np.broadcast_arrays(np.asarray(x_m, float).ravel(), np.asarray(y_m, float).ravel())
+        phi = self.x_functions.evaluate(x_m / self.length_m, x_order) / self.length_m**x_order
+        psi = self.y_functions.evaluate(y_m / self.width_m, y_order) / self.width_m**y_order
+        basis = (phi[:, :, None] * psi[:, None, :]).reshape(x_m.size, -1)
+        return (basis @ self.coefficients) * self._on_deck(x_m)[:, None]
+
+
+@dataclass(frozen=True)
+class ContinuousBeamModalModel(_ModalBase):
+    """Exact modes of the continuous beam on rigid supports (Table 1, 'Beam model')."""
+
+    x_functions: MultiSpanBeamFunctions
+    mass_per_length_kg_m: float
+
+    def shapes(self, x_m, y_m, x_order: int = 0, y_order: int = 0) -> np.ndarray:
+        """Phi_k(x) / sqrt(m b L)-normalised beam modes, constant across the width; shape (points, modes)."""
+        x_m, _ = np.broadcast_arrays(np.asarray(x_m, float).ravel(), np.asarray(y_m, float).ravel())
+        if y_order > 0:
+            return np.zeros((x_m.size, self.mode_count))
+        phi = self.x_functions.evaluate(x_m / self.length_m, x_order) / self.length_m**x_order
+        scale = 1.0 / np.sqrt(self.mass_per_length_kg_m * self.length_m)
+        return phi * scale * self._on_deck(x_m)[:, None]
+
+
+def plate_modal_model(bridge: Bridge, terms: tuple[int, int] | None = None) -> PlateModalModel:
+    """Solve eq 13 for the scenario's plate with I x J terms (default: the scenario's modal basis)."""
+    basis = bridge.modal_basis
+    count_x, count_y = terms or (basis.longitudinal_terms, basis.transverse_terms)
+    length, width = bridge.length_m, bridge.width_m
+    x_functions = MultiSpanBeamFunctions(bridge.span_lengths_m, count_x)
+    y_functions = FreeFreeBeamFunctions(count_y)
+    e = overlap_integrals(x_functions)
+    f = overlap_integrals(y_functions)
+    aspect = length / width
+    nu = bridge.poisson_ratio
+    stiffness = (
+        np.kron(e[2, 2], f[0, 0])
+        + aspect**4 * np.kron(e[0, 0], f[2, 2])
+        + nu * aspect**2 * (np.kron(e[0, 2], f[2, 0]) + np.kron(e[2, 0], f[0, 2]))
+        + 2.0 * (1.0 - nu) * aspect**2 * np.kron(e[1, 1], f[1, 1])
+    )
+    mass = np.kron(e[0, 0], f[0, 0])
+    stiffness = 0.5 * (stiffness + stiffness.T)
+    mass = 0.5 * (mass + mass.T)
+    modes = min(basis.modes, count_x * count_y)
+    eigenvalues, vectors = scipy.linalg.eigh(stiffness, mass, subset_by_index=[0, modes - 1])
+    rigidity = bridge.flexural_rigidity_n_m
+    density = bridge.mass_per_area_kg_m2
+    omegas = np.sqrt(eigenvalues * rigidity / (density * length**4))
+    coefficients = vectors / np.sqrt(density * length * width)
+    antisymmetric = ~y_functions.is_symmetric()
+    energy = vectors.reshape(count_x, count_y, modes) ** 2
+    torsional_share = energy[:, antisymmetric, :].sum(axis=(0, 1)) / energy.sum(axis=(0, 1))
+    kinds = tuple(TORSIONAL if share > 0.5 else FLEXURAL for share in torsional_share)
+    return PlateModalModel(
+        length_m=length,
+        width_m=width,
+        angular_frequencies_rad_s=omegas,
+        damping_ratios=modal_damping_ratios(bridge.damping, omegas),
+        kinds=kinds,
+        x_functions=x_functions,
+        y_functions=y_functions,
+        coefficients=coefficients,
+    )
+
+
+def continuous_beam_modal_model(bridge: Bridge, modes: int | None = None) -> ContinuousBeamModalModel:
+    """The beam model of Table 1: omega_k = (k_k / L)^2 sqrt(EI / m b) with EI = E b h^3 / 12."""
+    modes = modes or bridge.modal_basis.modes
+    damping = bridge.damping
+    solved = max(modes, damping.mode_a, damping.mode_b) if isinstance(damping, RayleighDamping) else modes
+    x_functions = MultiSpanBeamFunctions(bridge.span_lengths_m, solved)
+    bending_stiffness = bridge.youngs_modulus_pa * bridge.width_m * bridge.thickness_m**3 / 12.0
+    mass_per_length = bridge.mass_per_area_kg_m2 * bridge.width_m
+    omegas = (x_functions.wavenumbers / bridge.length_m) ** 2 * np.sqrt(bending_stiffness / mass_per_length)
+    ratios = modal_damping_ratios(damping, omegas)
+    if solved > modes:
+        x_functions = MultiSpanBeamFunctions(bridge.span_lengths_m, modes)
+    return ContinuousBeamModalModel(
+        length_m=bridge.length_m,
+        width_m=bridge.width_m,
+        angular_frequencies_rad_s=omegas[:modes],
+        damping_ratios=ratios[:modes],
+        kinds=(FLEXURAL,) * modes,
+        x_functions=x_functions,
+        mass_per_length_kg_m=mass_per_length,
+    )
+
+
+def bridge_modal_model(
+    bridge: Bridge, model: str = "plate", terms: tuple[int, int] | None = None
+) -> PlateModalModel | ContinuousBeamModalModel:
+    """The deck's modal model by name: 'plate' (Rayleigh–Ritz, eqs 12–14) or 'beam' (Table 1)."""
+    if model == "plate":
+        return plate_modal_model(bridge, terms)
+    if model == "beam":
+        return continuous_beam_modal_model(bridge)
+    raise ValueError(f"model must be 'plate' or 'beam', got {model!r}")

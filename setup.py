@@ -1,0 +1,37 @@
+"""ament_python package 'vbi'. ROS 2 packages come from the ROS install (colcon) or requirements.txt (pip)."""
+
+from glob import glob
+
+from setuptools import setup
+
+PACKAGE = "vbi"
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    description="Vehicle–bridge interaction simulator (Marchesiello et al., 1999) as ROS 2 nodes",
+    license="Apache-2.0",
+    python_requires=">=3.10",
+    packages=["vbi", "vbi_common", "bridge_sim", "vehicle_sim"],
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}/msg_config", sorted(glob("msg_config/*.yaml"))),
+    ],
+    install_requires=[
+        "numpy",
+        "scipy",
+        "PyYAML",
+        "pydantic>=2",
+        "matplotlib",
+        "tqdm",
+        "setuptools",
+    ],
+    zip_safe=True,
+    tests_require=["pytest"],
+    entry_points={
+        "console_scripts": [
+            "vbi = vbi.cli:main",
+        ],
+    },
+)

@@ -1,0 +1,50 @@
+"""`vbi modes`: table, JSON and plot, run as a user would (a subprocess)."""
+
+import json
+import subprocess
+import sys
+
+from test.conftest import PAPER_SCENARIO
+
+
+def vbi(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "vbi.cli", *args], capture_output=True, text=True, cwd=cwd)
+
+
+def test_modes_json_matches_table_1():
+    result = vbi("modes", str(PAPER_SCENARIO), "--json")
+    assert result.returncode == 0, result.stderr
+    data = json.loads(result.stdout)
+    assert set(data) == {"frequencies_hz", "damping_ratios", "kinds"}
+    assert [round(f, 2) for f in data["frequencies_hz"][:3]] == [4.79, 6.19, 9.11]
+    assert len(data["kinds"]) == 13 and data["kinds"][3] == "torsional"
+
+
+def test_modes_terms_and_beam():
+    result = vbi("modes", str(PAPER_SCENARIO), "--terms", "17x9", "--json")
+    assert round(json.loads(result.stdout)["frequencies_hz"][0], 2) == 4.77
+    result = vbi("modes", str(PAPER_SCENARIO), "--model", "beam", "--json")
+    assert set(json.loads(result.stdout)["kinds"]) == {"flexural"}
+
+
+def test_modes_table_and_plot(tmp_path):
+    plot = tmp_path / "modes.png"
+    result = vbi("modes", str(PAPER_SCENARIO), "--plot", str(plot))
+    assert result.returncode == 0, result.stderr
+    assert "torsional" in result.stdout and "frequency_hz" in result.stdout
+    assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert [p.name for p in tmp_path.iterdir()] == ["modes.png"]
+
+
+def test_bad_terms_and_plot_path(tmp_path):
+    for args, field in ((("--terms", "0x5"), "longitudinal_terms"), (("--plot", str(tmp_path / "no" / "x.png")), "--plot")):
+        result = vbi("modes", str(PAPER_SCENARIO), *args)
+        assert result.returncode == 2
+        assert field in result.stderr and len(result.stderr.strip().splitlines()) == 1
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_help():
+    for args in (("--help",), ("modes", "--help")):
+        result = vbi(*args)
+        assert result.returncode == 0 and "usage: vbi" in result.stdout

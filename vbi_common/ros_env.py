@@ -1,0 +1,57 @@
+"""An isolated DDS environment for every process the project starts (no ROS import here).
+
+DDS must stay on this machine: children get ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (the middleware of
+this ROS build ignores ``ROS_LOCALHOST_ONLY``) and a ``ROS_DOMAIN_ID`` of their own. A domain is leased with
+an advisory file lock, so concurrent runs on one machine never share a domain.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import os
+import tempfile
+from pathlib import Path
+
+DOMAIN_ID_RANGE = range(0, 102)
+_LOCK_DIR = Path(tempfile.gettempdir()) / "vbi-ros-domains"
+
+
+class DomainLease:
+    """Holds an exclusive lock on one ROS domain id until released (or the process ends)."""
+
+    def __init__(self, preferred: int | None = None):
+        _LOCK_DIR.mkdir(parents=True, exist_ok=True)
+        start = preferred if preferred is not None else os.getpid() % len(DOMAIN_ID_RANGE)
+        candidates = [DOMAIN_ID_RANGE[(start + offset) % len(DOMAIN_ID_RANGE)] for offset in DOMAIN_ID_RANGE]
+        for domain_id in candidates:
+            handle = open(_LOCK_DIR / f"{domain_id}.lock", "w")
+            try:
+                fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                handle.close()
+                continue
+            self.domain_id = domain_id
+            self._handle = handle
+            return
+        raise RuntimeError(f"no free ROS domain id in {DOMAIN_ID_RANGE.start}..{DOMAIN_ID_RANGE.stop - 1}")
+
+    def release(self) -> None:
+        if self._handle is not None:
+            fcntl.flock(self._handle, fcntl.LOCK_UN)
+            self._handle.close()
+            self._handle = None
+
+    def __enter__(self) -> "DomainLease":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()
+
+
+def localhost_environment(domain_id: int, base: dict[str, str] | None = None) -> dict[str, str]:
+    """A copy of the environment confined to this machine and the given ROS domain."""
+    environment = dict(os.environ if base is None else base)
+    environment["ROS_DOMAIN_ID"] = str(domain_id)
+    environment["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    environment.pop("ROS_STATIC_PEERS", None)
+    return environment

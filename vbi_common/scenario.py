@@ -1,0 +1,358 @@
+"""The scenario: one typed, validated description of a vehicle–bridge run.
+
+Every parameter of the model (paper §3.1 and Appendix A) is read from a YAML scenario file through
+:func:`load_scenario`; the physics core, the ROS nodes and the CLI all take a :class:`Scenario`.
+Bad input raises :class:`ScenarioError` with one line naming the file, the field and what is allowed.
+
+Coordinates: x along the bridge (0 at the first simply supported end, +x the travel direction), y across
+it (0 at the right border seen by a vehicle driving in +x), z up. Deflections are positive upwards (§2.1).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import re
+from pathlib import Path
+from typing import Annotated, Literal
+
+import yaml
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
+
+from vbi_common.errors import ScenarioError
+
+PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+NonNegativeFloat = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
+
+MAX_LONGITUDINAL_TERMS = 60
+MAX_TRANSVERSE_TERMS = 30
+
+
+class _Strict(BaseModel):
+    """Base: unknown keys are errors, numbers must be numbers (no '1.0' strings)."""
+
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+
+
+class ModalBasis(_Strict):
+    """Rayleigh–Ritz basis sizes of eq 12 and the number of modes kept in eq 2."""
+
+    longitudinal_terms: int = Field(9, ge=1, le=MAX_LONGITUDINAL_TERMS)
+    transverse_terms: int = Field(5, ge=1, le=MAX_TRANSVERSE_TERMS)
+    modes: int = Field(13, ge=1)
+
+    @model_validator(mode="after")
+    def _modes_fit_basis(self) -> "ModalBasis":
+        size = self.longitudinal_terms * self.transverse_terms
+        if self.modes > size:
+            raise ValueError(
+                f"modes must be at most longitudinal_terms x transverse_terms = {size}, got {self.modes}"
+            )
+        return self
+
+
+class RayleighDamping(_Strict):
+    """Proportional damping (eqs 4–5) fitted to the ratios of two modes (1-based)."""
+
+    kind: Literal["rayleigh"] = "rayleigh"
+    mode_a: int = Field(1, ge=1)
+    ratio_a: float = Field(0.02, ge=0, lt=1)
+    mode_b: int = Field(2, ge=1)
+    ratio_b: float = Field(0.02, ge=0, lt=1)
+
+    @model_validator(mode="after")
+    def _distinct_modes(self) -> "RayleighDamping":
+        if self.mode_a == self.mode_b:
+            raise ValueError("mode_a and mode_b must differ")
+        return self
+
+
+class ExplicitDamping(_Strict):
+    """Modal damping ratios given mode by mode (eq 3, third relation)."""
+
+    kind: Literal["explicit"]
+    ratios: list[Annotated[float, Field(ge=0, lt=1)]] = Field(min_length=1)
+
+
+class Bridge(_Strict):
+    """N-span continuous isotropic Kirchhoff plate (§2.2, Figure 2; data of §3.1)."""
+
+    span_lengths_m: list[PositiveFloat] = Field(min_length=1, max_length=20)
+    width_m: PositiveFloat
+    thickness_m: PositiveFloat
+    youngs_modulus_pa: PositiveFloat
+    poisson_ratio: float = Field(gt=-1.0, lt=0.5, allow_inf_nan=False)
+    mass_per_area_kg_m2: PositiveFloat
+    modal_basis: ModalBasis = ModalBasis()
+    damping: Annotated[RayleighDamping | ExplicitDamping, Field(discriminator="kind")] = RayleighDamping()
+
+    @property
+    def length_m(self) -> float:
+        return float(sum(self.span_lengths_m))
+
+    @property
+    def support_positions_m(self) -> list[float]:
+        """x of every line support, both simply supported ends included."""
+        positions = [0.0]
+        for span in self.span_lengths_m:
+            positions.append(positions[-1] + span)
+        return positions
+
+    @property
+    def flexural_rigidity_n_m(self) -> float:
+        """Plate flexural stiffness D = E h^3 / 12(1 - nu^2) (eq 9)."""
+        return self.youngs_modulus_pa * self.thickness_m**3 / (12.0 * (1.0 - self.poisson_ratio**2))
+
+    @model_validator(mode="after")
+    def _damping_covers_modes(self) -> "Bridge":
+        modes = self.modal_basis.modes
+        if isinstance(self.damping, ExplicitDamping) and len(self.damping.ratios) < modes:
+            raise ValueError(f"damping.ratios needs at least modal_basis.modes = {modes} entries")
+        if isinstance(self.damping, RayleighDamping):
+            highest = max(self.damping.mode_a, self.damping.mode_b)
+            if highest > modes:
+                raise ValueError(f"damping modes must be at most modal_basis.modes = {modes}")
+        return self
+
+
+class SevenDofVehicle(_Strict):
+    """The seven-DOF vehicle of Figure 3, named as in Appendix A.
+
+    a1, a2: front and rear axle distance from the body's centre of gravity; d: trackwidth (lateral distance
+    between left and right tyres); s: lateral distance between left and right suspensions. k1, k2, c1, c2:
+    tyre stiffness and damping of the front and rear axle; ks1, ks2, cs1, cs2: suspensions.
+    """
+
+    model: Literal["seven_dof"] = "seven_dof"
+    a1_m: PositiveFloat
+    a2_m: PositiveFloat
+    d_m: PositiveFloat
+    s_m: PositiveFloat
+    ms_kg: PositiveFloat
+    m1_kg: PositiveFloat
+    m2_kg: PositiveFloat
+    jy_kg_m2: PositiveFloat
+    jx_kg_m2: PositiveFloat
+    jx1_kg_m2: PositiveFloat
+    jx2_kg_m2: PositiveFloat
+    k1_n_m: PositiveFloat
+    k2_n_m: PositiveFloat
+    ks1_n_m: PositiveFloat
+    ks2_n_m: PositiveFloat
+    c1_n_s_m: NonNegativeFloat
+    c2_n_s_m: NonNegativeFloat
+    cs1_n_s_m: NonNegativeFloat
+    cs2_n_s_m: NonNegativeFloat
+
+
+class Crossing(_Strict):
+    """How the vehicle crosses (§3.2): right tyres at a lateral offset from the right border."""
+
+    right_tyre_offset_m: NonNegativeFloat = 1.0
+    approach_length_m: NonNegativeFloat = 0.0
+    free_vibration_tail_s: NonNegativeFloat = 1.0
+
+
+class Road(_Strict):
+    """Road surface roughness, PSD of eq 16 between the cut-offs of Figure 13."""
+
+    surface: Literal["smooth", "rough"] = "smooth"
+    roughness_class: Literal["good", "ordinary", "damaged"] = "damaged"
+    roughness_coefficient_m_cycle: PositiveFloat | None = None
+    cutoff_low_cycles_m: PositiveFloat = 0.015
+    cutoff_high_cycles_m: PositiveFloat = 10.0
+    sample_spacing_m: PositiveFloat = 0.02
+    seed: int = Field(0, ge=0)
+
+    @model_validator(mode="after")
+    def _cutoffs_ordered(self) -> "Road":
+        if self.cutoff_low_cycles_m >= self.cutoff_high_cycles_m:
+            raise ValueError(
+                "cutoff_low_cycles_m must be below cutoff_high_cycles_m, got "
+                f"{self.cutoff_low_cycles_m} >= {self.cutoff_high_cycles_m}"
+            )
+        return self
+
+
+class SensorPoint(_Strict):
+    """A virtual sensor on the deck (vertical displacement, velocity, acceleration)."""
+
+    id: int = Field(ge=1)
+    x_m: FiniteFloat
+    y_m: FiniteFloat
+
+
+class Sensors(_Strict):
+    """Virtual sensor points; by default points 1–9 of Figure 6 (see :func:`default_sensor_points`)."""
+
+    points: list[SensorPoint] | None = None
+    sample_rate_hz: PositiveFloat = 200.0
+
+
+class Solver(_Strict):
+    """Time discretisation and the tolerance of the iterative procedure of Figure 4."""
+
+    time_step_s: PositiveFloat = 0.001
+    tolerance: PositiveFloat = 1.0e-6
+    max_iterations: int = Field(50, ge=1)
+    window_steps: int = Field(0, ge=0)
+
+
+class Scenario(_Strict):
+    """A complete scenario: bridge, vehicle, crossing, road, sensors and solver settings."""
+
+    name: str = Field(min_length=1)
+    description: str = ""
+    bridge: Bridge
+    vehicle: SevenDofVehicle
+    crossing: Crossing = Crossing()
+    road: Road = Road()
+    sensors: Sensors = Sensors()
+    solver: Solver = Solver()
+
+    @model_validator(mode="after")
+    def _points_on_deck(self) -> "Scenario":
+        length, width = self.bridge.length_m, self.bridge.width_m
+        for index, point in enumerate(self.sensors.points or []):
+            if not (0.0 <= point.x_m <= length):
+                raise ValueError(f"sensors.points[{index}].x_m must be in [0, {length:g}] m, got {point.x_m:g}")
+            if not (0.0 <= point.y_m <= width):
+                raise ValueError(f"sensors.points[{index}].y_m must be in [0, {width:g}] m, got {point.y_m:g}")
+        ids = [point.id for point in self.sensors.points or []]
+        if len(set(ids)) != len(ids):
+            raise ValueError("sensors.points ids must be unique")
+        left_track = self.crossing.right_tyre_offset_m + self.vehicle.d_m
+        if left_track > width:
+            raise ValueError(
+                f"crossing.right_tyre_offset_m + vehicle.d_m = {left_track:g} m puts the left tyres off the "
+                f"deck; must be at most bridge.width_m = {width:g} m"
+            )
+        return self
+
+    @property
+    def sensor_points(self) -> list[SensorPoint]:
+        """The scenario's points, or the default points 1–9 of Figure 6."""
+        if self.sensors.points is not None:
+            return list(self.sensors.points)
+        return default_sensor_points(self.bridge)
+
+    def content_hash(self) -> str:
+        """SHA-256 of the validated content: two nodes agree on a scenario iff the hashes agree."""
+        return hashlib.sha256(self.model_dump_json().encode()).hexdigest()
+
+
+def default_sensor_points(bridge: Bridge) -> list[SensorPoint]:
+    """Points 1–9 as read from Figure 6: mid-span of each span at three transverse positions.
+
+    Per span s (s = 0, 1, 2, ...), point 3s+1 lies on the right border (y = 0, the edge nearest the
+    vehicle's right tyres), point 3s+2 on the centreline (y = b/2) and point 3s+3 on the far border (y = b).
+    """
+    points = []
+    supports = bridge.support_positions_m
+    for span_index in range(len(bridge.span_lengths_m)):
+        x_mid = 0.5 * (supports[span_index] + supports[span_index + 1])
+        for offset, y in enumerate((0.0, 0.5 * bridge.width_m, bridge.width_m)):
+            points.append(SensorPoint(id=3 * span_index + offset + 1, x_m=x_mid, y_m=y))
+    return points
+
+
+class _Yaml12Loader(yaml.SafeLoader):
+    """SafeLoader that reads YAML 1.2 floats such as 1e-6 or 14.54e10 as numbers, not strings."""
+
+
+_Yaml12Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(
+        r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
+        |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
+        |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
+        |[-+]?\.(?:inf|Inf|INF)
+        |\.(?:nan|NaN|NAN))$""",
+        re.X,
+    ),
+    list("-+0123456789."),
+)
+
+
+def read_yaml(text: str) -> object:
+    """Parse YAML text with YAML 1.2 number rules (1e-6 is a float); raises yaml.YAMLError."""
+    return yaml.load(text, Loader=_Yaml12Loader)
+
+
+def _format_location(location: tuple) -> str:
+    text = ""
+    for part in location:
+        if isinstance(part, int):
+            text += f"[{part}]"
+        elif part in ("rayleigh", "explicit", "function-after", "union_tag"):
+            continue
+        else:
+            text += ("." if text else "") + str(part)
+    return text or "(top level)"
+
+
+def _format_error(error: dict) -> str:
+    location = _format_location(error["loc"])
+    message = error["msg"]
+    if message.startswith("Value error, "):
+        message = message[len("Value error, ") :]
+    if error["type"] == "extra_forbidden":
+        message = "unknown key (not part of the scenario schema)"
+    elif error["type"] == "missing":
+        message = "required field is missing"
+    elif "input" in error and error["type"] not in ("value_error",):
+        message = f"{message}, got {error['input']!r}"
+    return message if location == "(top level)" else f"{location}: {message}"
+
+
+def parse_scenario(data: object, source: str = "<scenario>") -> Scenario:
+    """Validate a mapping as a scenario; raise ScenarioError naming the first bad field."""
+    if not isinstance(data, dict):
+        raise ScenarioError(f"{source}: the scenario must be a YAML mapping, got {type(data).__name__}")
+    try:
+        return Scenario.model_validate(data)
+    except ValidationError as error:
+        details = error.errors(include_url=False)
+        first = _format_error(details[0])
+        more = f" (and {len(details) - 1} more problem(s))" if len(details) > 1 else ""
+        raise ScenarioError(f"{source}: {first}{more}") from None
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario YAML file (eqs and data of §3.1 and Appendix A by default)."""
+    path = Path(path)
+    if not path.exists():
+        raise ScenarioError(f"{path}: scenario file does not exist")
+    if path.is_dir():
+        raise ScenarioError(f"{path}: is a directory, expected a scenario YAML file")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as error:
+        raise ScenarioError(f"{path}: cannot read scenario file ({error})") from None
+    try:
+        data = read_yaml(text)
+    except yaml.YAMLError as error:
+        mark = getattr(error, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(error, "problem", None) or str(error).splitlines()[0]
+        raise ScenarioError(f"{path}: YAML syntax error{where}: {problem}") from None
+    return parse_scenario(data, str(path))
+
+
+def with_overrides(scenario: Scenario, **sections: dict) -> Scenario:
+    """A copy of the scenario with some fields replaced, validated again (e.g. basis sizes from the CLI)."""
+    data = scenario.model_dump()
+    for section, values in sections.items():
+        target = data
+        keys = section.split(".")
+        for key in keys:
+            target = target[key]
+        target.update(values)
+    return parse_scenario(data, f"scenario {scenario.name!r}")
