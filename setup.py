@@ -28,7 +28,6 @@ setup(
         "setuptools",
     ],
     zip_safe=True,
-    tests_require=["pytest"],
     entry_points={
         "console_scripts": [
             "vbi = vbi.cli:main",

@@ -8,7 +8,12 @@ if [ ! -x .venv/bin/python ]; then
 fi
 stamp=.venv/.vbi-installed
 if [ ! -f "$stamp" ] || [ requirements.txt -nt "$stamp" ] || [ setup.py -nt "$stamp" ]; then
-  .venv/bin/python -m pip install --quiet --upgrade pip
-  .venv/bin/python -m pip install --quiet -r requirements.txt -e .
+  log=.venv/pip-install.log
+  echo "setting up .venv (pip install -r requirements.txt -e .; log in $log)"
+  if ! { .venv/bin/python -m pip install --upgrade pip && .venv/bin/python -m pip install -r requirements.txt -e .; } >"$log" 2>&1; then
+    tail -n 40 "$log" >&2
+    echo "setup failed: see $log" >&2
+    exit 1
+  fi
   touch "$stamp"
 fi
