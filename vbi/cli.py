@@ -23,12 +23,14 @@ def _terms(text: str) -> tuple[int, int]:
     return longitudinal, transverse
 
 
-def _output_path(text: str, suffix: str) -> Path:
+def _output_path(text: str, suffix: str, option: str = "--plot") -> Path:
     path = Path(text)
     if path.suffix.lower() != suffix:
-        raise InputError(f"--plot: file name must end in {suffix}, got {text!r}")
-    if not path.parent.exists():
-        raise InputError(f"--plot: folder {str(path.parent)!r} does not exist")
+        raise InputError(f"{option}: file name must end in {suffix}, got {text!r}")
+    if not path.parent.is_dir():
+        raise InputError(f"{option}: folder {str(path.parent)!r} does not exist")
+    if path.is_dir():
+        raise InputError(f"{option}: {text!r} is a directory")
     return path
 
 
@@ -84,6 +86,96 @@ def command_modes(args: argparse.Namespace) -> int:
     return 0
 
 
+def command_vehicle_modes(args: argparse.Namespace) -> int:
+    """vbi vehicle-modes: complex modes of the vehicle on a rigid road (Table 2)."""
+    from vehicle_sim.models import vehicle_from_config
+
+    scenario = load_scenario(args.scenario)
+    vehicle = vehicle_from_config(scenario.vehicle)
+    modes = vehicle.modal_analysis()
+    if args.json:
+        print(json.dumps([{"name": m.name, "frequency_hz": float(m.frequency_hz), "damping_ratio": float(m.damping_ratio)} for m in modes]))
+        return 0
+    print(f"{scenario.name}: {vehicle.name} vehicle, {vehicle.dof_count} DOF, {vehicle.state_size} state equations")
+    print(f"{'':>2}  {'mode':<20}  {'frequency_hz':>12}  {'damping_ratio':>13}")
+    for index, mode in enumerate(modes, start=1):
+        print(f"{index:>2}  {mode.name:<20}  {mode.frequency_hz:>12.3f}  {mode.damping_ratio:>13.3f}")
+    loads = ", ".join(f"{tyre.name} {load / 1e3:.2f}" for tyre, load in zip(vehicle.tyres, vehicle.static_tyre_loads_n))
+    print(f"static tyre loads [kN]: {loads} (total {vehicle.total_weight_n / 1e3:.2f})")
+    return 0
+
+
+def _positive(name: str):
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be a number, got {text!r}")
+        if not (value > 0 and value < float("inf")):
+            raise argparse.ArgumentTypeError(f"must be positive and finite, got {text!r}")
+        return value
+
+    parse.__name__ = name
+    return parse
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}")
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
+
+
+def command_road(args: argparse.Namespace) -> int:
+    """vbi road: a seeded rough-road profile pair (eqs 16, 18-19) to CSV, with an optional check plot."""
+    from vehicle_sim.road import (
+        estimate_spectra,
+        generate_profile,
+        isotropic_coherence,
+        roughness_coefficient,
+        roughness_psd,
+    )
+
+    out_path = _output_path(args.out, ".csv", "--out")
+    plot_path = _output_path(args.plot, ".png") if args.plot else None
+    scenario = load_scenario(args.scenario)
+    changes = {"surface": "rough"}
+    if args.road_class:
+        changes["roughness_class"] = args.road_class
+        changes["roughness_coefficient_m_cycle"] = None
+    scenario = with_overrides(scenario, road=changes)
+    road = scenario.road
+    track_width = scenario.vehicle.track_width_m
+    profile = generate_profile(road, args.length_m, track_width, seed=args.seed)
+    coefficient = roughness_coefficient(road)
+    if plot_path:
+        from vbi.plots import plot_road
+
+        spectra = estimate_spectra([profile], segment_m=min(80.0, args.length_m / 4))
+        plot_road(
+            profile,
+            spectra,
+            lambda gamma: roughness_psd(gamma, coefficient, road.cutoff_low_cycles_m, road.cutoff_high_cycles_m),
+            lambda gamma: isotropic_coherence(gamma, track_width),
+            track_width,
+            (road.cutoff_low_cycles_m, road.cutoff_high_cycles_m),
+            plot_path,
+            title=f"{scenario.name}: road class {road.roughness_class}, a = {coefficient:.3g}, seed {args.seed}",
+        )
+    profile.write_csv(out_path)
+    print(
+        f"{out_path}: {profile.x_m.size} stations every {road.sample_spacing_m:g} m, class {road.roughness_class} "
+        f"(a = {coefficient:.3g}), trackwidth {track_width:g} m, rms left {1e3 * profile.left_m.std():.2f} mm, "
+        f"right {1e3 * profile.right_m.std():.2f} mm"
+    )
+    if plot_path:
+        print(f"check plot: {plot_path}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="vbi",
@@ -103,6 +195,33 @@ def build_parser() -> argparse.ArgumentParser:
     modes.add_argument("--json", action="store_true", help="print JSON instead of a table")
     modes.add_argument("--plot", metavar="FILE.png", help="draw the first eight mode shapes (Figure 7)")
     modes.set_defaults(handler=command_modes)
+
+    vehicle_modes = commands.add_parser(
+        "vehicle-modes",
+        help="natural frequencies and damping ratios of the vehicle (Table 2)",
+        description="Complex modal analysis of the scenario's vehicle on a rigid road: frequency |lambda|/2pi, "
+        "damping ratio -Re(lambda)/|lambda|, each mode named by its dominant DOF.",
+    )
+    vehicle_modes.add_argument("scenario", help="scenario YAML file")
+    vehicle_modes.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    vehicle_modes.set_defaults(handler=command_vehicle_modes)
+
+    road = commands.add_parser(
+        "road",
+        help="generate a rough road (left and right tracks) to CSV",
+        description="Gaussian roughness with the PSD of eq 16 on two tracks a trackwidth apart with the isotropic "
+        "coherence of eqs 18-19. Writes columns x_m,left_m,right_m.",
+    )
+    road.add_argument("scenario", help="scenario YAML file (road section, vehicle trackwidth)")
+    road.add_argument("--length-m", type=_positive("length"), required=True, help="profile length [m]")
+    road.add_argument("--seed", type=_non_negative_int, default=0, help="random seed (default 0)")
+    road.add_argument("--out", required=True, metavar="FILE.csv", help="output CSV")
+    road.add_argument(
+        "--class", dest="road_class", choices=("good", "ordinary", "damaged", *"ABCDEFGH"),
+        help="roughness class: the paper's (§2.4) or ISO 8608 A-H (default: the scenario's)",
+    )
+    road.add_argument("--plot", metavar="FILE.png", help="profiles, PSD vs eq 16 and coherence vs eq 19")
+    road.set_defaults(handler=command_road)
     return parser
 
 

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import matplotlib
@@ -12,18 +10,14 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from vbi_common.files import atomic_output  # noqa: E402
+
 
 def save_figure(figure, path: Path) -> None:
     """Write the figure atomically: a reader never sees a half-written file."""
-    path = Path(path)
-    handle, temporary = tempfile.mkstemp(suffix=path.suffix, dir=path.parent, prefix=f".{path.stem}-")
-    os.close(handle)
     try:
-        figure.savefig(temporary, dpi=120)
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
+        with atomic_output(path) as temporary:
+            figure.savefig(temporary, dpi=120)
     finally:
         plt.close(figure)
 
@@ -55,4 +49,39 @@ def plot_mode_shapes(model, path: Path, title: str = "", count: int = 8) -> None
         )
     figure.suptitle(f"{title}: first {count} mode shapes (cf. Figure 7)")
     figure.subplots_adjust(left=0.0, right=1.0, bottom=0.02, top=0.93, wspace=0.0, hspace=0.25)
+    save_figure(figure, path)
+
+
+def plot_road(
+    profile, spectra, target_psd, coherence_model, track_width_m: float, band: tuple[float, float], path: Path,
+    title: str = "",
+) -> None:
+    """Both tracks (Figure 13), estimated PSD against eq 16, estimated coherence against eq 19 (Figures 5, 14)."""
+    figure, axes = plt.subplots(3, 1, figsize=(10, 11))
+    shown = profile.x_m <= profile.x_m[0] + 200.0
+    axes[0].plot(profile.x_m[shown], 1e3 * profile.left_m[shown], label="left track", lw=0.8)
+    axes[0].plot(profile.x_m[shown], 1e3 * profile.right_m[shown], label="right track", lw=0.8)
+    axes[0].set_xlabel("x [m]")
+    axes[0].set_ylabel("elevation [mm]")
+    axes[0].set_title("(a) road profiles, first 200 m (cf. Figure 13)")
+    axes[0].legend(loc="upper right")
+    frequency = spectra["frequency_cycles_m"]
+    keep = (frequency >= band[0]) & (frequency <= band[1])
+    axes[1].loglog(frequency[keep], spectra["left_psd"][keep], lw=0.8, label="Welch estimate, left")
+    axes[1].loglog(frequency[keep], spectra["right_psd"][keep], lw=0.8, label="Welch estimate, right")
+    axes[1].loglog(frequency[keep], target_psd(frequency[keep]), "k--", label="eq 16 target")
+    axes[1].set_xlabel("spatial frequency gamma [cycles/m]")
+    axes[1].set_ylabel("S [m^2 / (cycles/m)]")
+    axes[1].set_title("(b) power spectral density")
+    axes[1].legend(loc="lower left")
+    dimensionless = frequency[keep] * track_width_m
+    axes[2].semilogx(dimensionless, spectra["coherence"][keep], lw=0.8, label="estimate |S_lr| / S")
+    axes[2].semilogx(dimensionless, coherence_model(frequency[keep]), "k--", label="eq 19 (isotropic surface)")
+    axes[2].set_xlabel(f"gamma d (d = {track_width_m:g} m)")
+    axes[2].set_ylabel("coherency")
+    axes[2].set_ylim(0, 1.05)
+    axes[2].set_title("(c) left/right coherency (cf. Figures 5 and 14)")
+    axes[2].legend(loc="upper right")
+    figure.suptitle(title)
+    figure.tight_layout()
     save_figure(figure, path)

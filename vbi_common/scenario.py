@@ -125,9 +125,11 @@ class Bridge(_Strict):
 class SevenDofVehicle(_Strict):
     """The seven-DOF vehicle of Figure 3, named as in Appendix A.
 
-    a1, a2: front and rear axle distance from the body's centre of gravity; d: trackwidth (lateral distance
-    between left and right tyres); s: lateral distance between left and right suspensions. k1, k2, c1, c2:
-    tyre stiffness and damping of the front and rear axle; ks1, ks2, cs1, cs2: suspensions.
+    The reading that reproduces Table 2: a1, a2 are the front and rear axle distances from the body's centre
+    of gravity; d is the trackwidth (lateral distance between left and right tyres) and s the lateral distance
+    between left and right suspensions; k1, c1 (k2, c2) are the stiffness and damping of EACH front (rear)
+    tyre and ks1, cs1 (ks2, cs2) those of EACH front (rear) suspension, one per side; Jx1, Jx2 are the roll
+    inertias of the front and rear axle, Jx and Jy the body's roll and pitch inertias.
     """
 
     model: Literal["seven_dof"] = "seven_dof"
@@ -151,6 +153,48 @@ class SevenDofVehicle(_Strict):
     cs1_n_s_m: NonNegativeFloat
     cs2_n_s_m: NonNegativeFloat
 
+    @property
+    def track_width_m(self) -> float:
+        return self.d_m
+
+
+class SprungMassVehicle(_Strict):
+    """A single sprung mass on one spring-dashpot contact (quarter car), for validation."""
+
+    model: Literal["sprung_mass"]
+    mass_kg: PositiveFloat
+    stiffness_n_m: PositiveFloat
+    damping_n_s_m: NonNegativeFloat = 0.0
+
+    @property
+    def track_width_m(self) -> float:
+        return 0.0
+
+
+class PointForce(_Strict):
+    """One constant vertical force (downwards), placed relative to the vehicle reference point."""
+
+    x_offset_m: FiniteFloat = 0.0
+    y_offset_m: FiniteFloat = 0.0
+    load_n: PositiveFloat
+
+
+class ConstantForceVehicle(_Strict):
+    """A set of moving constant forces (axle loads, no dynamics)."""
+
+    model: Literal["constant_forces"]
+    forces: list[PointForce] = Field(min_length=1)
+
+    @property
+    def track_width_m(self) -> float:
+        offsets = [force.y_offset_m for force in self.forces]
+        return max(offsets) - min(offsets)
+
+
+VehicleConfig = Annotated[
+    SevenDofVehicle | SprungMassVehicle | ConstantForceVehicle, Field(discriminator="model")
+]
+
 
 class Crossing(_Strict):
     """How the vehicle crosses (§3.2): right tyres at a lateral offset from the right border."""
@@ -160,24 +204,42 @@ class Crossing(_Strict):
     free_vibration_tail_s: NonNegativeFloat = 1.0
 
 
-class Road(_Strict):
-    """Road surface roughness, PSD of eq 16 between the cut-offs of Figure 13."""
+PAPER_ROUGHNESS_CLASSES = ("good", "ordinary", "damaged")
+ISO_8608_CLASSES = ("A", "B", "C", "D", "E", "F", "G", "H")
 
-    surface: Literal["smooth", "rough"] = "smooth"
-    roughness_class: Literal["good", "ordinary", "damaged"] = "damaged"
+
+class Road(_Strict):
+    """Road surface: smooth, Gaussian roughness with the PSD of eq 16, or a measured profile from a CSV file.
+
+    ``roughness_class`` is one of the paper's classes (§2.4: good, ordinary, damaged) or an ISO 8608 class
+    A–H; ``roughness_coefficient_m_cycle`` overrides the class's coefficient a of eq 16. The cut-offs default
+    to Figure 13 (gamma_0 = 0.015, gamma_J = 10 cycles/m).
+    """
+
+    surface: Literal["smooth", "rough", "csv"] = "smooth"
+    roughness_class: Literal["good", "ordinary", "damaged", "A", "B", "C", "D", "E", "F", "G", "H"] = "damaged"
     roughness_coefficient_m_cycle: PositiveFloat | None = None
     cutoff_low_cycles_m: PositiveFloat = 0.015
     cutoff_high_cycles_m: PositiveFloat = 10.0
     sample_spacing_m: PositiveFloat = 0.02
     seed: int = Field(0, ge=0)
+    profile_csv: str | None = None
 
     @model_validator(mode="after")
-    def _cutoffs_ordered(self) -> "Road":
+    def _consistent(self) -> "Road":
         if self.cutoff_low_cycles_m >= self.cutoff_high_cycles_m:
             raise ValueError(
                 "cutoff_low_cycles_m must be below cutoff_high_cycles_m, got "
                 f"{self.cutoff_low_cycles_m} >= {self.cutoff_high_cycles_m}"
             )
+        nyquist_spacing = 0.5 / self.cutoff_high_cycles_m
+        if self.sample_spacing_m > nyquist_spacing * (1 + 1e-12):
+            raise ValueError(
+                f"sample_spacing_m must be at most 1 / (2 cutoff_high_cycles_m) = {nyquist_spacing:g} m, "
+                f"got {self.sample_spacing_m:g}"
+            )
+        if self.surface == "csv" and not self.profile_csv:
+            raise ValueError("surface 'csv' needs profile_csv, the path of a CSV file with x_m,left_m,right_m")
         return self
 
 
@@ -211,7 +273,7 @@ class Scenario(_Strict):
     name: str = Field(min_length=1)
     description: str = ""
     bridge: Bridge
-    vehicle: SevenDofVehicle
+    vehicle: VehicleConfig
     crossing: Crossing = Crossing()
     road: Road = Road()
     sensors: Sensors = Sensors()
@@ -228,11 +290,11 @@ class Scenario(_Strict):
         ids = [point.id for point in self.sensors.points or []]
         if len(set(ids)) != len(ids):
             raise ValueError("sensors.points ids must be unique")
-        left_track = self.crossing.right_tyre_offset_m + self.vehicle.d_m
+        left_track = self.crossing.right_tyre_offset_m + self.vehicle.track_width_m
         if left_track > width:
             raise ValueError(
-                f"crossing.right_tyre_offset_m + vehicle.d_m = {left_track:g} m puts the left tyres off the "
-                f"deck; must be at most bridge.width_m = {width:g} m"
+                f"crossing.right_tyre_offset_m + the vehicle's trackwidth = {left_track:g} m puts the left tyres "
+                f"off the deck; must be at most bridge.width_m = {width:g} m"
             )
         return self
 
@@ -343,7 +405,12 @@ def load_scenario(path: str | Path) -> Scenario:
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
         problem = getattr(error, "problem", None) or str(error).splitlines()[0]
         raise ScenarioError(f"{path}: YAML syntax error{where}: {problem}") from None
-    return parse_scenario(data, str(path))
+    scenario = parse_scenario(data, str(path))
+    csv_path = scenario.road.profile_csv
+    if csv_path and not Path(csv_path).is_absolute():
+        road = scenario.road.model_copy(update={"profile_csv": str((path.parent / csv_path).resolve())})
+        scenario = scenario.model_copy(update={"road": road})
+    return scenario
 
 
 def with_overrides(scenario: Scenario, **sections: dict) -> Scenario:

@@ -1,0 +1,111 @@
+"""Vehicle instances built from the scenario: the seven-DOF truck (Figure 3, Appendix A), a sprung mass and
+a set of moving constant forces."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from vbi_common.scenario import ConstantForceVehicle, SevenDofVehicle, SprungMassVehicle
+from vehicle_sim.vehicle import GRAVITY_M_S2, LinearVehicle, Tyre, gravity_static_loads
+
+SEVEN_DOF_NAMES = ("z", "theta", "phi", "z1", "phi1", "z2", "phi2")
+SEVEN_DOF_MODES = (
+    "body heave",
+    "body pitch",
+    "body roll",
+    "front axle bounce",
+    "front axle roll",
+    "rear axle bounce",
+    "rear axle roll",
+)
+
+
+def seven_dof_vehicle(config: SevenDofVehicle, damping_scale: float = 1.0) -> LinearVehicle:
+    """The 7-DOF vehicle of Figure 3: body heave z, pitch theta, roll phi; axle bounce z1, z2 and roll phi1, phi2.
+
+    Reference point: the body's centre of gravity. A body point (x ahead, y to the left) moves by
+    z - x theta + y phi; an axle point at lateral y by z_i + y phi_i. Suspensions (ks, cs, one per side) sit at
+    y = +-s/2 and tyres (k, c, one per side) at y = +-d/2; the front axle is a1 ahead, the rear a2 behind.
+    Tyres are ordered as the paper's u_1l, u_1r, u_2l, u_2r. ``damping_scale`` multiplies every damper
+    (Figure 15(c) uses 0.1).
+    """
+    mass = np.diag(
+        [config.ms_kg, config.jy_kg_m2, config.jx_kg_m2, config.m1_kg, config.jx1_kg_m2, config.m2_kg, config.jx2_kg_m2]
+    )
+    stiffness = np.zeros((7, 7))
+    damping = np.zeros((7, 7))
+    tyres = []
+    axles = (
+        ("front", config.a1_m, 3, 4, config.ks1_n_m, config.cs1_n_s_m, config.k1_n_m, config.c1_n_s_m),
+        ("rear", -config.a2_m, 5, 6, config.ks2_n_m, config.cs2_n_s_m, config.k2_n_m, config.c2_n_s_m),
+    )
+    for axle, x, bounce, roll, ks, cs, kt, ct in axles:
+        for side, sign in (("left", 1.0), ("right", -1.0)):
+            elongation = np.zeros(7)
+            elongation[[0, 1, 2]] = [1.0, -x, sign * 0.5 * config.s_m]
+            elongation[[bounce, roll]] = [-1.0, -sign * 0.5 * config.s_m]
+            stiffness += ks * np.outer(elongation, elongation)
+            damping += damping_scale * cs * np.outer(elongation, elongation)
+            coupling = np.zeros(7)
+            coupling[[bounce, roll]] = [1.0, sign * 0.5 * config.d_m]
+            tyres.append(Tyre(f"{axle}_{side}", x, sign * 0.5 * config.d_m, kt, damping_scale * ct, coupling))
+    vehicle = LinearVehicle(
+        name="seven_dof",
+        dof_names=SEVEN_DOF_NAMES,
+        dof_modes=SEVEN_DOF_MODES,
+        mass_matrix=mass,
+        damping_matrix=damping,
+        stiffness_matrix=stiffness,
+        tyres=tuple(tyres),
+        static_tyre_loads_n=np.zeros(4),
+    )
+    loads = gravity_static_loads(
+        mass, np.array([1.0, 0, 0, 1.0, 0, 1.0, 0]), vehicle.total_stiffness(), vehicle.coupling_matrix,
+        vehicle.tyre_stiffness_n_m,
+    )
+    return LinearVehicle(**{**vehicle.__dict__, "static_tyre_loads_n": loads})
+
+
+def sprung_mass_vehicle(config: SprungMassVehicle, damping_scale: float = 1.0) -> LinearVehicle:
+    """A mass on a spring and dashpot to the contact point (one tyre at the reference point)."""
+    return LinearVehicle(
+        name="sprung_mass",
+        dof_names=("z",),
+        dof_modes=("bounce",),
+        mass_matrix=np.array([[config.mass_kg]]),
+        damping_matrix=np.zeros((1, 1)),
+        stiffness_matrix=np.zeros((1, 1)),
+        tyres=(Tyre("contact", 0.0, 0.0, config.stiffness_n_m, damping_scale * config.damping_n_s_m, np.ones(1)),),
+        static_tyre_loads_n=np.array([config.mass_kg * GRAVITY_M_S2]),
+    )
+
+
+def constant_force_vehicle(config: ConstantForceVehicle) -> LinearVehicle:
+    """Moving constant forces: no DOFs, the loads never change."""
+    tyres = tuple(
+        Tyre(f"force_{index + 1}", force.x_offset_m, force.y_offset_m, 0.0, 0.0, np.zeros(0))
+        for index, force in enumerate(config.forces)
+    )
+    return LinearVehicle(
+        name="constant_forces",
+        dof_names=(),
+        dof_modes=(),
+        mass_matrix=np.zeros((0, 0)),
+        damping_matrix=np.zeros((0, 0)),
+        stiffness_matrix=np.zeros((0, 0)),
+        tyres=tyres,
+        static_tyre_loads_n=np.array([force.load_n for force in config.forces]),
+    )
+
+
+def vehicle_from_config(
+    config: SevenDofVehicle | SprungMassVehicle | ConstantForceVehicle, damping_scale: float = 1.0
+) -> LinearVehicle:
+    """The scenario's vehicle as a :class:`LinearVehicle`."""
+    if not (0.0 <= damping_scale <= 10.0) or not np.isfinite(damping_scale):
+        raise ValueError(f"vehicle damping scale must be in [0, 10], got {damping_scale}")
+    if isinstance(config, SevenDofVehicle):
+        return seven_dof_vehicle(config, damping_scale)
+    if isinstance(config, SprungMassVehicle):
+        return sprung_mass_vehicle(config, damping_scale)
+    return constant_force_vehicle(config)
