@@ -348,12 +348,15 @@ def read_yaml(text: str) -> object:
     return yaml.load(text, Loader=_Yaml12Loader)
 
 
+_UNION_TAGS = {"rayleigh", "explicit", "seven_dof", "sprung_mass", "constant_forces"}
+
+
 def _format_location(location: tuple) -> str:
     text = ""
     for part in location:
         if isinstance(part, int):
             text += f"[{part}]"
-        elif part in ("rayleigh", "explicit", "function-after", "union_tag"):
+        elif part in _UNION_TAGS:
             continue
         else:
             text += ("." if text else "") + str(part)

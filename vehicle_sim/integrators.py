@@ -22,6 +22,7 @@ from vehicle_sim.vehicle import LinearVehicle
 
 METHODS = ("exact", "rk4")
 _MAX_EIGENVECTOR_CONDITION = 1e8
+_CHUNK_ELEMENTS = 1 << 20  # runs are integrated in chunks of about this many state values (cache-sized)
 
 
 @dataclass(frozen=True)
@@ -36,6 +37,12 @@ class VehicleResponse:
     @property
     def final_state(self) -> np.ndarray:
         return self.states[:, -1, :]
+
+
+def _apply(array: np.ndarray, matrix: np.ndarray) -> np.ndarray:
+    """array @ matrix.T over the last axis, as one BLAS product (batched 3-D matmul is far slower)."""
+    flat = np.ascontiguousarray(array).reshape(int(np.prod(array.shape[:-1])), array.shape[-1])
+    return (flat @ matrix.T).reshape(array.shape[:-1] + (matrix.shape[0],))
 
 
 def _as_batch(array: np.ndarray) -> tuple[np.ndarray, bool]:
@@ -77,7 +84,13 @@ class VehicleIntegrator:
         eigenvalues, vectors = np.linalg.eig(self.transition)
         self._modal = None
         if np.linalg.cond(vectors) < _MAX_EIGENVECTOR_CONDITION:
-            self._modal = (eigenvalues, vectors, np.linalg.inv(vectors))
+            # Of each complex-conjugate pair keep one mode and double its real part; keep real modes once.
+            keep = eigenvalues.imag >= 0
+            real = np.abs(eigenvalues.imag) <= 1e-12 * np.abs(eigenvalues)
+            if np.count_nonzero(keep & ~real) == np.count_nonzero(~keep) and np.all(keep | ~real):
+                weights = np.where(real[keep], 1.0, 2.0)
+                inverse = np.linalg.inv(vectors)
+                self._modal = (eigenvalues[keep], vectors[:, keep] * weights, inverse[keep])
 
     def initial_state(self, batch: int = 1) -> np.ndarray:
         """Static equilibrium on a level road: zero state (q is measured from it)."""
@@ -100,11 +113,14 @@ class VehicleIntegrator:
         elif self.method == "rk4":
             states = self._rk4(state, inputs)
         else:
-            states = self._exact(state, inputs)
-        dynamic = states @ self.c.T + inputs @ self.d.T
+            chunk = max(1, _CHUNK_ELEMENTS // (steps * self.vehicle.state_size))
+            states = np.concatenate(
+                [self._exact(state[i : i + chunk], inputs[i : i + chunk]) for i in range(0, batch, chunk)], axis=0
+            )
+        dynamic = _apply(states, self.c) + _apply(inputs, self.d)
         loads = -(self.vehicle.static_tyre_loads_n + dynamic)
         n = self.vehicle.dof_count
-        accelerations = (states @ self.a.T + inputs @ self.b.T)[:, :, n:]
+        accelerations = _apply(states, self.a[n:]) + _apply(inputs, self.b[n:])
         response = VehicleResponse(states, loads, accelerations)
         if single:
             return VehicleResponse(states[0:1], loads[0:1], accelerations[0:1])
@@ -112,8 +128,8 @@ class VehicleIntegrator:
 
     def _rk4(self, state: np.ndarray, inputs: np.ndarray) -> np.ndarray:
         dt = self.time_step_s
-        a_t, b_t = self.a.T, self.b.T
-        forcing = inputs @ b_t
+        a_t = self.a.T
+        forcing = _apply(inputs, self.b)
         states = np.empty((state.shape[0], inputs.shape[1], state.shape[1]))
         states[:, 0] = state
         for k in range(inputs.shape[1] - 1):
@@ -129,7 +145,7 @@ class VehicleIntegrator:
 
     def _exact(self, state: np.ndarray, inputs: np.ndarray) -> np.ndarray:
         slopes = np.diff(inputs, axis=1) / self.time_step_s
-        forcing = inputs[:, :-1] @ self.input_gain.T + slopes @ self.ramp_gain.T
+        forcing = _apply(inputs[:, :-1], self.input_gain) + _apply(slopes, self.ramp_gain)
         batch, steps = inputs.shape[0], inputs.shape[1]
         if self._modal is None:
             states = np.empty((batch, steps, state.shape[1]))
@@ -140,14 +156,14 @@ class VehicleIntegrator:
                 states[:, k + 1] = state
             return states
         eigenvalues, vectors, inverse = self._modal
-        modal_forcing = forcing @ inverse.T
-        modal_initial = state @ inverse.T
-        modal = np.empty((batch, steps, eigenvalues.size), dtype=complex)
-        modal[:, 0] = modal_initial
-        for index, eigenvalue in enumerate(eigenvalues):
-            if steps > 1:
-                modal[:, 1:, index], _ = scipy.signal.lfilter(
-                    [1.0], [1.0, -eigenvalue], modal_forcing[:, :, index], axis=1,
+        modal_forcing = np.moveaxis(_apply(forcing, inverse), 2, 0).copy()
+        modal_initial = _apply(state, inverse)
+        modal = np.empty((eigenvalues.size, batch, steps), dtype=complex)
+        modal[:, :, 0] = modal_initial.T
+        if steps > 1:
+            for index, eigenvalue in enumerate(eigenvalues):
+                modal[index, :, 1:], _ = scipy.signal.lfilter(
+                    [1.0], [1.0, -eigenvalue], modal_forcing[index], axis=1,
                     zi=(eigenvalue * modal_initial[:, index])[:, None],
                 )
-        return (modal @ vectors.T).real
+        return _apply(np.moveaxis(modal, 0, 2), vectors).real

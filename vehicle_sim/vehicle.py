@@ -132,6 +132,8 @@ class LinearVehicle:
 
     def modal_analysis(self) -> list[VehicleMode]:
         """Complex modes on a rigid road (u = 0), named by the DOF holding most kinetic energy (Table 2)."""
+        if self.dof_count == 0:
+            return []
         a, _ = self.state_matrices()
         eigenvalues, vectors = np.linalg.eig(a)
         n = self.dof_count
