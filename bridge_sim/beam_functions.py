@@ -112,33 +112,31 @@ class MultiSpanBeamFunctions:
 
     def _coefficients(self, k: float) -> np.ndarray:
         _, _, vh = np.linalg.svd(self._system(np.array([k]))[0])
-        coefficients = vh[-1].reshape(self.span_count, 4)
+        coefficients = vh[-1].reshape(1, self.span_count, 4)
         nodes, weights = self.quadrature
-        values = self._evaluate_with(coefficients, k, nodes, 0)
+        values = self._series(coefficients, np.array([k]), nodes, 0)[:, 0]
         coefficients = coefficients / np.sqrt(np.sum(weights * values**2))
-        if self._evaluate_with(coefficients, k, np.array([0.0]), 1)[0] < 0:
+        if self._series(coefficients, np.array([k]), np.array([0.0]), 1)[0, 0] < 0:
             coefficients = -coefficients
-        return coefficients
+        return coefficients[0]
 
-    def _evaluate_with(self, coefficients: np.ndarray, k: float, xi: np.ndarray, order: int) -> np.ndarray:
+    def _series(self, coefficients: np.ndarray, wavenumbers: np.ndarray, xi: np.ndarray, order: int) -> np.ndarray:
+        """d^r/dxi^r of the span series with coefficients (functions, spans, 4) at xi; (points, functions)."""
         span = np.clip(np.searchsorted(self.support_positions, xi, side="right") - 1, 0, self.span_count - 1)
-        s = xi - self.support_positions[span]
-        length = self.span_fractions[span]
-        c = coefficients[span]
-        value = (
-            c[:, 0] * _trig_derivative(k * s, order, "sin")
-            + c[:, 1] * _trig_derivative(k * s, order, "cos")
-            + c[:, 2] * (-1.0) ** order * np.exp(-k * s)
-            + c[:, 3] * np.exp(-k * (length - s))
-        )
-        return value * k**order
+        s = (xi - self.support_positions[span])[:, None]
+        remaining = self.span_fractions[span][:, None] - s
+        k = wavenumbers[None, :]
+        c = coefficients[:, span, :]
+        return (
+            c[:, :, 0].T * _trig_derivative(k * s, order, "sin")
+            + c[:, :, 1].T * _trig_derivative(k * s, order, "cos")
+            + c[:, :, 2].T * (-1.0) ** order * np.exp(-k * s)
+            + c[:, :, 3].T * np.exp(-k * remaining)
+        ) * k**order
 
     def evaluate(self, xi: np.ndarray, order: int = 0) -> np.ndarray:
-        """d^r phi_i / d xi^r at the points xi (in [0, 1]); shape (len(xi), count)."""
-        xi = np.asarray(xi, dtype=float).ravel()
-        return np.stack(
-            [self._evaluate_with(c, k, xi, order) for c, k in zip(self.coefficients, self.wavenumbers)], axis=1
-        )
+        """d^r phi_i / d xi^r at the points xi (in [0, 1]); shape (len(xi), count), all functions at once."""
+        return self._series(self.coefficients, self.wavenumbers, np.asarray(xi, dtype=float).ravel(), order)
 
     @cached_property
     def quadrature(self) -> tuple[np.ndarray, np.ndarray]:
@@ -186,31 +184,28 @@ class FreeFreeBeamFunctions:
     def evaluate(self, eta: np.ndarray, order: int = 0) -> np.ndarray:
         """d^r psi_j / d eta^r at the points eta; shape (len(eta), count)."""
         eta = np.asarray(eta, dtype=float).ravel()
-        zeta = eta - 0.5
-        columns = []
-        for index in range(self.count):
-            k = self.wavenumbers[index]
-            if index == 0:
-                column = np.ones_like(eta) if order == 0 else np.zeros_like(eta)
-            elif index == 1:
-                column = (
-                    -2.0 * np.sqrt(3.0) * zeta if order == 0 else
-                    np.full_like(eta, -2.0 * np.sqrt(3.0)) if order == 1 else np.zeros_like(eta)
-                )
-            else:
-                grow, decay = np.exp(k * (zeta - 0.5)), np.exp(-k * (zeta + 0.5))
-                even = grow + decay
-                odd = grow - decay
-                if index % 2 == 0:
-                    trig = _trig_derivative(k * zeta, order, "cos")
-                    hyperbolic = (even if order % 2 == 0 else odd) / (1.0 + np.exp(-k))
-                    column = (trig + np.cos(0.5 * k) * hyperbolic) * k**order
-                else:
-                    trig = _trig_derivative(k * zeta, order, "sin")
-                    hyperbolic = (odd if order % 2 == 0 else even) / (1.0 - np.exp(-k))
-                    column = (trig + np.sin(0.5 * k) * hyperbolic) * k**order
-            columns.append(column)
-        return np.stack(columns, axis=1) * self._scale
+        zeta = (eta - 0.5)[:, None]
+        values = np.zeros((eta.size, self.count))
+        if order == 0:
+            values[:, 0] = 1.0
+        if self.count > 1 and order <= 1:
+            values[:, 1] = -2.0 * np.sqrt(3.0) * (zeta[:, 0] if order == 0 else 1.0)
+        if self.count > 2:
+            index = np.arange(2, self.count)
+            k = self.wavenumbers[index][None, :]
+            grow, decay = np.exp(k * (zeta - 0.5)), np.exp(-k * (zeta + 0.5))
+            symmetric = (index % 2 == 0)[None, :]
+            shift = 0.5 * np.pi * order
+            trig = np.where(symmetric, np.cos(k * zeta + shift), np.sin(k * zeta + shift))
+            even_part = grow + decay if order % 2 == 0 else grow - decay
+            odd_part = grow - decay if order % 2 == 0 else grow + decay
+            hyperbolic = np.where(
+                symmetric,
+                np.cos(0.5 * k) * even_part / (1.0 + np.exp(-k)),
+                np.sin(0.5 * k) * odd_part / (1.0 - np.exp(-k)),
+            )
+            values[:, 2:] = (trig + hyperbolic) * k**order
+        return values * self._scale
 
 
 def overlap_integrals(

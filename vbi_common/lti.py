@@ -1,0 +1,107 @@
+"""Exact discrete-time propagation of a linear system x' = A x + B w under piecewise-linear input.
+
+Shared by the vehicle (14 state equations, §2.3) and the bridge (the modal equations 6, whose exact solution
+for piecewise-linear loads is the convolution of eq 8 with the impulse responses of eq 7, evaluated exactly to
+the time step). With w linear between samples, x_{k+1} = Phi x_k + G0 w_k + G1 (w_{k+1} - w_k) / dt, where
+Phi, G0 and G1 come from the matrix exponential of the augmented system (first-order hold).
+
+Long runs are propagated mode by mode with ``scipy.signal.lfilter`` (each complex-conjugate pair once);
+short windows (step-by-step coupling) by the direct recurrence, which has less overhead.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg
+import scipy.signal
+
+_MAX_EIGENVECTOR_CONDITION = 1e8
+_CHUNK_ELEMENTS = 1 << 20
+_DIRECT_RECURRENCE_MAX_STEPS = 64
+
+
+def apply_matrix(array: np.ndarray, matrix: np.ndarray) -> np.ndarray:
+    """array @ matrix.T over the last axis, as one BLAS product (a stacked 3-D matmul is far slower)."""
+    rows = int(np.prod(array.shape[:-1]))
+    flat = np.ascontiguousarray(array).reshape(rows, array.shape[-1])
+    return (flat @ matrix.T).reshape(array.shape[:-1] + (matrix.shape[0],))
+
+
+class DiscreteLTI:
+    """First-order-hold discretisation of (A, B) at a fixed step, reused for every propagation."""
+
+    def __init__(self, a: np.ndarray, b: np.ndarray, time_step_s: float):
+        self.a = np.asarray(a, dtype=float)
+        self.b = np.asarray(b, dtype=float)
+        self.time_step_s = float(time_step_s)
+        n, m = self.b.shape
+        augmented = np.zeros((n + 2 * m, n + 2 * m))
+        augmented[:n, :n] = self.a
+        augmented[:n, n : n + m] = self.b
+        augmented[n : n + m, n + m :] = np.eye(m)
+        exponential = scipy.linalg.expm(augmented * self.time_step_s)
+        self.transition = exponential[:n, :n]
+        self.input_gain = exponential[:n, n : n + m]
+        self.ramp_gain = exponential[:n, n + m :] / self.time_step_s
+        self._modal = self._modal_form()
+
+    def _modal_form(self):
+        if self.transition.size == 0:
+            return None
+        eigenvalues, vectors = np.linalg.eig(self.transition)
+        if not np.all(np.isfinite(eigenvalues)) or np.linalg.cond(vectors) > _MAX_EIGENVECTOR_CONDITION:
+            return None
+        keep = eigenvalues.imag >= 0
+        real = np.abs(eigenvalues.imag) <= 1e-12 * np.abs(eigenvalues)
+        if np.count_nonzero(keep & ~real) != np.count_nonzero(~keep):
+            return None
+        weights = np.where(real[keep], 1.0, 2.0)
+        inverse = np.linalg.inv(vectors)
+        return eigenvalues[keep], vectors[:, keep] * weights, inverse[keep]
+
+    @property
+    def state_size(self) -> int:
+        return self.a.shape[0]
+
+    def forcing(self, inputs: np.ndarray) -> np.ndarray:
+        """f_k = G0 w_k + G1 (w_{k+1} - w_k) for every step of inputs (batch, steps, m)."""
+        return apply_matrix(inputs[:, :-1], self.input_gain - self.ramp_gain) + apply_matrix(
+            inputs[:, 1:], self.ramp_gain
+        )
+
+    def propagate(self, initial_state: np.ndarray, inputs: np.ndarray) -> np.ndarray:
+        """States at every input sample (batch, steps, n), starting from initial_state (batch, n) at sample 0."""
+        batch, steps = inputs.shape[0], inputs.shape[1]
+        if self.state_size == 0:
+            return np.zeros((batch, steps, 0))
+        if steps <= _DIRECT_RECURRENCE_MAX_STEPS or self._modal is None:
+            return self._recurrence(initial_state, self.forcing(inputs))
+        chunk = max(1, _CHUNK_ELEMENTS // (steps * self.state_size))
+        return np.concatenate(
+            [self._modal_filter(initial_state[i : i + chunk], inputs[i : i + chunk]) for i in range(0, batch, chunk)],
+            axis=0,
+        )
+
+    def _recurrence(self, state: np.ndarray, forcing: np.ndarray) -> np.ndarray:
+        batch, steps = forcing.shape[0], forcing.shape[1] + 1
+        states = np.empty((batch, steps, self.state_size))
+        states[:, 0] = state
+        transition_t = self.transition.T
+        for k in range(steps - 1):
+            state = state @ transition_t + forcing[:, k]
+            states[:, k + 1] = state
+        return states
+
+    def _modal_filter(self, state: np.ndarray, inputs: np.ndarray) -> np.ndarray:
+        eigenvalues, vectors, inverse = self._modal
+        batch, steps = inputs.shape[0], inputs.shape[1]
+        modal_forcing = np.moveaxis(apply_matrix(self.forcing(inputs), inverse), 2, 0).copy()
+        modal_initial = apply_matrix(state, inverse)
+        modal = np.empty((eigenvalues.size, batch, steps), dtype=complex)
+        modal[:, :, 0] = modal_initial.T
+        for index, eigenvalue in enumerate(eigenvalues):
+            modal[index, :, 1:], _ = scipy.signal.lfilter(
+                [1.0], [1.0, -eigenvalue], modal_forcing[index], axis=1,
+                zi=(eigenvalue * modal_initial[:, index])[:, None],
+            )
+        return apply_matrix(np.moveaxis(modal, 0, 2), vectors).real
