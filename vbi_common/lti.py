@@ -16,7 +16,7 @@ import scipy.linalg
 import scipy.signal
 
 _MAX_EIGENVECTOR_CONDITION = 1e8
-_CHUNK_ELEMENTS = 1 << 20
+_CHUNK_ELEMENTS = 1 << 24
 _DIRECT_RECURRENCE_MAX_STEPS = 64
 
 
@@ -56,8 +56,10 @@ class DiscreteLTI:
         if np.count_nonzero(keep & ~real) != np.count_nonzero(~keep):
             return None
         weights = np.where(real[keep], 1.0, 2.0)
-        inverse = np.linalg.inv(vectors)
-        return eigenvalues[keep], vectors[:, keep] * weights, inverse[keep]
+        inverse = np.linalg.inv(vectors)[keep]
+        start_gain = inverse @ (self.input_gain - self.ramp_gain)
+        end_gain = inverse @ self.ramp_gain
+        return eigenvalues[keep], vectors[:, keep] * weights, inverse, start_gain, end_gain
 
     @property
     def state_size(self) -> int:
@@ -77,10 +79,10 @@ class DiscreteLTI:
         if steps <= _DIRECT_RECURRENCE_MAX_STEPS or self._modal is None:
             return self._recurrence(initial_state, self.forcing(inputs))
         chunk = max(1, _CHUNK_ELEMENTS // (steps * self.state_size))
-        return np.concatenate(
-            [self._modal_filter(initial_state[i : i + chunk], inputs[i : i + chunk]) for i in range(0, batch, chunk)],
-            axis=0,
-        )
+        states = np.empty((batch, steps, self.state_size))
+        for i in range(0, batch, chunk):
+            states[i : i + chunk] = self._modal_filter(initial_state[i : i + chunk], inputs[i : i + chunk])
+        return states
 
     def _recurrence(self, state: np.ndarray, forcing: np.ndarray) -> np.ndarray:
         batch, steps = forcing.shape[0], forcing.shape[1] + 1
@@ -93,9 +95,10 @@ class DiscreteLTI:
         return states
 
     def _modal_filter(self, state: np.ndarray, inputs: np.ndarray) -> np.ndarray:
-        eigenvalues, vectors, inverse = self._modal
+        eigenvalues, vectors, inverse, start_gain, end_gain = self._modal
         batch, steps = inputs.shape[0], inputs.shape[1]
-        modal_forcing = np.moveaxis(apply_matrix(self.forcing(inputs), inverse), 2, 0).copy()
+        modal_forcing = apply_matrix(inputs[:, :-1], start_gain) + apply_matrix(inputs[:, 1:], end_gain)
+        modal_forcing = np.moveaxis(modal_forcing, 2, 0).copy()
         modal_initial = apply_matrix(state, inverse)
         modal = np.empty((eigenvalues.size, batch, steps), dtype=complex)
         modal[:, :, 0] = modal_initial.T

@@ -81,6 +81,12 @@ class LinearVehicle:
         return np.array([tyre.y_offset_m for tyre in self.tyres])
 
     @property
+    def track_width_m(self) -> float:
+        """Lateral distance between the outermost tyres (0 for a single track)."""
+        offsets = self.tyre_y_offsets_m
+        return float(offsets.max() - offsets.min()) if offsets.size else 0.0
+
+    @property
     def total_weight_n(self) -> float:
         return float(self.static_tyre_loads_n.sum())
 

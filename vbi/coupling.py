@@ -1,0 +1,286 @@
+"""The coupled vehicle–bridge solution: the iterative procedure of Figure 4 over windows of W steps.
+
+The coupler drives the vehicle half and talks to the bridge half through an endpoint with two calls,
+``solve`` (tyre loads and positions for a window -> deflection and rate under each tyre) and ``commit``.
+In-process the endpoint is :class:`LocalBridge`; the ROS vehicle node passes an endpoint that does the same
+over topics, so the iteration logic exists once. For each window [s, e] (sample s already committed):
+
+1. guess the deflection under the tyres on s+1..e (the last committed value);
+2. vehicle half: integrate the vehicle from its committed state -> tyre loads P_l;
+3. bridge half: modal response to P_l -> new deflection and rate under the tyres;
+4. repeat 2–3 until max|w_new - w_old| / max|w_new| <= tol (:mod:`vbi_common.convergence`), then commit.
+
+W = the whole crossing is the paper's procedure; W = 1 is step-by-step coupling.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Protocol
+
+import numpy as np
+
+from bridge_sim.modal import bridge_modal_model
+from bridge_sim.response import BridgeHalf, BridgeSystem, BridgeWindow, static_deflection_envelope
+from vbi_common.convergence import IterationMonitor, deflection_residual
+from vbi_common.crossing import CrossingPlan, crossing_step_count, plan_crossing
+from vbi_common.errors import InputError
+from vbi_common.scenario import Scenario, SensorPoint
+from vehicle_sim.crossing import VehicleHalf, road_extent_m
+from vehicle_sim.integrators import VehicleIntegrator, VehicleResponse
+from vehicle_sim.models import vehicle_from_config
+from vehicle_sim.road import road_profile
+
+
+class BridgeEndpoint(Protocol):
+    def solve(self, window: int, iteration: int, start: int, tyre_x_m: np.ndarray, tyre_loads_n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Deflection and rate under each tyre, (batch, samples, tyres) each, for the window's tyre loads."""
+
+    def commit(self, window: int, start: int, stop: int) -> None:
+        """Accept the last solved window (samples start..stop inclusive)."""
+
+
+class LocalBridge:
+    """In-process bridge endpoint: a :class:`BridgeHalf` plus the committed modal history of the crossing."""
+
+    def __init__(self, half: BridgeHalf, speeds_m_s: np.ndarray, sample_count: int):
+        self.half = half
+        self.speeds_m_s = np.asarray(speeds_m_s, dtype=float)
+        batch, count = half.batch, half.mode_count
+        self.modal_states = np.zeros((batch, sample_count, 2 * count))
+        self.modal_forces = np.zeros((batch, sample_count, count))
+        self._pending: BridgeWindow | None = None
+
+    def solve(self, window, iteration, start, tyre_x_m, tyre_loads_n):
+        self._pending = self.half.solve(tyre_x_m, self.speeds_m_s, tyre_loads_n)
+        return self._pending.deflection_m, self._pending.deflection_rate_m_s
+
+    def commit(self, window, start, stop):
+        pending = self._pending
+        self.half.commit(pending)
+        self.modal_states[:, start : stop + 1] = pending.modal_states
+        self.modal_forces[:, start : stop + 1] = pending.modal_forces
+
+
+@dataclass
+class CoupledHistory:
+    """What the vehicle side holds after the crossing (batch, samples, ...)."""
+
+    tyre_loads_n: np.ndarray
+    deflection_m: np.ndarray
+    deflection_rate_m_s: np.ndarray
+    vehicle_states: np.ndarray
+    vehicle_accelerations: np.ndarray
+    iterations: int = 0
+    max_window_iterations: int = 0
+    max_residual: float = 0.0
+    windows: int = 0
+
+
+def window_bounds(step_count: int, window_steps: int) -> list[tuple[int, int]]:
+    """Windows [s, e] of W steps covering samples 0..step_count (W = 0: one window, the whole crossing)."""
+    if window_steps < 0:
+        raise InputError(f"window_steps must be >= 1 (or 0 for the whole crossing), got {window_steps}")
+    width = step_count if window_steps == 0 else window_steps
+    return [(start, min(start + width, step_count)) for start in range(0, max(step_count, 1), width)]
+
+
+class WindowedCoupler:
+    """Runs Figure 4's iteration window by window, from the vehicle side."""
+
+    def __init__(self, vehicle: VehicleHalf, bridge: BridgeEndpoint, tyre_x_m: np.ndarray, window_steps: int,
+                 tolerance: float, max_iterations: int):
+        if not (tolerance > 0 and np.isfinite(tolerance)):
+            raise InputError(f"tolerance must be positive, got {tolerance}")
+        if max_iterations < 1:
+            raise InputError(f"max_iterations must be at least 1, got {max_iterations}")
+        self.vehicle = vehicle
+        self.bridge = bridge
+        self.tyre_x_m = tyre_x_m
+        self.windows = window_bounds(tyre_x_m.shape[1] - 1, window_steps)
+        self.tolerance = tolerance
+        self.max_iterations = max_iterations
+
+    def run(self, on_commit: Callable[[int, int, int, VehicleResponse], None] | None = None) -> CoupledHistory:
+        batch, samples, tyres = self.tyre_x_m.shape
+        integrator = self.vehicle.integrator
+        history = CoupledHistory(
+            tyre_loads_n=np.zeros((batch, samples, tyres)),
+            deflection_m=np.zeros((batch, samples, tyres)),
+            deflection_rate_m_s=np.zeros((batch, samples, tyres)),
+            vehicle_states=np.zeros((batch, samples, integrator.vehicle.state_size)),
+            vehicle_accelerations=np.zeros((batch, samples, integrator.vehicle.dof_count)),
+        )
+        for index, (start, stop) in enumerate(self.windows):
+            deflection = np.repeat(history.deflection_m[:, start : start + 1], stop - start + 1, axis=1)
+            rate = np.repeat(history.deflection_rate_m_s[:, start : start + 1], stop - start + 1, axis=1)
+            monitor = IterationMonitor(self.tolerance, self.max_iterations, window=index)
+            tyre_x = self.tyre_x_m[:, start : stop + 1]
+            while True:
+                response = self.vehicle.solve(start, deflection, rate)
+                new_deflection, new_rate = self.bridge.solve(index, monitor.iterations, start, tyre_x, response.tyre_loads_n)
+                residual = deflection_residual(new_deflection[:, 1:], deflection[:, 1:])
+                deflection, rate = new_deflection, new_rate
+                if monitor.converged(residual):
+                    break
+            self.vehicle.commit(response)
+            self.bridge.commit(index, start, stop)
+            window = slice(start, stop + 1)
+            history.tyre_loads_n[:, window] = response.tyre_loads_n
+            history.deflection_m[:, window] = deflection
+            history.deflection_rate_m_s[:, window] = rate
+            history.vehicle_states[:, window] = response.states
+            history.vehicle_accelerations[:, window] = response.accelerations
+            history.iterations += monitor.iterations
+            history.max_window_iterations = max(history.max_window_iterations, monitor.iterations)
+            history.max_residual = max(history.max_residual, residual)
+            history.windows += 1
+            if on_commit is not None:
+                on_commit(index, start, stop, response)
+        return history
+
+
+@dataclass
+class CrossingModel:
+    """Everything shared by the crossings of one scenario: the deck's modes, the vehicle, sensor points, and
+    the static deflection envelope (the AF's denominator)."""
+
+    scenario: Scenario
+    bridge_model_name: str
+    modal_model: object
+    vehicle: object
+    points: list[SensorPoint]
+    point_shapes: np.ndarray
+    static_max_deflection_m: np.ndarray
+    tyre_y_m: np.ndarray
+    bridge_system: BridgeSystem
+    integrator: VehicleIntegrator
+    damping_scale: float = 1.0
+
+
+def build_crossing_model(
+    scenario: Scenario,
+    bridge_model: str = "plate",
+    damping_scale: float = 1.0,
+    integration_method: str = "exact",
+    extra_points: list[SensorPoint] | None = None,
+) -> CrossingModel:
+    """Modal model, vehicle, sensor point shapes and the static envelope for a scenario."""
+    modal_model = bridge_modal_model(scenario.bridge, bridge_model)
+    try:
+        vehicle = vehicle_from_config(scenario.vehicle, damping_scale)
+    except ValueError as error:
+        raise InputError(str(error)) from None
+    points = scenario.sensor_points + list(extra_points or [])
+    point_shapes = modal_model.shapes([p.x_m for p in points], [p.y_m for p in points])
+    plan = plan_crossing(scenario, 1.0, vehicle.tyre_x_offsets_m, vehicle.tyre_y_offsets_m)
+    static = static_deflection_envelope(
+        modal_model, point_shapes, vehicle.tyre_x_offsets_m, plan.tyre_y_m, vehicle.static_tyre_loads_n
+    )
+    dt = scenario.solver.time_step_s
+    return CrossingModel(
+        scenario, bridge_model, modal_model, vehicle, points, point_shapes, static, plan.tyre_y_m,
+        BridgeSystem(modal_model, dt, plan.tyre_y_m), VehicleIntegrator(vehicle, dt, integration_method), damping_scale,
+    )
+
+
+@dataclass
+class CrossingResult:
+    """One crossing: time histories at the samples of its own window (front axle entry to tail end)."""
+
+    model: CrossingModel
+    plan: CrossingPlan
+    seed: int | None
+    times_s: np.ndarray
+    tyre_x_m: np.ndarray
+    tyre_loads_n: np.ndarray
+    deflection_under_tyres_m: np.ndarray
+    vehicle_states: np.ndarray
+    vehicle_accelerations: np.ndarray
+    modal_states: np.ndarray
+    modal_forces: np.ndarray
+    iterations: int
+    max_window_iterations: int
+    residual: float
+    windows: int
+
+    def point_response(self, point_shapes: np.ndarray | None = None):
+        """Displacement, velocity and acceleration at the sensor points (or at given shapes (points, M))."""
+        shapes = self.model.point_shapes if point_shapes is None else point_shapes
+        count = self.model.modal_model.mode_count
+        omega, zeta = self.model.modal_model.angular_frequencies_rad_s, self.model.modal_model.damping_ratios
+        position, velocity = self.modal_states[:, :count], self.modal_states[:, count:]
+        acceleration = self.modal_forces - 2.0 * zeta * omega * velocity - omega**2 * position
+        return position @ shapes.T, velocity @ shapes.T, acceleration @ shapes.T
+
+    def mode_contributions(self, point_index: int) -> np.ndarray:
+        """Phi_k(p) T_k(t) of every mode at one sensor point: (samples, modes) (Figures 11, 12)."""
+        count = self.model.modal_model.mode_count
+        return self.modal_states[:, :count] * self.model.point_shapes[point_index]
+
+    @property
+    def max_dynamic_deflection_m(self) -> np.ndarray:
+        """Maximum downward deflection at each sensor point during the crossing window."""
+        displacement, _, _ = self.point_response()
+        return np.max(-displacement, axis=0)
+
+    @property
+    def amplification_factors(self) -> np.ndarray:
+        """AF per point = max downward dynamic / max downward static deflection (§3.2)."""
+        return self.max_dynamic_deflection_m / self.model.static_max_deflection_m
+
+
+def solve_crossings(
+    model: CrossingModel,
+    speeds_m_s,
+    seeds: list[int | None] | None = None,
+    road_surface: str | None = None,
+    window_steps: int | None = None,
+) -> list[CrossingResult]:
+    """Solve a batch of crossings in lockstep (same scenario; one speed and road seed each)."""
+    scenario = model.scenario
+    speeds = np.atleast_1d(np.asarray(speeds_m_s, dtype=float))
+    if speeds.size == 0:
+        raise InputError("no speeds to simulate")
+    for speed in speeds:
+        if not (np.isfinite(speed) and speed > 0):
+            raise InputError(f"speed must be positive and finite (m/s), got {speed:g}")
+    seeds = list(seeds) if seeds is not None else [scenario.road.seed] * speeds.size
+    road = scenario.road if road_surface is None else scenario.road.model_copy(update={"surface": road_surface})
+    window_steps = scenario.solver.window_steps if window_steps is None else window_steps
+    vehicle = model.vehicle
+    steps = max(crossing_step_count(scenario, speed, vehicle.tyre_x_offsets_m) for speed in speeds)
+    plans = [plan_crossing(scenario, speed, vehicle.tyre_x_offsets_m, vehicle.tyre_y_offsets_m, steps) for speed in speeds]
+    profiles = []
+    for plan, seed in zip(plans, seeds):
+        start, end = road_extent_m(plan)
+        profiles.append(road_profile(road, end - start, vehicle.track_width_m, start_m=start, seed=seed))
+    vehicle_half = VehicleHalf.for_crossings(model.integrator, plans, profiles)
+    tyre_x = np.stack([plan.tyre_x_m() for plan in plans])
+    bridge = LocalBridge(BridgeHalf(model.bridge_system, speeds.size), speeds, steps + 1)
+    coupler = WindowedCoupler(vehicle_half, bridge, tyre_x, window_steps, scenario.solver.tolerance,
+                              scenario.solver.max_iterations)
+    history = coupler.run()
+    results = []
+    for index, (plan, seed) in enumerate(zip(plans, seeds)):
+        own = crossing_step_count(scenario, plan.speed_m_s, vehicle.tyre_x_offsets_m) + 1
+        results.append(
+            CrossingResult(
+                model=model,
+                plan=plan,
+                seed=seed if road.surface == "rough" else None,
+                times_s=plan.times_s[:own],
+                tyre_x_m=tyre_x[index, :own],
+                tyre_loads_n=history.tyre_loads_n[index, :own],
+                deflection_under_tyres_m=history.deflection_m[index, :own],
+                vehicle_states=history.vehicle_states[index, :own],
+                vehicle_accelerations=history.vehicle_accelerations[index, :own],
+                modal_states=bridge.modal_states[index, :own],
+                modal_forces=bridge.modal_forces[index, :own],
+                iterations=history.iterations,
+                max_window_iterations=history.max_window_iterations,
+                residual=history.max_residual,
+                windows=history.windows,
+            )
+        )
+    return results
