@@ -13,19 +13,31 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.signal
 
-from vbi_common.lti import DiscreteLTI, apply_matrix
+from vbi_common.lti import apply_matrix
 
 
 @dataclass(frozen=True)
 class BridgeWindow:
-    """One window's bridge solution: modal states [T, T'] (batch, samples, 2M), modal forces (batch, samples,
-    M), and the deflection and its rate under each tyre (batch, samples, tyres)."""
+    """One window's bridge solution. T, T' and the modal forces are kept mode-major (modes, batch, samples);
+    the deflection and its rate under each tyre are (batch, samples, tyres)."""
 
-    modal_states: np.ndarray
-    modal_forces: np.ndarray
+    modal_displacement: np.ndarray
+    modal_velocity: np.ndarray
+    modal_forces_kbs: np.ndarray
     deflection_m: np.ndarray
     deflection_rate_m_s: np.ndarray
+
+    @property
+    def modal_states(self) -> np.ndarray:
+        """[T, T'] as (batch, samples, 2M)."""
+        return np.concatenate([self.modal_displacement, self.modal_velocity], axis=0).transpose(1, 2, 0)
+
+    @property
+    def modal_forces(self) -> np.ndarray:
+        """F_k as (batch, samples, M)."""
+        return self.modal_forces_kbs.transpose(1, 2, 0)
 
 
 @dataclass(frozen=True)
@@ -90,6 +102,64 @@ class TyrePathShapes:
         return results[0], results[1]
 
 
+def _ramp_integral(z: np.ndarray) -> np.ndarray:
+    """(e^z - 1 - z) / z^2, by its series where z is small."""
+    small = np.abs(z) < 1e-3
+    safe = np.where(small, 1.0, z)
+    return np.where(small, 0.5 + z / 6.0 + z * z / 24.0, (np.expm1(safe) - safe) / safe**2)
+
+
+class ModalOscillators:
+    """Exact first-order-hold solution of the uncoupled modal equations (eq 6) for underdamped modes.
+
+    Mode k has the eigenvalue lambda = -zeta omega + i omega sqrt(1 - zeta^2) and the complex coordinate
+    eta = (conj(lambda) T - T') / (conj(lambda) - lambda), with eta' = lambda eta + F / (lambda - conj(lambda)),
+    T = 2 Re(eta) and T' = 2 Re(lambda eta). Over a step h with F linear:
+    eta_{k+1} = e^{lambda h} eta_k + c [F_k ((e^{lambda h} - 1) / lambda - h R) + F_{k+1} h R],
+    R = (e^{lambda h} - 1 - lambda h) / (lambda h)^2 — the convolution of eq 8 with eq 7, exact to the step.
+    """
+
+    def __init__(self, model, time_step_s: float):
+        omega, zeta = model.angular_frequencies_rad_s, model.damping_ratios
+        if np.any(zeta >= 1.0):
+            raise ValueError("every bridge mode must be underdamped (damping ratio < 1)")
+        h = time_step_s
+        self.eigenvalues = -zeta * omega + 1j * omega * np.sqrt(1.0 - zeta**2)
+        z = self.eigenvalues * h
+        self.transition = np.exp(z)
+        coupling = 1.0 / (self.eigenvalues - np.conj(self.eigenvalues))
+        ramp = h * _ramp_integral(z)
+        self.start_gain = coupling * (h * np.expm1(z) / z - ramp)
+        self.end_gain = coupling * ramp
+        self.mode_count = omega.size
+
+    def to_modal(self, state: np.ndarray) -> np.ndarray:
+        count = self.mode_count
+        conjugate = np.conj(self.eigenvalues)
+        return (conjugate * state[..., :count] - state[..., count:]) / (conjugate - self.eigenvalues)
+
+    def propagate(self, initial_state: np.ndarray, forces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """T and T' (modes, batch, samples) from initial_state [T, T'] (batch, 2M) and forces (modes, batch,
+        samples); the mode-major layout keeps every filtered series contiguous."""
+        count, batch, steps = forces.shape
+        forcing = self.start_gain[:, None, None] * forces[:, :, :-1] + self.end_gain[:, None, None] * forces[:, :, 1:]
+        modal = np.empty((count, batch, steps), dtype=complex)
+        modal[:, :, 0] = self.to_modal(initial_state).T
+        if steps <= _DIRECT_STEPS:
+            transition = self.transition[:, None]
+            for k in range(steps - 1):
+                modal[:, :, k + 1] = transition * modal[:, :, k] + forcing[:, :, k]
+        else:
+            for index, transition in enumerate(self.transition):
+                modal[index, :, 1:], _ = scipy.signal.lfilter(
+                    [1.0], [1.0, -transition], forcing[index], axis=1, zi=(transition * modal[index, :, 0])[:, None]
+                )
+        return 2.0 * modal.real, 2.0 * (self.eigenvalues[:, None, None] * modal).real
+
+
+_DIRECT_STEPS = 64
+
+
 class BridgeSystem:
     """The deck's modal equations discretised at the time step, and the shapes along the tyre paths; built once
     per scenario and shared by every crossing."""
@@ -98,8 +168,7 @@ class BridgeSystem:
         self.model = model
         self.time_step_s = time_step_s
         self.tyre_y_m = np.asarray(tyre_y_m, dtype=float)
-        a, b = modal_state_matrices(model)
-        self.discrete = DiscreteLTI(a, b, time_step_s)
+        self.oscillators = ModalOscillators(model, time_step_s)
         self.path_shapes = TyrePathShapes(model, self.tyre_y_m)
 
 
@@ -136,29 +205,41 @@ class BridgeHalf:
         tyre_x_m, tyre_loads_n: (batch, samples, tyres); tyre_speed_m_s: (batch,) the tyres' dx/dt.
         """
         values, slopes = self.tyre_shapes(tyre_x_m)
-        forces = np.einsum("bstk,bst->bsk", values, tyre_loads_n)
-        states = self.system.discrete.propagate(self.state, forces)
-        count = self.mode_count
-        displacement, velocity = states[:, :, :count], states[:, :, count:]
-        deflection = np.einsum("bstk,bsk->bst", values, displacement)
+        forces = np.einsum("bstk,bst->kbs", values, tyre_loads_n)
+        displacement, velocity = self.system.oscillators.propagate(self.state, forces)
+        deflection = np.einsum("bstk,kbs->bst", values, displacement)
         speed = np.asarray(tyre_speed_m_s, dtype=float).reshape(-1, 1, 1)
-        rate = np.einsum("bstk,bsk->bst", values, velocity) + speed * np.einsum("bstk,bsk->bst", slopes, displacement)
-        return BridgeWindow(states, forces, deflection, rate)
+        rate = np.einsum("bstk,kbs->bst", values, velocity) + speed * np.einsum("bstk,kbs->bst", slopes, displacement)
+        return BridgeWindow(displacement, velocity, forces, deflection, rate)
 
     def commit(self, window: BridgeWindow) -> None:
-        self.state = window.modal_states[:, -1].copy()
+        self.state = np.concatenate([window.modal_displacement[:, :, -1], window.modal_velocity[:, :, -1]]).T.copy()
 
-    def point_response(self, modal_states: np.ndarray, modal_forces: np.ndarray, point_shapes: np.ndarray) -> PointResponse:
-        """w, w', w'' at fixed points (eq 2) from modal states; T'' from eq 6. point_shapes: (points, M)."""
-        count = self.mode_count
-        omega, zeta = self.model.angular_frequencies_rad_s, self.model.damping_ratios
-        position, velocity = modal_states[..., :count], modal_states[..., count:]
-        acceleration = modal_forces - 2.0 * zeta * omega * velocity - omega**2 * position
-        return PointResponse(
-            apply_matrix(position, point_shapes),
-            apply_matrix(velocity, point_shapes),
-            apply_matrix(acceleration, point_shapes),
-        )
+
+def point_response(model, modal_states: np.ndarray, modal_forces: np.ndarray, point_shapes: np.ndarray) -> PointResponse:
+    """w, w', w'' at fixed points (eq 2) from modal states [T, T'] and forces; T'' from eq 6.
+
+    modal_states (..., 2M), modal_forces (..., M), point_shapes (points, M) -> (..., points) each.
+    """
+    count = model.mode_count
+    omega, zeta = model.angular_frequencies_rad_s, model.damping_ratios
+    position, velocity = modal_states[..., :count], modal_states[..., count:]
+    acceleration = modal_forces - 2.0 * zeta * omega * velocity - omega**2 * position
+    return PointResponse(
+        apply_matrix(position, point_shapes),
+        apply_matrix(velocity, point_shapes),
+        apply_matrix(acceleration, point_shapes),
+    )
+
+
+def static_deflection_history(model, point_shapes: np.ndarray, tyre_x_m: np.ndarray, tyre_y_m: np.ndarray,
+                              static_loads_n: np.ndarray) -> np.ndarray:
+    """Static deflection (V = 0) at points with the static tyre loads at positions tyre_x_m (samples, tyres):
+    w_static = sum_k Phi_k(p) F_k / omega_k^2, with the same modes as the dynamic response; (samples, points)."""
+    y = np.broadcast_to(tyre_y_m, tyre_x_m.shape)
+    shapes = model.shapes(tyre_x_m.ravel(), y.ravel()).reshape(tyre_x_m.shape + (model.mode_count,))
+    forces = np.einsum("stk,t->sk", shapes, -np.asarray(static_loads_n))
+    return (forces / model.angular_frequencies_rad_s**2) @ point_shapes.T
 
 
 def static_deflection_envelope(
@@ -169,13 +250,9 @@ def static_deflection_envelope(
     static_loads_n: np.ndarray,
     spacing_m: float = 0.02,
 ) -> np.ndarray:
-    """Maximum downward static deflection at each point (V = 0, §3.2): the vehicle's static loads moved across
-    the deck, w_static = sum_k Phi_k(p) F_k / omega_k^2 with the same modes as the dynamic response."""
+    """Maximum downward static deflection at each point (§3.2): the vehicle's static loads moved across the deck
+    in steps of ``spacing_m``."""
     front, rear = np.max(tyre_x_offsets_m), np.min(tyre_x_offsets_m)
     reference = np.arange(-front, model.length_m - rear + spacing_m, spacing_m)
     tyre_x = reference[:, None] + np.asarray(tyre_x_offsets_m)[None, :]
-    y = np.broadcast_to(tyre_y_m, tyre_x.shape)
-    shapes = model.shapes(tyre_x.ravel(), y.ravel()).reshape(tyre_x.shape + (model.mode_count,))
-    forces = np.einsum("stk,t->sk", shapes, -np.asarray(static_loads_n))
-    deflection = (forces / model.angular_frequencies_rad_s**2) @ point_shapes.T
-    return np.max(-deflection, axis=0)
+    return np.max(-static_deflection_history(model, point_shapes, tyre_x, tyre_y_m, static_loads_n), axis=0)

@@ -176,6 +176,115 @@ def command_road(args: argparse.Namespace) -> int:
     return 0
 
 
+def _window_steps(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}")
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1 (omit it for the whole crossing in one window), got {value}")
+    return value
+
+
+def _speed(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a speed in m/s, got {text!r}")
+    if not (0 < value < float("inf")):
+        raise argparse.ArgumentTypeError(f"must be positive and finite, got {text!r}")
+    return value
+
+
+def _scenario_for_run(args: argparse.Namespace) -> Scenario:
+    scenario = load_scenario(args.scenario)
+    road = {}
+    if args.road:
+        road["surface"] = args.road
+    if args.seed is not None:
+        road["seed"] = args.seed
+    return with_overrides(scenario, road=road) if road else scenario
+
+
+def command_simulate(args: argparse.Namespace) -> int:
+    """vbi simulate: one crossing by the iterative procedure of Figure 4; AF per point."""
+    from bridge_sim.response import static_deflection_history
+    from vbi.coupling import build_crossing_model, solve_crossings
+    from vbi.studies import simulate_summary
+
+    plot_path = _output_path(args.plot, ".png") if args.plot else None
+    scenario = _scenario_for_run(args)
+    model = build_crossing_model(scenario, args.model)
+    ids = [point.id for point in model.points]
+    if args.point not in ids:
+        raise InputError(f"--point: must be one of the sensor points {ids}, got {args.point}")
+    (result,) = solve_crossings(model, [args.speed_m_s], window_steps=args.window_steps)
+    summary = simulate_summary(result)
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        road = scenario.road.surface + (f" (seed {scenario.road.seed})" if scenario.road.surface == "rough" else "")
+        print(
+            f"{scenario.name}: V = {args.speed_m_s:g} m/s, {road} road, {result.windows} window(s), "
+            f"{result.iterations} iterations, residual {result.residual:.2e}"
+        )
+        print(f"{'point':>5}  {'x_m':>7}  {'y_m':>6}  {'static_mm':>9}  {'dynamic_mm':>10}  {'AF':>7}")
+        for point in summary["points"]:
+            print(
+                f"{point['id']:>5}  {point['x_m']:>7.2f}  {point['y_m']:>6.2f}  {1e3 * point['max_static_deflection_m']:>9.4f}  "
+                f"{1e3 * point['max_dynamic_deflection_m']:>10.4f}  {point['amplification_factor']:>7.4f}"
+            )
+    if plot_path:
+        from vbi.plots import plot_time_history
+
+        index = ids.index(args.point)
+        static = static_deflection_history(
+            model.modal_model, model.point_shapes[index : index + 1], result.tyre_x_m, model.tyre_y_m,
+            model.vehicle.static_tyre_loads_n,
+        )[:, 0]
+        plot_time_history(
+            result.times_s, result.point_response().displacement_m[:, index], static,
+            result.mode_contributions(index), args.point, args.speed_m_s, plot_path, title=scenario.name,
+        )
+        if not args.json:
+            print(f"time histories plotted to {plot_path}")
+    return 0
+
+
+def command_campaign(args: argparse.Namespace) -> int:
+    """vbi campaign: AF for every (profile, speed), statistics and plots (Figures 8-10, 15-17)."""
+    from vbi.studies import parse_speed_range, run_campaign, write_campaign
+
+    speeds = parse_speed_range(args.speeds_m_s)
+    out_dir = Path(args.out)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise InputError(f"--out: {args.out!r} exists and is not a directory")
+    if not out_dir.parent.is_dir():
+        raise InputError(f"--out: folder {str(out_dir.parent)!r} does not exist")
+    if args.profiles < 1:
+        raise InputError(f"--profiles: must be at least 1, got {args.profiles}")
+    if not (0.0 <= args.vehicle_damping_scale <= 10.0):
+        raise InputError(f"--vehicle-damping-scale: must be in [0, 10], got {args.vehicle_damping_scale:g}")
+    scenario = load_scenario(args.scenario)
+    road = args.road or scenario.road.surface
+    if road == "csv":
+        raise InputError("--road: a campaign needs smooth or rough roads (the scenario's road is a CSV profile)")
+    seed = scenario.road.seed if args.seed is None else args.seed
+    result = run_campaign(scenario, speeds, args.profiles, seed, road, args.vehicle_damping_scale,
+                          progress=not args.quiet)
+    written = write_campaign(result, out_dir, scenario.name)
+    stats = result.statistics()
+    point = 5 if 5 in result.point_ids else result.point_ids[0]
+    column = result.point_ids.index(point)
+    print(
+        f"{scenario.name}: {len(result.seeds) if road == 'rough' else 1} profile(s) x {speeds.size} speeds, {road} road; "
+        f"AF at point {point}: mean {stats['mean'][:, column].mean():.4f}, max {stats['max'][:, column].max():.4f}"
+    )
+    for path in written:
+        print(f"  {path}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="vbi",
@@ -222,6 +331,40 @@ def build_parser() -> argparse.ArgumentParser:
     )
     road.add_argument("--plot", metavar="FILE.png", help="profiles, PSD vs eq 16 and coherence vs eq 19")
     road.set_defaults(handler=command_road)
+
+    simulate = commands.add_parser(
+        "simulate",
+        help="one crossing: deflections, tyre loads and the amplification factor per point",
+        description="The coupled vehicle-bridge solution by the iterative procedure of Figure 4, window by window.",
+    )
+    simulate.add_argument("scenario", help="scenario YAML file")
+    simulate.add_argument("--speed-m-s", type=_speed, required=True, help="vehicle speed V [m/s]")
+    simulate.add_argument("--road", choices=("smooth", "rough"), help="road surface (default: the scenario's)")
+    simulate.add_argument("--seed", type=_non_negative_int, help="road profile seed (default: the scenario's)")
+    simulate.add_argument("--window-steps", type=_window_steps,
+                          help="coupling window W in steps (1 = step by step; default: the scenario's, 0 = whole crossing)")
+    simulate.add_argument("--model", choices=("plate", "beam"), default="plate", help="bridge model (default plate)")
+    simulate.add_argument("--point", type=int, default=2, help="sensor point for --plot (default 2)")
+    simulate.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    simulate.add_argument("--plot", metavar="FILE.png", help="time histories and mode contributions (Figure 11)")
+    simulate.set_defaults(handler=command_simulate)
+
+    campaign = commands.add_parser(
+        "campaign",
+        help="AF against speed over many road profiles (Figures 8-10, 15-17)",
+        description="Every (profile, speed) crossing on all cores; writes DIR/af.csv, DIR/summary.json "
+        "(min/mean/max/std per speed and point) and plots.",
+    )
+    campaign.add_argument("scenario", help="scenario YAML file")
+    campaign.add_argument("--speeds-m-s", default="10:45:1.25", help="start:stop:step (stop included) or a,b,c")
+    campaign.add_argument("--road", choices=("smooth", "rough"), help="road surface (default: the scenario's)")
+    campaign.add_argument("--profiles", type=int, default=20, help="road profiles on a rough road (default 20)")
+    campaign.add_argument("--seed", type=_non_negative_int, help="seed of the first profile (default: the scenario's)")
+    campaign.add_argument("--vehicle-damping-scale", type=float, default=1.0,
+                          help="factor on every vehicle damper (Figure 15(c) uses 0.1)")
+    campaign.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    campaign.add_argument("--quiet", action="store_true", help="no progress bar")
+    campaign.set_defaults(handler=command_campaign)
     return parser
 
 

@@ -21,7 +21,14 @@ from typing import Callable, Protocol
 import numpy as np
 
 from bridge_sim.modal import bridge_modal_model
-from bridge_sim.response import BridgeHalf, BridgeSystem, BridgeWindow, static_deflection_envelope
+from bridge_sim.response import (
+    BridgeHalf,
+    BridgeSystem,
+    BridgeWindow,
+    PointResponse,
+    point_response,
+    static_deflection_envelope,
+)
 from vbi_common.convergence import IterationMonitor, deflection_residual
 from vbi_common.crossing import CrossingPlan, crossing_step_count, plan_crossing
 from vbi_common.errors import InputError
@@ -204,14 +211,10 @@ class CrossingResult:
     residual: float
     windows: int
 
-    def point_response(self, point_shapes: np.ndarray | None = None):
+    def point_response(self, point_shapes: np.ndarray | None = None) -> PointResponse:
         """Displacement, velocity and acceleration at the sensor points (or at given shapes (points, M))."""
         shapes = self.model.point_shapes if point_shapes is None else point_shapes
-        count = self.model.modal_model.mode_count
-        omega, zeta = self.model.modal_model.angular_frequencies_rad_s, self.model.modal_model.damping_ratios
-        position, velocity = self.modal_states[:, :count], self.modal_states[:, count:]
-        acceleration = self.modal_forces - 2.0 * zeta * omega * velocity - omega**2 * position
-        return position @ shapes.T, velocity @ shapes.T, acceleration @ shapes.T
+        return point_response(self.model.modal_model, self.modal_states, self.modal_forces, shapes)
 
     def mode_contributions(self, point_index: int) -> np.ndarray:
         """Phi_k(p) T_k(t) of every mode at one sensor point: (samples, modes) (Figures 11, 12)."""
@@ -221,8 +224,7 @@ class CrossingResult:
     @property
     def max_dynamic_deflection_m(self) -> np.ndarray:
         """Maximum downward deflection at each sensor point during the crossing window."""
-        displacement, _, _ = self.point_response()
-        return np.max(-displacement, axis=0)
+        return np.max(-self.point_response().displacement_m, axis=0)
 
     @property
     def amplification_factors(self) -> np.ndarray:

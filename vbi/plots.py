@@ -85,3 +85,84 @@ def plot_road(
     figure.suptitle(title)
     figure.tight_layout()
     save_figure(figure, path)
+
+
+def _speed_parameter_axis(axis, result) -> None:
+    """Second x axis with sigma = V / 2 l f1 (eq 20)."""
+    scale = 1.0 / (2.0 * result.span_length_m * result.first_frequency_hz)
+    top = axis.secondary_xaxis("top", functions=(lambda v: v * scale, lambda s: s / scale))
+    top.set_xlabel("speed parameter sigma = V / 2 l f1 (eq 20)")
+
+
+def plot_af_vs_speed(result, path: Path, title: str = "") -> None:
+    """AF against speed for every sensor point, one panel per span (Figures 8–10, 15, 17)."""
+    ids = result.point_ids
+    panels = [ids[i : i + 3] for i in range(0, len(ids), 3)]
+    figure, axes = plt.subplots(len(panels), 1, figsize=(9, 3.2 * len(panels)), squeeze=False)
+    stats = result.statistics()
+    rough = result.amplification_factors.shape[0] > 1
+    for axis, group in zip(axes[:, 0], panels):
+        for point in group:
+            column = ids.index(point)
+            line, = axis.plot(result.speeds_m_s, stats["mean"][:, column], marker="o", ms=3, label=f"point {point}")
+            if rough:
+                axis.fill_between(result.speeds_m_s, stats["min"][:, column], stats["max"][:, column],
+                                  color=line.get_color(), alpha=0.15)
+        axis.set_xlabel("vehicle speed V [m/s]")
+        axis.set_ylabel("amplification factor")
+        axis.grid(alpha=0.3)
+        axis.legend(loc="upper left", fontsize=8)
+        _speed_parameter_axis(axis, result)
+    label = f"{result.road_surface} road" + (f", mean and min-max of {len(result.seeds)} profiles" if rough else "")
+    if result.damping_scale != 1.0:
+        label += f", vehicle damping x{result.damping_scale:g}"
+    figure.suptitle(f"{title}: amplification factor vs speed ({label})")
+    figure.tight_layout()
+    save_figure(figure, path)
+
+
+def plot_af_statistics(result, path: Path, title: str = "", point: int = 5) -> None:
+    """Minimum, mean and maximum AF over the profiles, and std / mean, against speed (Figure 16)."""
+    point = point if point in result.point_ids else result.point_ids[0]
+    column = result.point_ids.index(point)
+    stats = result.statistics()
+    figure, (top, bottom) = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
+    for name, style in (("min", "v-"), ("mean", "o-"), ("max", "^-")):
+        top.plot(result.speeds_m_s, stats[name][:, column], style, ms=3, label=name)
+    top.set_ylabel(f"AF at point {point}")
+    top.legend()
+    top.grid(alpha=0.3)
+    top.set_title(f"(a) AF over {len(result.seeds)} profile(s), {result.road_surface} road")
+    bottom.plot(result.speeds_m_s, 100.0 * stats["std"][:, column] / stats["mean"][:, column], "o-", ms=3)
+    bottom.set_ylabel("AF std / AF mean [%]")
+    bottom.set_xlabel("vehicle speed V [m/s]")
+    bottom.grid(alpha=0.3)
+    bottom.set_title("(b) ratio of standard deviation to mean")
+    figure.suptitle(f"{title}: Monte Carlo statistics (cf. Figure 16)")
+    figure.tight_layout()
+    save_figure(figure, path)
+
+
+def plot_time_history(times_s, dynamic_m, static_m, contributions_m, point_id: int, speed_m_s: float,
+                      path: Path, title: str = "", shown_modes: int = 5) -> None:
+    """Deflection at a point, dynamic against static, and the contributions of the first modes (Figure 11)."""
+    figure, (top, bottom) = plt.subplots(2, 1, figsize=(10, 7), sharex=True)
+    top.plot(times_s, 1e3 * dynamic_m, label="dynamic")
+    top.plot(times_s, 1e3 * static_m, "--", label="static (V = 0)")
+    top.set_ylabel(f"deflection at point {point_id} [mm]")
+    top.legend()
+    top.grid(alpha=0.3)
+    top.set_title(f"(a) total deflection, V = {speed_m_s:g} m/s")
+    for mode in range(min(shown_modes, contributions_m.shape[1])):
+        bottom.plot(times_s, 1e3 * contributions_m[:, mode], lw=1, label=f"mode {mode + 1}")
+    if contributions_m.shape[1] > shown_modes:
+        bottom.plot(times_s, 1e3 * contributions_m[:, shown_modes:].sum(axis=1), "k:", lw=1,
+                    label=f"modes {shown_modes + 1}-{contributions_m.shape[1]}")
+    bottom.set_xlabel("time since the front axle's entry [s]")
+    bottom.set_ylabel("mode contribution [mm]")
+    bottom.legend(ncol=3, fontsize=8)
+    bottom.grid(alpha=0.3)
+    bottom.set_title("(b) mode contributions (cf. Figures 11 and 12)")
+    figure.suptitle(title)
+    figure.tight_layout()
+    save_figure(figure, path)

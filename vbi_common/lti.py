@@ -59,7 +59,10 @@ class DiscreteLTI:
         inverse = np.linalg.inv(vectors)[keep]
         start_gain = inverse @ (self.input_gain - self.ramp_gain)
         end_gain = inverse @ self.ramp_gain
-        return eigenvalues[keep], vectors[:, keep] * weights, inverse, start_gain, end_gain
+        # Real forms: complex gains as stacked [Re; Im] rows, and x = Re(V y) = [Re V, -Im V] [Re y; Im y].
+        stack = lambda matrix: np.vstack([matrix.real, matrix.imag])  # noqa: E731
+        output = vectors[:, keep] * weights
+        return eigenvalues[keep], np.hstack([output.real, -output.imag]), stack(inverse), stack(start_gain), stack(end_gain)
 
     @property
     def state_size(self) -> int:
@@ -95,16 +98,18 @@ class DiscreteLTI:
         return states
 
     def _modal_filter(self, state: np.ndarray, inputs: np.ndarray) -> np.ndarray:
-        eigenvalues, vectors, inverse, start_gain, end_gain = self._modal
+        eigenvalues, output, inverse, start_gain, end_gain = self._modal
+        count = eigenvalues.size
+        stacked = apply_matrix(inputs[:, :-1], start_gain) + apply_matrix(inputs[:, 1:], end_gain)
+        modal_forcing = stacked[..., :count] + 1j * stacked[..., count:]
+        initial = apply_matrix(state, inverse)
+        modal_initial = initial[:, :count] + 1j * initial[:, count:]
         batch, steps = inputs.shape[0], inputs.shape[1]
-        modal_forcing = apply_matrix(inputs[:, :-1], start_gain) + apply_matrix(inputs[:, 1:], end_gain)
-        modal_forcing = np.moveaxis(modal_forcing, 2, 0).copy()
-        modal_initial = apply_matrix(state, inverse)
-        modal = np.empty((eigenvalues.size, batch, steps), dtype=complex)
-        modal[:, :, 0] = modal_initial.T
+        modal = np.empty((batch, steps, count), dtype=complex)
+        modal[:, 0] = modal_initial
         for index, eigenvalue in enumerate(eigenvalues):
-            modal[index, :, 1:], _ = scipy.signal.lfilter(
-                [1.0], [1.0, -eigenvalue], modal_forcing[index], axis=1,
+            modal[:, 1:, index], _ = scipy.signal.lfilter(
+                [1.0], [1.0, -eigenvalue], modal_forcing[:, :, index], axis=1,
                 zi=(eigenvalue * modal_initial[:, index])[:, None],
             )
-        return apply_matrix(np.moveaxis(modal, 0, 2), vectors).real
+        return apply_matrix(modal.view(float).reshape(batch, steps, count, 2).transpose(0, 1, 3, 2).reshape(batch, steps, 2 * count), output)

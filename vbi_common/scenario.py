@@ -416,6 +416,13 @@ def load_scenario(path: str | Path) -> Scenario:
     return scenario
 
 
+def with_sections(scenario: Scenario, **sections: dict) -> Scenario:
+    """A copy of the scenario with whole top-level sections replaced (e.g. another vehicle model), validated."""
+    data = scenario.model_dump()
+    data.update(sections)
+    return parse_scenario(data, f"scenario {scenario.name!r}")
+
+
 def with_overrides(scenario: Scenario, **sections: dict) -> Scenario:
     """A copy of the scenario with some fields replaced, validated again (e.g. basis sizes from the CLI)."""
     data = scenario.model_dump()
