@@ -25,6 +25,7 @@ setup(
         "pydantic>=2",
         "matplotlib",
         "tqdm",
+        "threadpoolctl",
         "setuptools",
     ],
     zip_safe=True,

@@ -8,7 +8,8 @@ import time
 from pathlib import Path
 
 from bridge_sim.modal import continuous_beam_modal_model, plate_modal_model
-from vbi_common.scenario import load_scenario, with_overrides
+from vbi_common.scenario import load_scenario
+from vbi_common.threads import single_threaded_blas, with_overrides
 
 SCENARIO = Path(__file__).resolve().parent.parent / "msg_config" / "paper_three_span.yaml"
 
@@ -24,6 +25,7 @@ def median_seconds(function, repeats: int = 15) -> float:
 
 
 def main() -> None:
+    limit = single_threaded_blas()  # noqa: F841 (as the CLI and the nodes run)
     scenario = load_scenario(SCENARIO)
     print("modal analysis of the paper bridge, median wall time of 15 runs")
     for longitudinal, transverse, target in ((9, 5, 0.05), (17, 9, 0.5)):

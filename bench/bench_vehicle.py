@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from vbi_common.scenario import load_scenario
+from vbi_common.threads import single_threaded_blas
 from vehicle_sim.integrators import VehicleIntegrator
 from vehicle_sim.models import vehicle_from_config
 
@@ -29,6 +30,7 @@ def median_seconds(function, repeats: int) -> float:
 
 
 def main() -> None:
+    limit = single_threaded_blas()  # noqa: F841 (as the CLI and the nodes run)
     vehicle = vehicle_from_config(load_scenario(SCENARIO).vehicle)
     generator = np.random.default_rng(0)
     print(f"7-DOF vehicle, {STEPS} steps of 1 ms, median wall time")

@@ -78,28 +78,30 @@ class TyrePathShapes:
         for y in paths:
             ys = np.full_like(grid, y)
             tables.append([model.shapes(grid, ys, x_order=order) for order in range(3)])
-        self.tables = np.array(tables)  # (paths, orders, grid, modes)
+        # (paths, grid, 3 M): value, slope and curvature of every mode side by side, one gather per node.
+        stacked = np.array(tables)  # (paths, orders, grid, modes)
+        self.tables = np.concatenate([stacked[:, order] for order in range(3)], axis=-1)
+        self.mode_count = model.mode_count
 
     def evaluate(self, tyre_x_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Values and x-slopes at tyre positions (..., tyres) -> (..., tyres, modes) each."""
         x = np.asarray(tyre_x_m, dtype=float)
+        count = self.mode_count
+        values = np.zeros(x.shape + (count,))
+        slopes = np.zeros(x.shape + (count,))
         on_deck = (x >= 0.0) & (x <= self.length_m)
-        scaled = np.clip(x, 0.0, self.length_m) / self.spacing_m
-        index = np.minimum(scaled.astype(int), self.tables.shape[2] - 2)
-        t = (scaled - index)[..., None]
+        path = np.broadcast_to(self._tyre_path, x.shape)[on_deck]
+        scaled = x[on_deck] / self.spacing_m
+        index = np.minimum(scaled.astype(int), self.tables.shape[1] - 2)
+        t = (scaled - index)[:, None]
         h = self.spacing_m
         t2, t3 = t * t, t * t * t
-        weights = (2 * t3 - 3 * t2 + 1, (t3 - 2 * t2 + t) * h, -2 * t3 + 3 * t2, (t3 - t2) * h)
-        tyre = np.broadcast_to(self._tyre_path, x.shape)
-        results = []
-        for order in (0, 1):
-            table, derivative = self.tables[:, order], self.tables[:, order + 1]
-            value = (
-                weights[0] * table[tyre, index] + weights[1] * derivative[tyre, index]
-                + weights[2] * table[tyre, index + 1] + weights[3] * derivative[tyre, index + 1]
-            )
-            results.append(value * on_deck[..., None])
-        return results[0], results[1]
+        w0, w1, w2, w3 = 2 * t3 - 3 * t2 + 1, (t3 - 2 * t2 + t) * h, -2 * t3 + 3 * t2, (t3 - t2) * h
+        left, right = self.tables[path, index], self.tables[path, index + 1]
+        f, df, ddf = slice(0, count), slice(count, 2 * count), slice(2 * count, 3 * count)
+        values[on_deck] = w0 * left[:, f] + w1 * left[:, df] + w2 * right[:, f] + w3 * right[:, df]
+        slopes[on_deck] = w0 * left[:, df] + w1 * left[:, ddf] + w2 * right[:, df] + w3 * right[:, ddf]
+        return values, slopes
 
 
 def _ramp_integral(z: np.ndarray) -> np.ndarray:
@@ -170,6 +172,22 @@ class BridgeSystem:
         self.tyre_y_m = np.asarray(tyre_y_m, dtype=float)
         self.oscillators = ModalOscillators(model, time_step_s)
         self.path_shapes = TyrePathShapes(model, self.tyre_y_m)
+        self._shape_cache: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+
+    def tyre_shapes(self, tyre_x_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Phi_k and dPhi_k/dx at the tyres, (batch, samples, tyres, M); the last answer is reused while the
+        positions repeat (every iteration of a window, every profile at one speed)."""
+        cache = self._shape_cache
+        if cache is not None and cache[0].shape == tyre_x_m.shape and np.array_equal(cache[0], tyre_x_m):
+            return cache[1], cache[2]
+        if tyre_x_m.shape[0] > 1 and np.all(tyre_x_m == tyre_x_m[:1]):
+            values, slopes = self.path_shapes.evaluate(tyre_x_m[:1])
+            values = np.broadcast_to(values, tyre_x_m.shape + values.shape[-1:])
+            slopes = np.broadcast_to(slopes, values.shape)
+        else:
+            values, slopes = self.path_shapes.evaluate(tyre_x_m)
+        self._shape_cache = (np.array(tyre_x_m, copy=True), values, slopes)
+        return values, slopes
 
 
 class BridgeHalf:
@@ -180,31 +198,17 @@ class BridgeHalf:
         self.model = system.model
         self.batch = batch
         self.state = np.zeros((batch, 2 * system.model.mode_count))
-        self._shape_cache: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     @property
     def mode_count(self) -> int:
         return self.model.mode_count
-
-    def tyre_shapes(self, tyre_x_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Phi_k and dPhi_k/dx at the tyres, (batch, samples, tyres, M); reused while positions repeat."""
-        if self._shape_cache is not None and np.array_equal(self._shape_cache[0], tyre_x_m):
-            return self._shape_cache[1], self._shape_cache[2]
-        if tyre_x_m.shape[0] > 1 and np.all(tyre_x_m == tyre_x_m[:1]):
-            values, slopes = self.system.path_shapes.evaluate(tyre_x_m[:1])
-            values = np.broadcast_to(values, tyre_x_m.shape + values.shape[-1:])
-            slopes = np.broadcast_to(slopes, values.shape)
-        else:
-            values, slopes = self.system.path_shapes.evaluate(tyre_x_m)
-        self._shape_cache = (np.array(tyre_x_m, copy=True), values, slopes)
-        return values, slopes
 
     def solve(self, tyre_x_m: np.ndarray, tyre_speed_m_s: np.ndarray, tyre_loads_n: np.ndarray) -> BridgeWindow:
         """Bridge response over a window whose first sample is the committed state (eqs 6–8).
 
         tyre_x_m, tyre_loads_n: (batch, samples, tyres); tyre_speed_m_s: (batch,) the tyres' dx/dt.
         """
-        values, slopes = self.tyre_shapes(tyre_x_m)
+        values, slopes = self.system.tyre_shapes(tyre_x_m)
         forces = np.einsum("bstk,bst->kbs", values, tyre_loads_n)
         displacement, velocity = self.system.oscillators.propagate(self.state, forces)
         deflection = np.einsum("bstk,kbs->bst", values, displacement)

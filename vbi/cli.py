@@ -369,8 +369,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from vbi_common.threads import single_threaded_blas
+
     parser = build_parser()
     args = parser.parse_args(argv)
+    _blas_limit = single_threaded_blas()  # noqa: F841 (kept alive for the whole command)
     try:
         return args.handler(args)
     except VbiError as error:

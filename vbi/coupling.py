@@ -5,10 +5,11 @@ The coupler drives the vehicle half and talks to the bridge half through an endp
 In-process the endpoint is :class:`LocalBridge`; the ROS vehicle node passes an endpoint that does the same
 over topics, so the iteration logic exists once. For each window [s, e] (sample s already committed):
 
-1. guess the deflection under the tyres on s+1..e (the last committed value);
-2. vehicle half: integrate the vehicle from its committed state -> tyre loads P_l;
-3. bridge half: modal response to P_l -> new deflection and rate under the tyres;
-4. repeat 2–3 until max|w_new - w_old| / max|w_new| <= tol (:mod:`vbi_common.convergence`), then commit.
+0. bridge half with the tyre loads held at their committed value P_l(s) (the static loads when the crossing
+   starts from rest) -> a first deflection and rate under the tyres;
+1. vehicle half: integrate the vehicle from its committed state on deck + road -> tyre loads P_l;
+2. bridge half: modal response to P_l -> new deflection and rate under the tyres;
+3. repeat 1–2 until max|w_new - w_old| / max|w_new| <= tol (:mod:`vbi_common.convergence`), then commit.
 
 W = the whole crossing is the paper's procedure; W = 1 is step-by-step coupling.
 """
@@ -118,17 +119,21 @@ class WindowedCoupler:
             vehicle_states=np.zeros((batch, samples, integrator.vehicle.state_size)),
             vehicle_accelerations=np.zeros((batch, samples, integrator.vehicle.dof_count)),
         )
+        first = self.vehicle.solve(0, history.deflection_m[:, :1], history.deflection_rate_m_s[:, :1])
+        history.tyre_loads_n[:, 0] = first.tyre_loads_n[:, 0]
         for index, (start, stop) in enumerate(self.windows):
-            deflection = np.repeat(history.deflection_m[:, start : start + 1], stop - start + 1, axis=1)
-            rate = np.repeat(history.deflection_rate_m_s[:, start : start + 1], stop - start + 1, axis=1)
             monitor = IterationMonitor(self.tolerance, self.max_iterations, window=index)
             tyre_x = self.tyre_x_m[:, start : stop + 1]
+            loads = np.repeat(history.tyre_loads_n[:, start : start + 1], stop - start + 1, axis=1)
+            deflection, rate = self.bridge.solve(index, 0, start, tyre_x, loads)
             while True:
                 response = self.vehicle.solve(start, deflection, rate)
-                new_deflection, new_rate = self.bridge.solve(index, monitor.iterations, start, tyre_x, response.tyre_loads_n)
+                new_deflection, new_rate = self.bridge.solve(
+                    index, monitor.iterations + 1, start, tyre_x, response.tyre_loads_n
+                )
                 residual = deflection_residual(new_deflection[:, 1:], deflection[:, 1:])
                 deflection, rate = new_deflection, new_rate
-                if monitor.converged(residual):
+                if monitor.converged(residual, float(np.max(np.abs(deflection), initial=0.0))):
                     break
             self.vehicle.commit(response)
             self.bridge.commit(index, start, stop)

@@ -16,6 +16,7 @@ from vbi.coupling import CrossingModel, CrossingResult, build_crossing_model, so
 from vbi_common.errors import InputError
 from vbi_common.files import atomic_output
 from vbi_common.scenario import Scenario
+from vbi_common.threads import single_threaded_blas
 
 
 def parse_speed_range(text: str) -> np.ndarray:
@@ -23,13 +24,15 @@ def parse_speed_range(text: str) -> np.ndarray:
     try:
         if ":" in text:
             start, stop, step = (float(part) for part in text.split(":"))
-            if not (step > 0):
-                raise InputError(f"--speeds-m-s: step must be positive, got {step:g}")
-            speeds = start + step * np.arange(int(np.floor((stop - start) / step + 1e-9)) + 1)
         else:
             speeds = np.array([float(part) for part in text.split(",") if part.strip()])
     except ValueError:
         raise InputError(f"--speeds-m-s: expected start:stop:step or a comma list of speeds, got {text!r}") from None
+    if ":" in text:
+        if not (step > 0 and np.isfinite(step)):
+            raise InputError(f"--speeds-m-s: step must be positive, got {step:g}")
+        count = int(np.floor((stop - start) / step + 1e-9)) + 1 if np.isfinite(stop - start) else 0
+        speeds = start + step * np.arange(max(count, 0))
     if speeds.size == 0:
         raise InputError(f"--speeds-m-s: the range {text!r} holds no speed")
     if not np.all(np.isfinite(speeds)) or np.any(speeds <= 0):
@@ -73,18 +76,21 @@ class CampaignSettings:
 
 
 _WORKER_MODEL: CrossingModel | None = None
+_WORKER_BLAS_LIMIT = None
 
 
 def _worker_start(settings: CampaignSettings) -> None:
-    global _WORKER_MODEL
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    global _WORKER_MODEL, _WORKER_BLAS_LIMIT
+    _WORKER_BLAS_LIMIT = single_threaded_blas()
     _WORKER_MODEL = build_crossing_model(settings.scenario, settings.bridge_model, settings.damping_scale)
 
 
 def _solve_speed(task: tuple[float, list[int], str]) -> tuple[float, np.ndarray, int]:
+    """All profiles at one speed, one crossing at a time: single runs keep the arrays cache-sized, which is
+    about twice as fast per step here as one batch of all profiles."""
     speed, seeds, surface = task
-    results = solve_crossings(_WORKER_MODEL, [speed] * len(seeds), seeds=seeds, road_surface=surface)
-    return speed, np.array([result.amplification_factors for result in results]), results[0].iterations
+    results = [solve_crossings(_WORKER_MODEL, [speed], seeds=[seed], road_surface=surface)[0] for seed in seeds]
+    return speed, np.array([result.amplification_factors for result in results]), sum(r.iterations for r in results)
 
 
 @dataclass

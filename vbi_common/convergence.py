@@ -8,6 +8,8 @@ import numpy as np
 from vbi_common.errors import VbiError
 
 _DIVERGING_ITERATIONS = 3
+_GROWTH = 2.0
+_ABSURD_DEFLECTION_M = 1e3
 _MINIMUM_SCALE_M = 1e-12
 
 
@@ -32,23 +34,28 @@ class IterationMonitor:
         self.window = window
         self.iterations = 0
         self.residuals: list[float] = []
+        self.magnitudes: list[float] = []
 
-    def converged(self, residual: float) -> bool:
-        """Record one iteration's residual; True when within tolerance, raise CouplingError on failure."""
+    def converged(self, residual: float, magnitude_m: float) -> bool:
+        """Record one iteration's residual and max |w|; True when within tolerance, CouplingError on failure."""
         self.iterations += 1
         self.residuals.append(residual)
-        if not np.isfinite(residual):
+        self.magnitudes.append(magnitude_m)
+        where = f"window {self.window} at iteration {self.iterations}"
+        if not (np.isfinite(residual) and np.isfinite(magnitude_m)):
             raise CouplingError(
-                f"coupling diverged in window {self.window} at iteration {self.iterations}: residual is not finite "
+                f"coupling diverged in {where}: the deflection is not finite "
                 "(check the time step against the highest mode and the tyre stiffness)"
             )
         if residual <= self.tolerance:
             return True
-        recent = self.residuals[-(_DIVERGING_ITERATIONS + 1) :]
-        if residual > 1.0 and len(recent) > _DIVERGING_ITERATIONS and all(b > a for a, b in zip(recent, recent[1:])):
+        recent = self.magnitudes[-(_DIVERGING_ITERATIONS + 1) :]
+        growing = len(recent) > _DIVERGING_ITERATIONS and all(b > _GROWTH * a for a, b in zip(recent, recent[1:]))
+        if magnitude_m > _ABSURD_DEFLECTION_M or (residual > 0.5 and growing):
             raise CouplingError(
-                f"coupling diverged in window {self.window} at iteration {self.iterations}: residual {residual:.3g} "
-                f"grew for {_DIVERGING_ITERATIONS} iterations (tolerance {self.tolerance:g})"
+                f"coupling diverged in {where}: residual {residual:.3g}, deflection under the tyres grew to "
+                f"{magnitude_m:.3g} m (the iteration of Figure 4 cannot converge for this vehicle-bridge pair; "
+                "check tyre stiffness and time step)"
             )
         if self.iterations >= self.max_iterations:
             raise CouplingError(

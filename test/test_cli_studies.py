@@ -1,0 +1,76 @@
+"""`vbi simulate` and `vbi campaign` as a user runs them, outputs and bad input."""
+
+import csv
+import json
+import subprocess
+import sys
+
+import pytest
+
+from test.conftest import PAPER_SCENARIO
+
+
+def vbi(*args):
+    return subprocess.run([sys.executable, "-m", "vbi.cli", *args], capture_output=True, text=True)
+
+
+def test_simulate_json_and_plot(tmp_path):
+    plot = tmp_path / "th.png"
+    result = vbi("simulate", str(PAPER_SCENARIO), "--speed-m-s", "32.5", "--json", "--plot", str(plot))
+    assert result.returncode == 0, result.stderr
+    data = json.loads(result.stdout)
+    assert set(data) == {"speed_m_s", "iterations", "residual", "points"}
+    assert data["speed_m_s"] == 32.5 and data["residual"] <= 1e-6
+    assert [p["id"] for p in data["points"]] == list(range(1, 10))
+    for point in data["points"]:
+        assert point["max_static_deflection_m"] > 0
+        assert point["amplification_factor"] == pytest.approx(point["max_dynamic_deflection_m"] / point["max_static_deflection_m"])
+    assert plot.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_campaign_outputs(tmp_path):
+    out = tmp_path / "campaign"
+    result = vbi("campaign", str(PAPER_SCENARIO), "--speeds-m-s", "20:25:2.5", "--road", "rough", "--profiles", "2",
+                 "--seed", "3", "--out", str(out), "--quiet")
+    assert result.returncode == 0, result.stderr
+    rows = list(csv.DictReader(open(out / "af.csv")))
+    assert len(rows) == 2 * 3 * 9
+    assert {row["profile"] for row in rows} == {"3", "4"}
+    summary = json.loads((out / "summary.json").read_text())
+    assert [s["speed_m_s"] for s in summary["speeds"]] == [20.0, 22.5, 25.0]
+    point5 = summary["speeds"][0]["points"][4]
+    assert point5["point"] == 5 and point5["min"] <= point5["mean"] <= point5["max"]
+    values = [float(r["amplification_factor"]) for r in rows if r["speed_m_s"] == "20" and r["point"] == "5"]
+    assert point5["mean"] == pytest.approx(sum(values) / 2)
+    assert sorted(p.name for p in out.iterdir()) == ["af.csv", "af_statistics.png", "af_vs_speed.png", "summary.json"]
+    again = tmp_path / "again"
+    vbi("campaign", str(PAPER_SCENARIO), "--speeds-m-s", "20:25:2.5", "--road", "rough", "--profiles", "2",
+        "--seed", "3", "--out", str(again), "--quiet")
+    assert (again / "af.csv").read_text() == (out / "af.csv").read_text()
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (("simulate", "--speed-m-s", "0"), "--speed-m-s"),
+        (("simulate", "--speed-m-s", "-3"), "--speed-m-s"),
+        (("simulate", "--speed-m-s", "20", "--window-steps", "0"), "--window-steps"),
+        (("simulate", "--speed-m-s", "20", "--point", "42"), "--point"),
+        (("campaign", "--speeds-m-s", "30:20:1", "--out", "OUT"), "holds no speed"),
+        (("campaign", "--speeds-m-s", "10:20:0", "--out", "OUT"), "step must be positive"),
+        (("campaign", "--profiles", "0", "--out", "OUT"), "--profiles"),
+    ],
+)
+def test_bad_arguments_exit_2(tmp_path, args, message):
+    args = tuple(str(tmp_path / "out") if a == "OUT" else a for a in args)
+    result = vbi(args[0], str(PAPER_SCENARIO), *args[1:])
+    assert result.returncode == 2
+    assert message in result.stderr and "Traceback" not in result.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_bad_tolerance_in_scenario(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(PAPER_SCENARIO.read_text().replace("tolerance: 1.0e-6", "tolerance: 0.0"))
+    result = vbi("simulate", str(bad), "--speed-m-s", "20")
+    assert result.returncode == 2 and "solver.tolerance" in result.stderr
