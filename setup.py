@@ -12,11 +12,12 @@ setup(
     description="Vehicle–bridge interaction simulator (Marchesiello et al., 1999) as ROS 2 nodes",
     license="Apache-2.0",
     python_requires=">=3.10",
-    packages=["vbi", "vbi_common", "bridge_sim", "vehicle_sim"],
+    packages=["vbi", "vbi.ros", "vbi_common", "bridge_sim", "vehicle_sim"],
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/msg_config", sorted(glob("msg_config/*.yaml"))),
+        (f"share/{PACKAGE}/launch", sorted(glob("launch/*.launch.py"))),
     ],
     install_requires=[
         "numpy",
@@ -32,6 +33,10 @@ setup(
     entry_points={
         "console_scripts": [
             "vbi = vbi.cli:main",
+            "bridge_node = vbi.ros.bridge_node:main",
+            "vehicle_node = vbi.ros.vehicle_node:main",
+            "recorder_node = vbi.ros.recorder_node:main",
+            "replay_node = vbi.ros.replay_node:main",
         ],
     },
 )

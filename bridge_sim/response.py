@@ -206,13 +206,15 @@ class BridgeHalf:
     def solve(self, tyre_x_m: np.ndarray, tyre_speed_m_s: np.ndarray, tyre_loads_n: np.ndarray) -> BridgeWindow:
         """Bridge response over a window whose first sample is the committed state (eqs 6–8).
 
-        tyre_x_m, tyre_loads_n: (batch, samples, tyres); tyre_speed_m_s: (batch,) the tyres' dx/dt.
+        tyre_x_m, tyre_loads_n: (batch, samples, tyres); tyre_speed_m_s: the tyres' dx/dt, (batch,) or like
+        tyre_x_m.
         """
         values, slopes = self.system.tyre_shapes(tyre_x_m)
         forces = np.einsum("bstk,bst->kbs", values, tyre_loads_n)
         displacement, velocity = self.system.oscillators.propagate(self.state, forces)
         deflection = np.einsum("bstk,kbs->bst", values, displacement)
-        speed = np.asarray(tyre_speed_m_s, dtype=float).reshape(-1, 1, 1)
+        speed = np.asarray(tyre_speed_m_s, dtype=float)
+        speed = speed.reshape(-1, 1, 1) if speed.ndim <= 1 else speed
         rate = np.einsum("bstk,kbs->bst", values, velocity) + speed * np.einsum("bstk,kbs->bst", slopes, displacement)
         return BridgeWindow(displacement, velocity, forces, deflection, rate)
 

@@ -34,10 +34,9 @@ from vbi_common.convergence import IterationMonitor, deflection_residual
 from vbi_common.crossing import CrossingPlan, crossing_step_count, plan_crossing
 from vbi_common.errors import InputError
 from vbi_common.scenario import Scenario, SensorPoint
-from vehicle_sim.crossing import VehicleHalf, road_extent_m
+from vehicle_sim.crossing import VehicleHalf, prepare_crossings
 from vehicle_sim.integrators import VehicleIntegrator, VehicleResponse
 from vehicle_sim.models import vehicle_from_config
-from vehicle_sim.road import road_profile
 
 
 class BridgeEndpoint(Protocol):
@@ -109,7 +108,8 @@ class WindowedCoupler:
         self.tolerance = tolerance
         self.max_iterations = max_iterations
 
-    def run(self, on_commit: Callable[[int, int, int, VehicleResponse], None] | None = None) -> CoupledHistory:
+    def run(self, on_commit: Callable[..., None] | None = None) -> CoupledHistory:
+        """Solve every window; ``on_commit(window, start, stop, response, deflection, rate)`` after each commit."""
         batch, samples, tyres = self.tyre_x_m.shape
         integrator = self.vehicle.integrator
         history = CoupledHistory(
@@ -148,7 +148,7 @@ class WindowedCoupler:
             history.max_residual = max(history.max_residual, residual)
             history.windows += 1
             if on_commit is not None:
-                on_commit(index, start, stop, response)
+                on_commit(index, start, stop, response, deflection, rate)
         return history
 
 
@@ -256,14 +256,8 @@ def solve_crossings(
     road = scenario.road if road_surface is None else scenario.road.model_copy(update={"surface": road_surface})
     window_steps = scenario.solver.window_steps if window_steps is None else window_steps
     vehicle = model.vehicle
-    steps = max(crossing_step_count(scenario, speed, vehicle.tyre_x_offsets_m) for speed in speeds)
-    plans = [plan_crossing(scenario, speed, vehicle.tyre_x_offsets_m, vehicle.tyre_y_offsets_m, steps) for speed in speeds]
-    profiles = []
-    for plan, seed in zip(plans, seeds):
-        start, end = road_extent_m(plan)
-        profiles.append(road_profile(road, end - start, vehicle.track_width_m, start_m=start, seed=seed))
-    vehicle_half = VehicleHalf.for_crossings(model.integrator, plans, profiles)
-    tyre_x = np.stack([plan.tyre_x_m() for plan in plans])
+    plans, vehicle_half, tyre_x = prepare_crossings(scenario, model.integrator, speeds, seeds, road)
+    steps = plans[0].step_count
     bridge = LocalBridge(BridgeHalf(model.bridge_system, speeds.size), speeds, steps + 1)
     coupler = WindowedCoupler(vehicle_half, bridge, tyre_x, window_steps, scenario.solver.tolerance,
                               scenario.solver.max_iterations)

@@ -251,11 +251,31 @@ class SensorPoint(_Strict):
     y_m: FiniteFloat
 
 
+class NoiseSpec(_Strict):
+    """White noise of a virtual sensor: density in units/sqrt(Hz) (sigma = density sqrt(rate / 2)) and a bias."""
+
+    density: NonNegativeFloat = 0.0
+    bias: FiniteFloat = 0.0
+
+
+class SensorNoise(_Strict):
+    """Seeded sensor noise per quantity (the same seed gives the same noise, whatever the window size)."""
+
+    seed: int = Field(0, ge=0)
+    displacement: NoiseSpec = NoiseSpec()
+    velocity: NoiseSpec = NoiseSpec()
+    acceleration: NoiseSpec = NoiseSpec()
+
+
 class Sensors(_Strict):
-    """Virtual sensor points; by default points 1–9 of Figure 6 (see :func:`default_sensor_points`)."""
+    """Virtual sensor points; by default points 1–9 of Figure 6 (see :func:`default_sensor_points`).
+
+    Samples are taken every ``1 / sample_rate_hz`` from the solver's samples, so the rate must divide the solver
+    rate 1 / solver.time_step_s."""
 
     points: list[SensorPoint] | None = None
     sample_rate_hz: PositiveFloat = 200.0
+    noise: SensorNoise | None = None
 
 
 class Solver(_Strict):
@@ -287,6 +307,12 @@ class Scenario(_Strict):
                 raise ValueError(f"sensors.points[{index}].x_m must be in [0, {length:g}] m, got {point.x_m:g}")
             if not (0.0 <= point.y_m <= width):
                 raise ValueError(f"sensors.points[{index}].y_m must be in [0, {width:g}] m, got {point.y_m:g}")
+        ratio = 1.0 / (self.solver.time_step_s * self.sensors.sample_rate_hz)
+        if round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-6 * ratio:
+            raise ValueError(
+                f"sensors.sample_rate_hz must divide the solver rate 1 / solver.time_step_s = "
+                f"{1.0 / self.solver.time_step_s:g} Hz, got {self.sensors.sample_rate_hz:g}"
+            )
         ids = [point.id for point in self.sensors.points or []]
         if len(set(ids)) != len(ids):
             raise ValueError("sensors.points ids must be unique")
@@ -304,6 +330,11 @@ class Scenario(_Strict):
         if self.sensors.points is not None:
             return list(self.sensors.points)
         return default_sensor_points(self.bridge)
+
+    @property
+    def sensor_decimation(self) -> int:
+        """Solver samples per sensor sample."""
+        return int(round(1.0 / (self.solver.time_step_s * self.sensors.sample_rate_hz)))
 
     def content_hash(self) -> str:
         """SHA-256 of the validated content: two nodes agree on a scenario iff the hashes agree."""

@@ -10,9 +10,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from vbi_common.crossing import CrossingPlan
+from vbi_common.crossing import CrossingPlan, crossing_step_count, plan_crossing
+from vbi_common.scenario import Road, Scenario
 from vehicle_sim.integrators import VehicleIntegrator, VehicleResponse
-from vehicle_sim.road import RoadProfile
+from vehicle_sim.road import RoadProfile, road_profile
 
 ROAD_MARGIN_M = 5.0
 
@@ -81,3 +82,21 @@ def approach_state(integrator: VehicleIntegrator, profile: RoadProfile, plan: Cr
     times = plan.time_step_s * np.arange(-steps, 1)
     elevation, rate = road_input(profile, plan, times)
     return integrator.simulate(elevation, rate, initial_state=start).final_state
+
+
+def prepare_crossings(
+    scenario: Scenario, integrator: VehicleIntegrator, speeds_m_s: np.ndarray, seeds: list[int | None], road: Road
+) -> tuple[list[CrossingPlan], VehicleHalf, np.ndarray]:
+    """Plans (padded to the longest crossing), roads and the vehicle half of a batch of crossings; also the
+    tyre positions (batch, samples, tyres)."""
+    vehicle = integrator.vehicle
+    steps = max(crossing_step_count(scenario, speed, vehicle.tyre_x_offsets_m) for speed in speeds_m_s)
+    plans = [
+        plan_crossing(scenario, speed, vehicle.tyre_x_offsets_m, vehicle.tyre_y_offsets_m, steps) for speed in speeds_m_s
+    ]
+    profiles = []
+    for plan, seed in zip(plans, seeds):
+        start, end = road_extent_m(plan)
+        profiles.append(road_profile(road, end - start, vehicle.track_width_m, start_m=start, seed=seed))
+    tyre_x = np.stack([plan.tyre_x_m() for plan in plans])
+    return plans, VehicleHalf.for_crossings(integrator, plans, profiles), tyre_x

@@ -1,0 +1,45 @@
+# ROS parameters of the node suite (ros2 run vbi <node> --ros-args --params-file this-file).
+# A relative scenario path is looked up in msg_config/ when it does not exist from the working directory.
+bridge_node:
+  ros__parameters:
+    scenario: paper_three_span.yaml
+    bridge_model: plate
+    real_time_factor: 0.0            # 0: as fast as possible; 1: paced to the wall clock
+    step_timeout_s: 10.0
+    startup_timeout_s: 60.0
+    wait_for_subscribers: 0          # e.g. 1 to wait for a recorder before the first commit
+    accelerometer_includes_gravity: true
+    summary_path: ""
+
+vehicle_node:
+  ros__parameters:
+    scenario: paper_three_span.yaml
+    speed_m_s: 20.0
+    road: scenario                   # scenario | smooth | rough
+    seed: -1                         # -1: the scenario's road seed
+    window_steps: -1                 # -1: the scenario's; 0: whole crossing; 1: step by step
+    run_id: ""
+    step_timeout_s: 10.0
+    startup_timeout_s: 60.0
+    integration_method: exact
+    vehicle_damping_scale: 1.0
+    real_time_factor: 0.0
+    summary_path: ""
+
+recorder_node:
+  ros__parameters:
+    scenario: paper_three_span.yaml
+    output: bags/run.mcap
+    topics: [""]                     # empty: every committed stream (sensors, vehicle, /clock)
+    chunk_size_bytes: 262144
+    finish_timeout_s: 10.0
+    idle_timeout_s: 0.0
+    summary_path: ""
+
+replay_node:
+  ros__parameters:
+    input: bags/paper_three_span_20ms.mcap
+    rate: 1.0                        # 0: as fast as possible
+    topics: [""]
+    wait_for_subscribers: 0
+    startup_timeout_s: 30.0

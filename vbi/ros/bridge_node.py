@@ -1,0 +1,319 @@
+"""bridge_node: the bridge half of Figure 4 as a ROS 2 node, the clock master and the virtual sensors.
+
+It owns the deck's modal model (``bridge_sim``). After the vehicle node's hello (same scenario hash) it answers
+every lockstep request (tyre loads and positions for a window) with the deflection and its rate under each tyre;
+on ``commit`` it advances its modal state and publishes the window's committed samples: ``/clock`` and, per
+sensor point, displacement (Vector3Stamped), velocity (TwistStamped) and acceleration (Imu), decimated to
+``sensors.sample_rate_hz``. Only committed data is ever published.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import TwistStamped, Vector3Stamped
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Imu, JointState
+from std_msgs.msg import String
+
+from bridge_sim.modal import bridge_modal_model
+from bridge_sim.response import BridgeHalf, BridgeSystem, point_response, static_deflection_envelope
+from vbi.coupling import window_bounds
+from vbi.ros.common import (
+    NodeFailure,
+    VbiNode,
+    declare,
+    resolve_config_path,
+    ros_qos,
+    run_node,
+    stamp,
+    write_summary,
+)
+from vbi.ros.lockstep import decode_commit, decode_status, decode_window, status_message, window_message
+from vbi_common.conventions import SENSOR_QUANTITIES, LockstepKey, load_conventions
+from vbi_common.scenario import load_scenario
+from vehicle_sim.vehicle import GRAVITY_M_S2
+
+
+class BridgeNode(VbiNode):
+    label = "bridge_node"
+
+    def __init__(self):
+        super().__init__("bridge_node")
+        self.scenario_path = declare(self, "scenario", "paper_three_span.yaml", "scenario YAML (or a name in msg_config/)")
+        self.bridge_model = declare(self, "bridge_model", "plate", "deck model: plate (Rayleigh-Ritz) or beam")
+        self.real_time_factor = declare(self, "real_time_factor", 0.0, "0: as fast as possible; 1: paced to the wall clock", 0.0, 1000.0)
+        self.step_timeout_s = declare(self, "step_timeout_s", 10.0, "longest wait for the vehicle node during a run", 0.05, 3600.0)
+        self.startup_timeout_s = declare(self, "startup_timeout_s", 60.0, "longest wait for the vehicle node to appear", 0.1, 3600.0)
+        self.wait_for_subscribers = declare(self, "wait_for_subscribers", 0, "start only when every sensor topic has this many subscribers", 0, 100)
+        self.gravity_in_acceleration = declare(self, "accelerometer_includes_gravity", True, "Imu z = a + g, as accelerometers report")
+        self.summary_path = declare(self, "summary_path", "", "write a JSON run summary here")
+        if self.bridge_model not in ("plate", "beam"):
+            raise NodeFailure(f"parameter bridge_model must be 'plate' or 'beam', got {self.bridge_model!r}")
+        self.scenario = load_scenario(resolve_config_path(self.scenario_path))
+        self.scenario_hash = self.scenario.content_hash()
+        self.model = bridge_modal_model(self.scenario.bridge, self.bridge_model)
+        self.points = self.scenario.sensor_points
+        self.point_shapes = self.model.shapes([p.x_m for p in self.points], [p.y_m for p in self.points])
+        self.conventions = load_conventions()
+        lockstep = self.conventions.lockstep
+        qos = lambda spec: ros_qos(self.conventions.qos(spec))  # noqa: E731
+        self.response_pub = self.create_publisher(JointState, lockstep.response.topic, qos(lockstep.response))
+        self.status_pub = self.create_publisher(String, lockstep.status.topic, qos(lockstep.status))
+        self.create_subscription(JointState, lockstep.request.topic, self.on_request, qos(lockstep.request))
+        self.create_subscription(String, lockstep.status.topic, self.on_status, qos(lockstep.status))
+        self.clock_pub = self.create_publisher(Clock, self.conventions.clock.topic, qos(self.conventions.clock))
+        self.sensor_pubs = {}
+        types = {"displacement": Vector3Stamped, "velocity": TwistStamped, "acceleration": Imu}
+        for point in self.points:
+            for quantity in SENSOR_QUANTITIES:
+                spec = self.conventions.sensor(point.id, quantity)
+                self.sensor_pubs[(point.id, quantity)] = self.create_publisher(types[quantity], spec.topic, qos(spec))
+        self.published: dict[str, int] = {}
+        self.dropped: dict[str, int] = {}
+        self.active = None
+        self.state = "waiting"
+        self.done = False
+        self.last_message = time.monotonic()
+        self._announce()
+
+    # --- handshake -------------------------------------------------------------------------------------
+    def _announce(self, **extra) -> None:
+        self.status_pub.publish(status_message(node="bridge", state=self.state, scenario_hash=self.scenario_hash, **extra))
+
+    def _drop(self, reason: str) -> None:
+        self.dropped[reason] = self.dropped.get(reason, 0) + 1
+
+    def on_status(self, message: String) -> None:
+        status = decode_status(message)
+        if status is None or status.get("node") != "vehicle" or status.get("state") != "hello":
+            return
+        if self.active is not None:
+            if status.get("run_id") != self.active["run_id"]:
+                self._drop("other_run")
+            return
+        if status.get("scenario_hash") != self.scenario_hash:
+            self.state = "rejected"
+            self._announce(run_id=status.get("run_id"), reason="scenario hash differs: the two nodes loaded different scenarios")
+            raise NodeFailure("the vehicle node loaded a different scenario (hash mismatch)")
+        self._start_run(status)
+
+    def _start_run(self, hello: dict) -> None:
+        tyre_y = np.asarray(hello["tyre_y_m"], dtype=float)
+        dt = self.scenario.solver.time_step_s
+        system = BridgeSystem(self.model, dt, tyre_y)
+        steps = int(hello["step_count"])
+        static = static_deflection_envelope(
+            self.model, self.point_shapes, np.asarray(hello["tyre_x_offsets_m"]), tyre_y,
+            np.asarray(hello["static_tyre_loads_n"]),
+        )
+        decimation = self.scenario.sensor_decimation
+        published_samples = steps // decimation + 1
+        self.active = {
+            "run_id": hello["run_id"],
+            "tyres": len(hello["tyre_names"]),
+            "tyre_names": list(hello["tyre_names"]),
+            "speed_m_s": float(hello["speed_m_s"]),
+            "own_steps": int(hello["own_step_count"]),
+            "windows": window_bounds(steps, int(hello["window_steps"])),
+            "half": BridgeHalf(system, 1),
+            "pending": None,
+            "expected": (0, 0),
+            "static": static,
+            "max_down": np.full(len(self.points), -np.inf),
+            "noise": self._noise(published_samples),
+            "wall_start": None,
+            "dt_ns": int(round(dt * 1e9)),
+        }
+        self.state = "preparing"
+        self.get_logger().info(f"run {hello['run_id']}: {steps} steps, {len(self.active['windows'])} window(s)")
+
+    def _subscribers_ready(self) -> bool:
+        if not self.wait_for_subscribers:
+            return True
+        publishers = [*self.sensor_pubs.values(), self.clock_pub]
+        return all(p.get_subscription_count() >= self.wait_for_subscribers for p in publishers)
+
+    def _noise(self, count: int) -> dict:
+        noise = self.scenario.sensors.noise
+        if noise is None:
+            return {}
+        sigma_scale = np.sqrt(self.scenario.sensors.sample_rate_hz / 2.0)
+        series = {}
+        for point in self.points:
+            for index, quantity in enumerate(SENSOR_QUANTITIES):
+                spec = getattr(noise, quantity)
+                generator = np.random.default_rng([noise.seed, point.id, index])
+                series[(point.id, quantity)] = spec.bias + spec.density * sigma_scale * generator.standard_normal(count)
+        return series
+
+    # --- lockstep --------------------------------------------------------------------------------------
+    def on_request(self, message: JointState) -> None:
+        key = LockstepKey.decode(message.header.frame_id)
+        run = self.active
+        if key is None:
+            return self._drop("bad_key")
+        if run is None or key.run_id != run["run_id"]:
+            return self._drop("other_run")
+        self.last_message = time.monotonic()
+        window, iteration = run["expected"]
+        if key.step == "commit":
+            return self._commit(message, key)
+        if key.step == "finish":
+            return self._finish()
+        if key.iteration is None or key.window != window or key.iteration != iteration:
+            return self._drop("unexpected_window_or_iteration")
+        start, stop = run["windows"][window]
+        data, reason = decode_window(message, stop - start + 1, run["tyres"])
+        if data is None:
+            return self._drop(reason)
+        result = run["half"].solve(data.position[None], data.velocity[None], data.effort[None])
+        run["pending"] = (window, result)
+        run["expected"] = (window, iteration + 1)
+        self.response_pub.publish(window_message(
+            key, start * run["dt_ns"], run["tyre_names"], result.deflection_m[0], result.deflection_rate_m_s[0],
+            data.effort,
+        ))
+
+    def _commit(self, message: JointState, key: LockstepKey) -> None:
+        run = self.active
+        window, _ = run["expected"]
+        _, bounds = decode_commit(message)
+        if key.window != window or run["pending"] is None or run["pending"][0] != window:
+            return self._drop("unexpected_window_or_iteration")
+        if bounds != run["windows"][window]:
+            return self._drop("wrong_size")
+        result = run["pending"][1]
+        run["half"].commit(result)
+        run["pending"] = None
+        run["expected"] = (window + 1, 0)
+        self._publish_window(window, result)
+
+    def _publish_window(self, window: int, result) -> None:
+        run = self.active
+        start, stop = run["windows"][window]
+        first = 0 if window == 0 else 1
+        response = point_response(self.model, result.modal_states[0], result.modal_forces[0], self.point_shapes)
+        samples = np.arange(start + first, stop + 1)
+        own = samples < run["own_steps"] + 1
+        if np.any(own):
+            run["max_down"] = np.maximum(run["max_down"], np.max(-response.displacement_m[first:][own], axis=0))
+        decimation = self.scenario.sensor_decimation
+        gravity = GRAVITY_M_S2 if self.gravity_in_acceleration else 0.0
+        for offset, sample in enumerate(samples):
+            if sample % decimation or sample > run["own_steps"]:
+                continue
+            row = first + offset
+            time_ns = int(sample) * run["dt_ns"]
+            self._pace(time_ns)
+            index = int(sample) // decimation
+            header_stamp = stamp(time_ns)
+            for column, point in enumerate(self.points):
+                values = {
+                    "displacement": response.displacement_m[row, column],
+                    "velocity": response.velocity_m_s[row, column],
+                    "acceleration": response.acceleration_m_s2[row, column],
+                }
+                for quantity, value in values.items():
+                    noise = run["noise"].get((point.id, quantity))
+                    values[quantity] = float(value + (noise[index] if noise is not None else 0.0))
+                self._publish_point(point.id, header_stamp, values, gravity)
+            self.clock_pub.publish(Clock(clock=header_stamp))
+            self._count(self.conventions.clock.topic)
+
+    def _publish_point(self, point_id: int, header_stamp, values: dict, gravity: float) -> None:
+        frame = f"p{point_id}"
+        displacement = Vector3Stamped()
+        displacement.header.stamp, displacement.header.frame_id = header_stamp, frame
+        displacement.vector.z = values["displacement"]
+        velocity = TwistStamped()
+        velocity.header.stamp, velocity.header.frame_id = header_stamp, frame
+        velocity.twist.linear.z = values["velocity"]
+        imu = Imu()
+        imu.header.stamp, imu.header.frame_id = header_stamp, frame
+        imu.orientation_covariance[0] = -1.0
+        imu.angular_velocity_covariance[0] = -1.0
+        imu.linear_acceleration.z = values["acceleration"] + gravity
+        for quantity, message in (("displacement", displacement), ("velocity", velocity), ("acceleration", imu)):
+            self.sensor_pubs[(point_id, quantity)].publish(message)
+            self._count(self.conventions.sensor(point_id, quantity).topic)
+
+    def _count(self, topic: str) -> None:
+        self.published[topic] = self.published.get(topic, 0) + 1
+
+    def _pace(self, time_ns: int) -> None:
+        if self.real_time_factor <= 0:
+            return
+        run = self.active
+        now = time.monotonic()
+        if run["wall_start"] is None:
+            run["wall_start"] = now - time_ns / 1e9 / self.real_time_factor
+        delay = run["wall_start"] + time_ns / 1e9 / self.real_time_factor - now
+        if delay > 0:
+            time.sleep(delay)
+        self.last_message = time.monotonic()
+
+    def _finish(self) -> None:
+        run = self.active
+        if run["expected"][0] != len(run["windows"]):
+            return self._drop("unexpected_window_or_iteration")
+        self.state = "finished"
+        self._announce(run_id=run["run_id"], published=self.published, dropped=self.dropped)
+        write_summary(self.summary_path, self.summary())
+        self.done = True
+
+    def summary(self) -> dict:
+        run = self.active or {}
+        points = []
+        if run:
+            for index, point in enumerate(self.points):
+                static, dynamic = float(run["static"][index]), float(run["max_down"][index])
+                points.append({"id": point.id, "x_m": point.x_m, "y_m": point.y_m, "max_static_deflection_m": static,
+                               "max_dynamic_deflection_m": dynamic, "amplification_factor": dynamic / static})
+        return {"node": "bridge", "state": self.state, "run_id": run.get("run_id"), "speed_m_s": run.get("speed_m_s"),
+                "points": points, "published": self.published, "dropped": self.dropped}
+
+    # --- main loop -------------------------------------------------------------------------------------
+    def run(self) -> int:
+        started = time.monotonic()
+        while not self.done:
+            rclpy.spin_once(self, timeout_sec=0.05)
+            now = time.monotonic()
+            if self.state == "preparing" and self._subscribers_ready():
+                self.state = "accepted"
+                self.last_message = now
+                self._announce(run_id=self.active["run_id"])
+            if self.state in ("waiting", "preparing") and now - started > self.startup_timeout_s:
+                waited = "vehicle node" if self.state == "waiting" else f"{self.wait_for_subscribers} subscriber(s) per stream"
+                raise NodeFailure(f"no {waited} within startup_timeout_s = {self.startup_timeout_s:g} s")
+            if self.state == "accepted" and now - self.last_message > self.step_timeout_s:
+                raise NodeFailure(
+                    f"lost the vehicle node: no lockstep message for step_timeout_s = {self.step_timeout_s:g} s "
+                    f"(run {self.active['run_id']}, window {self.active['expected'][0]})"
+                )
+        self._linger()
+        return 0
+
+    def _linger(self, seconds: float = 0.3) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            rclpy.spin_once(self, timeout_sec=0.05)
+
+    def failed(self, reason: str) -> int:
+        self.state = "failed"
+        self._announce(run_id=(self.active or {}).get("run_id"), reason=reason, published=self.published,
+                       dropped=self.dropped)
+        write_summary(self.summary_path, {**self.summary(), "reason": reason})
+        self._linger(0.2)
+        return 1
+
+
+def main(args=None) -> int:
+    return run_node(lambda: BridgeNode(), args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,157 @@
+"""What every node shares: QoS from msg_config, typed parameters with ranges, time stamps, the main loop.
+
+Only APIs present in both rclpy 7 (Jazzy) and 9 (Kilted) are used; executors are spun with ``spin_once``.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import sys
+import time
+from pathlib import Path
+
+import rclpy
+from builtin_interfaces.msg import Time
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.duration import Duration
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    LivelinessPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+)
+
+from vbi_common.conventions import QosProfile as QosSpec
+from vbi_common.conventions import config_dir
+from vbi_common.errors import VbiError
+from vbi_common.files import atomic_output
+from vbi_common.threads import single_threaded_blas
+
+NANOSECONDS = 1_000_000_000
+
+
+class NodeFailure(VbiError, RuntimeError):
+    """A node cannot go on (lost peer, bad handshake, timeout); the message says why."""
+
+
+def ros_qos(spec: QosSpec) -> QoSProfile:
+    """The rclpy QoS of a msg_config profile (keep_all: nothing is dropped by the history)."""
+    profile = QoSProfile(
+        history=HistoryPolicy.KEEP_ALL if spec.history == "keep_all" else HistoryPolicy.KEEP_LAST,
+        depth=max(spec.depth, 1),
+        reliability=ReliabilityPolicy.RELIABLE if spec.reliability == "reliable" else ReliabilityPolicy.BEST_EFFORT,
+        durability=(
+            DurabilityPolicy.TRANSIENT_LOCAL if spec.durability == "transient_local" else DurabilityPolicy.VOLATILE
+        ),
+        liveliness=LivelinessPolicy.AUTOMATIC if spec.liveliness == "automatic" else LivelinessPolicy.MANUAL_BY_TOPIC,
+    )
+    if spec.deadline_s > 0:
+        profile.deadline = Duration(seconds=spec.deadline_s)
+    if spec.lifespan_s > 0:
+        profile.lifespan = Duration(seconds=spec.lifespan_s)
+    return profile
+
+
+def message_class(type_name: str):
+    """'sensor_msgs/msg/Imu' -> the rclpy message class."""
+    package, kind, name = type_name.split("/")
+    return getattr(importlib.import_module(f"{package}.{kind}"), name)
+
+
+def stamp(nanoseconds: int) -> Time:
+    return Time(sec=nanoseconds // NANOSECONDS, nanosec=nanoseconds % NANOSECONDS)
+
+
+def stamp_ns(time_msg) -> int:
+    return time_msg.sec * NANOSECONDS + time_msg.nanosec
+
+
+def declare(node: Node, name: str, default, description: str, low=None, high=None):
+    """Declare a typed parameter (with a range for numbers) and return its value."""
+    descriptor = ParameterDescriptor(description=description)
+    if isinstance(default, bool):
+        pass
+    elif isinstance(default, int) and low is not None:
+        descriptor.integer_range = [IntegerRange(from_value=int(low), to_value=int(high), step=1)]
+    elif isinstance(default, float) and low is not None:
+        descriptor.floating_point_range = [FloatingPointRange(from_value=float(low), to_value=float(high), step=0.0)]
+    return node.declare_parameter(name, default, descriptor).value
+
+
+def resolve_config_path(text: str) -> Path:
+    """A scenario path as given, or relative to msg_config/ (so the shipped params files work anywhere)."""
+    path = Path(text)
+    if path.is_absolute() or path.exists():
+        return path
+    candidate = config_dir() / path.name
+    return candidate if candidate.exists() else path
+
+
+def write_summary(path: str, summary: dict) -> None:
+    if not path:
+        return
+    with atomic_output(Path(path)) as temporary:
+        temporary.write_text(json.dumps(summary, indent=1))
+
+
+def run_node(factory, args=None) -> int:
+    """Create the node and spin it until it is done; every failure is one clear line and a non-zero status."""
+    limit = single_threaded_blas()  # noqa: F841 (the model's matrices are tiny)
+    rclpy.init(args=args)
+    node = None
+    code = 1
+    try:
+        node = factory()
+        code = node.run()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        code = node.interrupted() if node is not None else 130
+    except VbiError as error:
+        print(f"{getattr(node, 'label', 'vbi node')}: error: {error}", file=sys.stderr)
+        code = node.failed(str(error)) if node is not None else 2
+    except rclpy.exceptions.ParameterException as error:
+        print(f"vbi node: error: bad parameter: {error}", file=sys.stderr)
+        code = 2
+    finally:
+        if node is not None:
+            node.close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+class VbiNode(Node):
+    """Base of the suite's nodes: a label for messages, spin helpers, and the exit protocol."""
+
+    label = "vbi node"
+
+    def spin_until(self, condition, timeout_s: float, waiting_for: str) -> None:
+        """spin_once until condition() holds; NodeFailure naming what it waited for after timeout_s."""
+        deadline = time.monotonic() + timeout_s
+        next_log = time.monotonic() + 2.0
+        while not condition():
+            if not rclpy.ok():
+                raise ExternalShutdownException()
+            now = time.monotonic()
+            if now > deadline:
+                raise NodeFailure(f"timed out after {timeout_s:g} s waiting for {waiting_for}")
+            if now > next_log:
+                self.get_logger().info(f"waiting for {waiting_for}")
+                next_log = now + 5.0
+            rclpy.spin_once(self, timeout_sec=min(0.05, max(deadline - now, 0.0)))
+
+    def run(self) -> int:
+        raise NotImplementedError
+
+    def interrupted(self) -> int:
+        self.get_logger().info("interrupted")
+        return 130
+
+    def failed(self, reason: str) -> int:
+        return 1
+
+    def close(self) -> None:
+        """Release resources (files); called on every exit path."""

@@ -1,0 +1,130 @@
+"""recorder_node: records the configured topics, as serialised CDR, into an MCAP log in the ROS 2 profile.
+
+By default it records every committed stream of the suite (/clock, every sensor point's three topics, the
+vehicle's streams) and no lockstep traffic. It listens to the lockstep status topic: when both the bridge and
+the vehicle node report ``finished`` and every topic has delivered the count they published, it closes the
+log and exits 0. On SIGINT/SIGTERM or any failure it still closes the log, so the file is always valid.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import rclpy
+from std_msgs.msg import String
+
+from vbi.ros.common import NodeFailure, VbiNode, declare, message_class, resolve_config_path, ros_qos, run_node, write_summary
+from vbi.ros.lockstep import decode_status
+from vbi.ros.mcap_log import McapLog
+from vbi_common.conventions import TopicSpec, load_conventions
+from vbi_common.errors import InputError
+from vbi_common.scenario import load_scenario
+
+
+class RecorderNode(VbiNode):
+    label = "recorder_node"
+
+    def __init__(self):
+        super().__init__("recorder_node")
+        self.output = declare(self, "output", "bags/run.mcap", "MCAP file to write")
+        scenario_path = declare(self, "scenario", "paper_three_span.yaml", "scenario (its sensor points name the topics)")
+        topics = declare(self, "topics", [""], "topics to record (empty: every committed stream of the suite)")
+        chunk_size = declare(self, "chunk_size_bytes", 262144, "MCAP chunk size: at most this much is lost if killed", 4096, 64 * 2**20)
+        self.finish_timeout_s = declare(self, "finish_timeout_s", 10.0, "after both nodes finished, longest wait for late messages", 0.1, 600.0)
+        self.idle_timeout_s = declare(self, "idle_timeout_s", 0.0, "stop after this long without any message or status (0: never)", 0.0, 86400.0)
+        self.summary_path = declare(self, "summary_path", "", "write a JSON summary here")
+        output = Path(self.output)
+        if output.suffix != ".mcap":
+            raise InputError(f"parameter output must end in .mcap, got {self.output!r}")
+        if not output.parent.is_dir():
+            raise InputError(f"parameter output: folder {str(output.parent)!r} does not exist")
+        conventions = load_conventions()
+        scenario = load_scenario(resolve_config_path(scenario_path))
+        known = {spec.topic: spec for spec in conventions.recorded_topics([p.id for p in scenario.sensor_points])}
+        known.update({spec.topic: spec for spec in conventions.lockstep.__dict__.values()})
+        wanted = [topic for topic in topics if topic]
+        unknown = [topic for topic in wanted if topic not in known]
+        if unknown:
+            raise InputError(f"parameter topics: not topics of the suite: {', '.join(unknown)}")
+        self.specs: list[TopicSpec] = [known[t] for t in wanted] if wanted else conventions.recorded_topics(
+            [p.id for p in scenario.sensor_points])
+        self.log = McapLog(output, chunk_size_bytes=chunk_size)
+        for spec in self.specs:
+            qos = conventions.qos(spec)
+            self.log.add_channel(spec.topic, spec.type, qos)
+            self.create_subscription(message_class(spec.type), spec.topic, self._writer(spec.topic), ros_qos(qos), raw=True)
+        status = conventions.lockstep.status
+        self.create_subscription(String, status.topic, self.on_status, ros_qos(conventions.qos(status)))
+        self.finished: dict[str, dict] = {}
+        self.last_activity = time.monotonic()
+        self.state = "recording"
+        self.get_logger().info(f"recording {len(self.specs)} topics to {output}")
+
+    def _writer(self, topic: str):
+        def write(data: bytes) -> None:
+            self.log.write(topic, data, time.time_ns())
+            self.last_activity = time.monotonic()
+        return write
+
+    def on_status(self, message: String) -> None:
+        status = decode_status(message)
+        if status is None:
+            return
+        self.last_activity = time.monotonic()
+        if status["state"] in ("finished", "failed"):
+            self.finished[status["node"]] = status
+
+    def _complete(self) -> bool:
+        if not {"bridge", "vehicle"} <= set(self.finished):
+            return False
+        expected: dict[str, int] = {}
+        for status in self.finished.values():
+            expected.update(status.get("published", {}))
+        counts = self.log.message_counts
+        return all(counts.get(topic, 0) >= count for topic, count in expected.items() if topic in counts)
+
+    def run(self) -> int:
+        finished_at = None
+        while True:
+            rclpy.spin_once(self, timeout_sec=0.05)
+            now = time.monotonic()
+            if self._complete():
+                break
+            if {"bridge", "vehicle"} <= set(self.finished):
+                finished_at = finished_at or now
+                if now - finished_at > self.finish_timeout_s:
+                    raise NodeFailure("the nodes finished but some published messages never arrived")
+            if any(s["state"] == "failed" for s in self.finished.values()):
+                failed = [n for n, s in self.finished.items() if s["state"] == "failed"]
+                self._linger()
+                raise NodeFailure(f"the {' and '.join(failed)} node reported a failure; the log holds what was committed")
+            if self.idle_timeout_s and now - self.last_activity > self.idle_timeout_s:
+                raise NodeFailure(f"no message for idle_timeout_s = {self.idle_timeout_s:g} s")
+        self.state = "finished"
+        return 0
+
+    def _linger(self, seconds: float = 0.5) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            rclpy.spin_once(self, timeout_sec=0.05)
+
+    def failed(self, reason: str) -> int:
+        self.state = "failed"
+        return 1
+
+    def close(self) -> None:
+        self.log.close()
+        total = sum(self.log.message_counts.values())
+        self.get_logger().info(f"closed {self.log.path}: {total} messages")
+        write_summary(self.summary_path, {"node": "recorder", "state": self.state, "output": str(self.log.path),
+                                          "messages": total, "per_topic": self.log.message_counts})
+
+
+def main(args=None) -> int:
+    return run_node(lambda: RecorderNode(), args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

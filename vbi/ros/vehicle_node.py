@@ -1,0 +1,250 @@
+"""vehicle_node: the vehicle half of Figure 4 as a ROS 2 node, and the driver of the lockstep iteration.
+
+It owns the vehicle and the road (``vehicle_sim``) and runs the same windowed coupler as ``vbi simulate``
+(:class:`vbi.coupling.WindowedCoupler`), with a bridge endpoint that sends each window's tyre loads to the
+bridge node and waits for the deflections. After every commit it publishes the vehicle's own streams: body and
+axle accelerations (Imu) and tyre loads (JointState), decimated to ``sensors.sample_rate_hz``.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+import uuid
+
+import numpy as np
+import rclpy
+from sensor_msgs.msg import Imu, JointState
+from std_msgs.msg import String
+
+from vbi.coupling import WindowedCoupler
+from vbi.ros.common import NodeFailure, VbiNode, declare, resolve_config_path, ros_qos, run_node, stamp, write_summary
+from vbi.ros.lockstep import commit_message, decode_status, decode_window, status_message, window_message
+from vbi_common.conventions import LockstepKey, load_conventions
+from vbi_common.crossing import crossing_step_count
+from vbi_common.errors import InputError
+from vbi_common.scenario import load_scenario, with_overrides
+from vehicle_sim.crossing import prepare_crossings
+from vehicle_sim.integrators import METHODS, VehicleIntegrator
+from vehicle_sim.models import vehicle_from_config
+from vehicle_sim.vehicle import GRAVITY_M_S2
+
+#: The vehicle's Imu streams: (translation DOF, roll DOF, pitch DOF) by stream name.
+STREAM_DOFS = {"body": ("z", "phi", "theta"), "front_axle": ("z1", "phi1", None), "rear_axle": ("z2", "phi2", None)}
+
+
+class RosBridgeEndpoint:
+    """The coupler's bridge endpoint over topics: publish a window's loads, spin until the matching answer."""
+
+    def __init__(self, node: "VehicleNode"):
+        self.node = node
+        self.awaited: LockstepKey | None = None
+        self.answer = None
+
+    def solve(self, window, iteration, start, tyre_x_m, tyre_loads_n):
+        node = self.node
+        key = LockstepKey(node.run_id, window, str(iteration))
+        samples = tyre_x_m.shape[1]
+        self.awaited, self.answer = key, None
+        speeds = np.full((samples, tyre_x_m.shape[2]), node.plan.speed_m_s)
+        node.request_pub.publish(window_message(key, start * node.dt_ns, node.tyre_names, tyre_x_m[0], speeds,
+                                                tyre_loads_n[0]))
+        node.spin_until(lambda: self.answer is not None, node.step_timeout_s,
+                        f"the bridge node's answer to window {window} iteration {iteration}")
+        return self.answer.position[None], self.answer.velocity[None]
+
+    def commit(self, window, start, stop):
+        node = self.node
+        node.request_pub.publish(commit_message(LockstepKey(node.run_id, window, "commit"), start * node.dt_ns, start, stop))
+
+    def on_response(self, message: JointState) -> None:
+        key = LockstepKey.decode(message.header.frame_id)
+        node = self.node
+        if key is None:
+            return node.drop("bad_key")
+        if key.run_id != node.run_id:
+            return node.drop("other_run")
+        if key != self.awaited or self.answer is not None:
+            return node.drop("unexpected_window_or_iteration")
+        start, stop = node.coupler.windows[key.window]
+        data, reason = decode_window(message, stop - start + 1, len(node.tyre_names))
+        if data is None:
+            return node.drop(reason)
+        self.answer = data
+
+
+class VehicleNode(VbiNode):
+    label = "vehicle_node"
+
+    def __init__(self):
+        super().__init__("vehicle_node")
+        scenario_path = declare(self, "scenario", "paper_three_span.yaml", "scenario YAML (or a name in msg_config/)")
+        speed = declare(self, "speed_m_s", 20.0, "vehicle speed V [m/s]", 0.01, 500.0)
+        road = declare(self, "road", "scenario", "road surface: scenario, smooth or rough")
+        seed = declare(self, "seed", -1, "road seed (-1: the scenario's)", -1, 2**31 - 1)
+        window_steps = declare(self, "window_steps", -1, "coupling window W (-1: the scenario's, 0: whole crossing)", -1, 10**9)
+        self.run_id = declare(self, "run_id", "", "run identifier (empty: a new random one)") or uuid.uuid4().hex[:12]
+        self.step_timeout_s = declare(self, "step_timeout_s", 10.0, "longest wait for the bridge node's answer", 0.05, 3600.0)
+        self.startup_timeout_s = declare(self, "startup_timeout_s", 60.0, "longest wait for the bridge node to appear", 0.1, 3600.0)
+        method = declare(self, "integration_method", "exact", "vehicle integrator: exact or rk4")
+        damping_scale = declare(self, "vehicle_damping_scale", 1.0, "factor on every vehicle damper", 0.0, 10.0)
+        self.real_time_factor = declare(self, "real_time_factor", 0.0, "the bridge node's pacing (to size the final wait)", 0.0, 1000.0)
+        self.summary_path = declare(self, "summary_path", "", "write a JSON run summary here")
+        if road not in ("scenario", "smooth", "rough"):
+            raise InputError(f"parameter road must be scenario, smooth or rough, got {road!r}")
+        if method not in METHODS:
+            raise InputError(f"parameter integration_method must be one of {METHODS}, got {method!r}")
+        if "/" in self.run_id:
+            raise InputError(f"parameter run_id must not contain '/', got {self.run_id!r}")
+        scenario = load_scenario(resolve_config_path(scenario_path))
+        self.scenario_hash = scenario.content_hash()
+        road_changes = {} if road == "scenario" else {"surface": road}
+        if seed >= 0:
+            road_changes["seed"] = seed
+        solver = {} if window_steps < 0 else {"window_steps": window_steps}
+        self.scenario = with_overrides(scenario, road=road_changes, solver=solver)
+        self.vehicle = vehicle_from_config(self.scenario.vehicle, damping_scale)
+        self.dt_ns = int(round(self.scenario.solver.time_step_s * 1e9))
+        integrator = VehicleIntegrator(self.vehicle, self.scenario.solver.time_step_s, method)
+        plans, self.half, self.tyre_x = prepare_crossings(
+            self.scenario, integrator, np.array([speed]), [self.scenario.road.seed], self.scenario.road
+        )
+        self.plan = plans[0]
+        self.own_steps = crossing_step_count(self.scenario, speed, self.vehicle.tyre_x_offsets_m)
+        self.tyre_names = [tyre.name for tyre in self.vehicle.tyres]
+        conventions = load_conventions()
+        lockstep = conventions.lockstep
+        qos = lambda spec: ros_qos(conventions.qos(spec))  # noqa: E731
+        self.request_pub = self.create_publisher(JointState, lockstep.request.topic, qos(lockstep.request))
+        self.status_pub = self.create_publisher(String, lockstep.status.topic, qos(lockstep.status))
+        self.endpoint = RosBridgeEndpoint(self)
+        self.response_sub = self.create_subscription(JointState, lockstep.response.topic, self.endpoint.on_response,
+                                                     qos(lockstep.response))
+        self.create_subscription(String, lockstep.status.topic, self.on_status, qos(lockstep.status))
+        self.stream_pubs = {}
+        for name, dofs in STREAM_DOFS.items():
+            if dofs[0] in self.vehicle.dof_names:
+                spec = getattr(conventions.vehicle, name)
+                self.stream_pubs[name] = (self.create_publisher(Imu, spec.topic, qos(spec)), spec.topic)
+        spec = conventions.vehicle.tyre_loads
+        self.loads_pub = (self.create_publisher(JointState, spec.topic, qos(spec)), spec.topic)
+        self.coupler = WindowedCoupler(self.half, self.endpoint, self.tyre_x, self.scenario.solver.window_steps,
+                                       self.scenario.solver.tolerance, self.scenario.solver.max_iterations)
+        self.bridge_state: dict | None = None
+        self.published: dict[str, int] = {}
+        self.dropped: dict[str, int] = {}
+        self.history = None
+        self.state = "hello"
+
+    def drop(self, reason: str) -> None:
+        self.dropped[reason] = self.dropped.get(reason, 0) + 1
+
+    def on_status(self, message: String) -> None:
+        status = decode_status(message)
+        if status is None or status.get("node") != "bridge":
+            return
+        if status.get("run_id") not in (None, self.run_id):
+            return
+        self.bridge_state = status
+
+    def _hello(self) -> None:
+        vehicle, plan = self.vehicle, self.plan
+        self.status_pub.publish(status_message(
+            node="vehicle", state=self.state, run_id=self.run_id, scenario_hash=self.scenario_hash,
+            speed_m_s=plan.speed_m_s, time_step_s=plan.time_step_s, step_count=plan.step_count,
+            own_step_count=self.own_steps, window_steps=self.scenario.solver.window_steps,
+            tyre_names=self.tyre_names, tyre_y_m=plan.tyre_y_m.tolist(),
+            tyre_x_offsets_m=vehicle.tyre_x_offsets_m.tolist(),
+            static_tyre_loads_n=vehicle.static_tyre_loads_n.tolist(),
+        ))
+
+    def _bridge_is(self, *states: str) -> bool:
+        status = self.bridge_state or {}
+        if status.get("scenario_hash") not in (None, self.scenario_hash) or status.get("state") == "rejected":
+            raise NodeFailure("the bridge node loaded a different scenario (hash mismatch)")
+        if status.get("state") == "failed":
+            raise NodeFailure(f"the bridge node failed: {status.get('reason', 'no reason given')}")
+        return status.get("state") in states and status.get("run_id") == self.run_id
+
+    def _matched(self) -> bool:
+        return self.request_pub.get_subscription_count() >= 1 and self.response_sub.get_publisher_count() >= 1 and \
+            self._bridge_is("accepted")
+
+    def run(self) -> int:
+        self._hello()
+        self.spin_until(self._matched, self.startup_timeout_s, "the bridge node (handshake and matched endpoints)")
+        self.state = "running"
+        started = time.monotonic()
+        self.history = self.coupler.run(on_commit=self.publish_streams)
+        solve_wall_s = time.monotonic() - started
+        self.request_pub.publish(commit_message(LockstepKey(self.run_id, len(self.coupler.windows), "finish"), 0, 0, 0))
+        remaining = self.plan.step_count * self.plan.time_step_s / self.real_time_factor if self.real_time_factor else 0.0
+        self.spin_until(lambda: self._bridge_is("finished"), self.step_timeout_s + remaining, "the bridge node to finish")
+        self.state = "finished"
+        self.status_pub.publish(status_message(node="vehicle", state="finished", run_id=self.run_id,
+                                               published=self.published, dropped=self.dropped))
+        write_summary(self.summary_path, {**self.summary(), "solve_wall_s": solve_wall_s})
+        end = time.monotonic() + 0.3
+        while time.monotonic() < end:
+            rclpy.spin_once(self, timeout_sec=0.05)
+        return 0
+
+    def summary(self) -> dict:
+        history = self.history
+        return {
+            "node": "vehicle", "state": self.state, "run_id": self.run_id, "speed_m_s": self.plan.speed_m_s,
+            "iterations": history.iterations if history else None,
+            "windows": history.windows if history else None,
+            "max_window_iterations": history.max_window_iterations if history else None,
+            "residual": history.max_residual if history else None,
+            "published": self.published, "dropped": self.dropped,
+        }
+
+    def failed(self, reason: str) -> int:
+        self.state = "failed"
+        self.status_pub.publish(status_message(node="vehicle", state="failed", run_id=self.run_id, reason=reason,
+                                               published=self.published, dropped=self.dropped))
+        write_summary(self.summary_path, {**self.summary(), "reason": reason})
+        return 1
+
+    def publish_streams(self, window, start, stop, response, deflection, rate) -> None:
+        """The vehicle's committed samples: Imu per body/axle, tyre loads with contact displacement/velocity."""
+        first = 0 if window == 0 else 1
+        decimation = self.scenario.sensor_decimation
+        n = self.vehicle.dof_count
+        names = self.vehicle.dof_names
+        states, accelerations = response.states[0], response.accelerations[0]
+        contact = deflection[0] + self.half.road_elevation_m[0, start : stop + 1]
+        contact_rate = rate[0] + self.half.road_rate_m_s[0, start : stop + 1]
+        for row in range(first, stop - start + 1):
+            sample = start + row
+            if sample % decimation or sample > self.own_steps:
+                continue
+            header_stamp = stamp(sample * self.dt_ns)
+            for name, (publisher, topic) in self.stream_pubs.items():
+                heave, roll, pitch = STREAM_DOFS[name]
+                imu = Imu()
+                imu.header.stamp, imu.header.frame_id = header_stamp, name
+                imu.orientation_covariance[0] = -1.0
+                imu.linear_acceleration.z = float(accelerations[row, names.index(heave)]) + GRAVITY_M_S2
+                imu.angular_velocity.x = float(states[row, n + names.index(roll)]) if roll in names else 0.0
+                imu.angular_velocity.y = float(states[row, n + names.index(pitch)]) if pitch in names else 0.0
+                publisher.publish(imu)
+                self.published[topic] = self.published.get(topic, 0) + 1
+            publisher, topic = self.loads_pub
+            loads = JointState()
+            loads.header.stamp, loads.header.frame_id = header_stamp, "deck"
+            loads.name = self.tyre_names
+            loads.position = contact[row].tolist()
+            loads.velocity = contact_rate[row].tolist()
+            loads.effort = (-response.tyre_loads_n[0, row]).tolist()
+            publisher.publish(loads)
+            self.published[topic] = self.published.get(topic, 0) + 1
+
+
+def main(args=None) -> int:
+    return run_node(lambda: VehicleNode(), args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

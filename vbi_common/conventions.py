@@ -1,0 +1,150 @@
+"""Topic names, message types, QoS and the lockstep key, read once from ``msg_config/topics.yaml``.
+
+No ROS import here: the nodes turn these plain descriptions into rclpy objects, the recorder writes them into
+the MCAP channel metadata, and tests read them to know what to expect.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from dataclasses import dataclass
+from functools import cache
+from pathlib import Path
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from vbi_common.errors import ScenarioError
+from vbi_common.scenario import read_yaml
+
+PACKAGE = "vbi"
+SENSOR_QUANTITIES = ("displacement", "velocity", "acceleration")
+VEHICLE_STREAMS = ("body", "front_axle", "rear_axle", "tyre_loads")
+
+
+class _Closed(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class QosProfile(_Closed):
+    history: Literal["keep_all", "keep_last"]
+    depth: int = Field(ge=0)
+    reliability: Literal["reliable", "best_effort"]
+    durability: Literal["volatile", "transient_local"]
+    deadline_s: float = Field(0.0, ge=0)
+    lifespan_s: float = Field(0.0, ge=0)
+    liveliness: Literal["automatic", "manual_by_topic"] = "automatic"
+    liveliness_lease_duration_s: float = Field(0.0, ge=0)
+    avoid_ros_namespace_conventions: bool = False
+
+
+class TopicSpec(_Closed):
+    topic: str = Field(min_length=2, pattern=r"^/")
+    type: str = Field(pattern=r"^[a-z0-9_]+/msg/[A-Za-z0-9]+$")
+    qos: str
+
+
+class Lockstep(_Closed):
+    request: TopicSpec
+    response: TopicSpec
+    status: TopicSpec
+
+
+class Sensors(_Closed):
+    displacement: TopicSpec
+    velocity: TopicSpec
+    acceleration: TopicSpec
+
+
+class VehicleTopics(_Closed):
+    body: TopicSpec
+    front_axle: TopicSpec
+    rear_axle: TopicSpec
+    tyre_loads: TopicSpec
+
+
+class Conventions(_Closed):
+    """The content of topics.yaml."""
+
+    qos_profiles: dict[str, QosProfile]
+    lockstep: Lockstep
+    clock: TopicSpec
+    sensors: Sensors
+    vehicle: VehicleTopics
+
+    def sensor(self, point_id: int, quantity: str) -> TopicSpec:
+        """The topic of one sensor point and quantity (displacement, velocity, acceleration)."""
+        spec: TopicSpec = getattr(self.sensors, quantity)
+        return spec.model_copy(update={"topic": spec.topic.format(point=point_id)})
+
+    def qos(self, spec: TopicSpec) -> QosProfile:
+        return self.qos_profiles[spec.qos]
+
+    def recorded_topics(self, point_ids: list[int]) -> list[TopicSpec]:
+        """What a run records by default: every committed stream (sensors, vehicle, /clock), no lockstep traffic."""
+        topics = [self.clock]
+        topics += [self.sensor(point, quantity) for point in point_ids for quantity in SENSOR_QUANTITIES]
+        topics += [getattr(self.vehicle, name) for name in VEHICLE_STREAMS]
+        return topics
+
+
+def config_dir() -> Path:
+    """msg_config/: $VBI_CONFIG_DIR, the source tree (editable install), or the installed share/vbi/msg_config."""
+    candidates = []
+    if os.environ.get("VBI_CONFIG_DIR"):
+        candidates.append(Path(os.environ["VBI_CONFIG_DIR"]))
+    candidates.append(Path(__file__).resolve().parent.parent / "msg_config")
+    prefixes = [p for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p] + [sys.prefix]
+    candidates += [Path(prefix) / "share" / PACKAGE / "msg_config" for prefix in prefixes]
+    for candidate in candidates:
+        if (candidate / "topics.yaml").is_file():
+            return candidate
+    raise ScenarioError(f"cannot find msg_config/topics.yaml (looked in {', '.join(map(str, candidates))})")
+
+
+@cache
+def load_conventions(path: str | None = None) -> Conventions:
+    """Parse and validate topics.yaml (default: the one in :func:`config_dir`)."""
+    source = Path(path) if path else config_dir() / "topics.yaml"
+    try:
+        conventions = Conventions.model_validate(read_yaml(source.read_text()))
+    except (OSError, ValidationError) as error:
+        raise ScenarioError(f"{source}: invalid topic conventions: {str(error).splitlines()[0]}") from None
+    specs = [conventions.clock, *conventions.lockstep.__dict__.values(), *conventions.sensors.__dict__.values(),
+             *conventions.vehicle.__dict__.values()]
+    for spec in specs:
+        if spec.qos not in conventions.qos_profiles:
+            raise ScenarioError(f"{source}: topic {spec.topic} names an unknown QoS profile {spec.qos!r}")
+    return conventions
+
+
+@dataclass(frozen=True)
+class LockstepKey:
+    """Identifies a lockstep message: run, window and iteration (or a control word: commit, finish, finished).
+
+    Carried in ``header.frame_id`` as ``run_id/window/iteration`` (these messages describe no geometry)."""
+
+    run_id: str
+    window: int
+    step: str  # an iteration number, "commit", "finish" or "finished"
+
+    def encode(self) -> str:
+        return f"{self.run_id}/{self.window}/{self.step}"
+
+    @property
+    def iteration(self) -> int | None:
+        return int(self.step) if self.step.isdigit() else None
+
+    @classmethod
+    def decode(cls, text: str) -> "LockstepKey | None":
+        parts = text.split("/")
+        if len(parts) != 3 or not parts[0]:
+            return None
+        try:
+            window = int(parts[1])
+        except ValueError:
+            return None
+        if not (parts[2].isdigit() or parts[2] in ("commit", "finish", "finished")):
+            return None
+        return cls(parts[0], window, parts[2])
