@@ -285,6 +285,74 @@ def command_campaign(args: argparse.Namespace) -> int:
     return 0
 
 
+def command_run(args: argparse.Namespace) -> int:
+    """vbi run: bridge, vehicle and recorder nodes as separate processes for one crossing."""
+    from vbi.ros.run import RunFailure, RunRequest, run_suite
+
+    scenario = load_scenario(args.scenario)
+    request = RunRequest(
+        scenario=Path(args.scenario).resolve(), speed_m_s=args.speed_m_s, bag=Path(args.bag).resolve(),
+        road=args.road or "scenario", seed=-1 if args.seed is None else args.seed,
+        window_steps=-1 if args.window_steps is None else args.window_steps,
+        real_time_factor=args.real_time_factor, step_timeout_s=args.step_timeout_s,
+    )
+    try:
+        summaries, wall_s = run_suite(request)
+    except RunFailure as failure:
+        print(f"vbi: error: {failure}", file=sys.stderr)
+        if request.bag.exists():
+            print(f"vbi: the log of what was committed is {request.bag}", file=sys.stderr)
+        return failure.exit_code
+    bridge, vehicle, recorder = (summaries.get(n, {}) for n in ("bridge_node", "vehicle_node", "recorder_node"))
+    print(
+        f"{scenario.name}: V = {args.speed_m_s:g} m/s, run {vehicle.get('run_id')}, {vehicle.get('windows')} window(s), "
+        f"{vehicle.get('iterations')} iterations, residual {vehicle.get('residual', 0):.2e}, wall time {wall_s:.1f} s"
+    )
+    print(f"{'point':>5}  {'x_m':>7}  {'y_m':>6}  {'static_mm':>9}  {'dynamic_mm':>10}  {'AF':>7}")
+    for point in bridge.get("points", []):
+        print(
+            f"{point['id']:>5}  {point['x_m']:>7.2f}  {point['y_m']:>6.2f}  {1e3 * point['max_static_deflection_m']:>9.4f}  "
+            f"{1e3 * point['max_dynamic_deflection_m']:>10.4f}  {point['amplification_factor']:>7.4f}"
+        )
+    dropped = {**bridge.get("dropped", {}), **{f"vehicle {k}": v for k, v in vehicle.get("dropped", {}).items()}}
+    print(f"recorded {recorder.get('messages', 0)} messages on {len(recorder.get('per_topic', {}))} topics to {request.bag}"
+          + (f"; dropped lockstep messages: {dropped}" if dropped else ""))
+    return 0
+
+
+def command_export(args: argparse.Namespace) -> int:
+    """vbi export: every stream of an MCAP log as CSV and one NPZ."""
+    from vbi.ros.export import export_log
+
+    out_dir = Path(args.out)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise InputError(f"--out: {args.out!r} exists and is not a directory")
+    if not out_dir.parent.is_dir():
+        raise InputError(f"--out: folder {str(out_dir.parent)!r} does not exist")
+    counts = export_log(args.bag, out_dir)
+    print(f"exported {len(counts)} streams ({sum(counts.values())} samples) to {out_dir}/ (CSV per stream, streams.npz)")
+    return 0
+
+
+def command_bag_repair(args: argparse.Namespace) -> int:
+    """vbi bag repair: a valid MCAP from a truncated one (a killed recorder)."""
+    from vbi.ros.mcap_log import repair
+
+    source, target = Path(args.input), Path(args.output)
+    if not source.is_file():
+        raise InputError(f"{source}: no such file")
+    if target.suffix != ".mcap" or not target.parent.is_dir():
+        raise InputError(f"OUT: must be a .mcap path in an existing folder, got {str(target)!r}")
+    if target.resolve() == source.resolve():
+        raise InputError("OUT must differ from IN")
+    from vbi_common.files import atomic_output
+
+    with atomic_output(target) as temporary:
+        counts = repair(source, temporary)
+    print(f"{target}: {sum(counts.values())} messages on {len(counts)} channels recovered from {source}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="vbi",
@@ -365,6 +433,40 @@ def build_parser() -> argparse.ArgumentParser:
     campaign.add_argument("--out", required=True, metavar="DIR", help="output folder")
     campaign.add_argument("--quiet", action="store_true", help="no progress bar")
     campaign.set_defaults(handler=command_campaign)
+
+    run = commands.add_parser(
+        "run",
+        help="the ROS 2 node suite for one crossing, recorded to MCAP",
+        description="Starts recorder_node, bridge_node and vehicle_node as separate processes (own ROS domain, "
+        "LOCALHOST discovery unless set), waits for the crossing, stops them and prints the summary.",
+    )
+    run.add_argument("scenario", help="scenario YAML file")
+    run.add_argument("--speed-m-s", type=_speed, required=True, help="vehicle speed V [m/s]")
+    run.add_argument("--road", choices=("smooth", "rough"), help="road surface (default: the scenario's)")
+    run.add_argument("--seed", type=_non_negative_int, help="road profile seed (default: the scenario's)")
+    run.add_argument("--window-steps", type=_window_steps, help="coupling window W (default: the scenario's)")
+    run.add_argument("--bag", required=True, metavar="FILE.mcap", help="MCAP log to write, e.g. bags/run.mcap")
+    run.add_argument("--real-time-factor", type=float, default=0.0, help="0: as fast as possible; 1: wall-clock pace")
+    run.add_argument("--step-timeout-s", type=_positive("timeout"), default=10.0, help="lost-peer timeout (default 10 s)")
+    run.set_defaults(handler=command_run)
+
+    export = commands.add_parser(
+        "export", help="an MCAP log's streams as CSV (time, value) and one NPZ",
+        description="For SHM tools that do not read MCAP: one CSV per stream and DIR/streams.npz.",
+    )
+    export.add_argument("bag", help="MCAP log")
+    export.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    export.set_defaults(handler=command_export)
+
+    bag = commands.add_parser("bag", help="MCAP log tools", description="MCAP log tools.")
+    bag_commands = bag.add_subparsers(dest="bag_command", required=True, metavar="ACTION")
+    repair = bag_commands.add_parser(
+        "repair", help="recover a truncated MCAP (killed recorder)",
+        description="Copies every complete chunk of a truncated MCAP into a valid one with a summary.",
+    )
+    repair.add_argument("input", metavar="IN", help="truncated MCAP file")
+    repair.add_argument("output", metavar="OUT", help="repaired MCAP file to write")
+    repair.set_defaults(handler=command_bag_repair)
     return parser
 
 

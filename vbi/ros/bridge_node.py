@@ -262,6 +262,8 @@ class BridgeNode(VbiNode):
             return self._drop("unexpected_window_or_iteration")
         self.state = "finished"
         self._announce(run_id=run["run_id"], published=self.published, dropped=self.dropped)
+        if not self.flush_publishers(self.step_timeout_s):
+            self.get_logger().warning("some subscribers did not acknowledge every sample before the timeout")
         write_summary(self.summary_path, self.summary())
         self.done = True
 
@@ -307,7 +309,7 @@ class BridgeNode(VbiNode):
         self._announce(run_id=(self.active or {}).get("run_id"), reason=reason, published=self.published,
                        dropped=self.dropped)
         write_summary(self.summary_path, {**self.summary(), "reason": reason})
-        self._linger(0.2)
+        self.flush_publishers(1.0)
         return 1
 
 

@@ -143,6 +143,15 @@ class VbiNode(Node):
                 next_log = now + 5.0
             rclpy.spin_once(self, timeout_sec=min(0.05, max(deadline - now, 0.0)))
 
+    def flush_publishers(self, timeout_s: float) -> bool:
+        """Wait until every reliable subscriber has acknowledged everything this node published."""
+        deadline = time.monotonic() + timeout_s
+        acked = True
+        for publisher in self.publishers:
+            remaining = max(deadline - time.monotonic(), 0.0)
+            acked = publisher.wait_for_all_acked(Duration(seconds=remaining)) and acked
+        return acked
+
     def run(self) -> int:
         raise NotImplementedError
 

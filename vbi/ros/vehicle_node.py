@@ -13,7 +13,6 @@ import time
 import uuid
 
 import numpy as np
-import rclpy
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import String
 
@@ -183,10 +182,9 @@ class VehicleNode(VbiNode):
         self.state = "finished"
         self.status_pub.publish(status_message(node="vehicle", state="finished", run_id=self.run_id,
                                                published=self.published, dropped=self.dropped))
+        if not self.flush_publishers(self.step_timeout_s):
+            self.get_logger().warning("some subscribers did not acknowledge every sample before the timeout")
         write_summary(self.summary_path, {**self.summary(), "solve_wall_s": solve_wall_s})
-        end = time.monotonic() + 0.3
-        while time.monotonic() < end:
-            rclpy.spin_once(self, timeout_sec=0.05)
         return 0
 
     def summary(self) -> dict:
@@ -205,6 +203,7 @@ class VehicleNode(VbiNode):
         self.status_pub.publish(status_message(node="vehicle", state="failed", run_id=self.run_id, reason=reason,
                                                published=self.published, dropped=self.dropped))
         write_summary(self.summary_path, {**self.summary(), "reason": reason})
+        self.flush_publishers(1.0)
         return 1
 
     def publish_streams(self, window, start, stop, response, deflection, rate) -> None:

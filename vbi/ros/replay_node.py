@@ -1,0 +1,97 @@
+"""replay_node: publishes an MCAP log back onto its topics, for users without rosbag2.
+
+Every channel of the log gets a publisher of its recorded type and QoS (from ``offered_qos_profiles``); the
+messages go out as recorded (the serialised bytes, so a replayed stream is message-for-message the original),
+in log-time order, paced by the recorded log times divided by ``rate`` (0: as fast as possible). A recorded
+``/clock`` is replayed like any other topic.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import rclpy
+
+from vbi.ros.common import NodeFailure, VbiNode, declare, message_class, ros_qos, run_node
+from vbi.ros.mcap_log import channels, read_messages
+from vbi_common.conventions import QosProfile
+from vbi_common.errors import InputError
+from vbi_common.scenario import read_yaml
+
+_DEFAULT_QOS = QosProfile(history="keep_all", depth=0, reliability="reliable", durability="volatile")
+
+
+def recorded_qos(metadata: dict) -> QosProfile:
+    """The first offered QoS profile of a channel (rosbag2's YAML), or reliable keep-all."""
+    try:
+        profiles = read_yaml(metadata.get("offered_qos_profiles", "")) or []
+        first = profiles[0]
+        fields = {key: first[key] for key in ("history", "depth", "reliability", "durability", "liveliness")}
+        return QosProfile(**{key: str(value).lower() if key != "depth" else int(value) for key, value in fields.items()})
+    except Exception:  # noqa: BLE001 - any unreadable or foreign QoS description falls back to the default
+        return _DEFAULT_QOS
+
+
+class ReplayNode(VbiNode):
+    label = "replay_node"
+
+    def __init__(self):
+        super().__init__("replay_node")
+        self.input = declare(self, "input", "bags/paper_three_span_20ms.mcap", "MCAP log to publish")
+        self.rate = declare(self, "rate", 1.0, "playback speed (1: as recorded; 0: as fast as possible)", 0.0, 1000.0)
+        topics = declare(self, "topics", [""], "topics to publish (empty: all)")
+        self.wait_for_subscribers = declare(self, "wait_for_subscribers", 0, "start when every topic has this many subscribers", 0, 100)
+        self.startup_timeout_s = declare(self, "startup_timeout_s", 30.0, "longest wait for subscribers", 0.1, 3600.0)
+        path = Path(self.input)
+        if not path.is_file():
+            raise InputError(f"parameter input: {self.input!r} is not a file")
+        try:
+            recorded = channels(path)
+        except Exception as error:  # noqa: BLE001 - any unreadable file is a bad input
+            raise InputError(f"parameter input: {self.input!r} is not a readable MCAP log ({error})") from None
+        wanted = [t for t in topics if t] or sorted(recorded)
+        missing = [t for t in wanted if t not in recorded]
+        if missing:
+            raise InputError(f"parameter topics: not in the log: {', '.join(missing)}")
+        self.publishers_by_topic = {}
+        for topic in wanted:
+            type_name, metadata = recorded[topic]
+            self.publishers_by_topic[topic] = self.create_publisher(
+                message_class(type_name), topic, ros_qos(recorded_qos(metadata))
+            )
+        self.path = path
+        self.published = 0
+
+    def run(self) -> int:
+        if self.wait_for_subscribers:
+            self.spin_until(
+                lambda: all(p.get_subscription_count() >= self.wait_for_subscribers for p in self.publishers_by_topic.values()),
+                self.startup_timeout_s, f"{self.wait_for_subscribers} subscriber(s) on every replayed topic",
+            )
+        first_log = None
+        start = time.monotonic()
+        for topic, _, log_time, data in read_messages(self.path, list(self.publishers_by_topic)):
+            if not rclpy.ok():
+                raise NodeFailure("interrupted during replay")
+            if self.rate > 0:
+                first_log = log_time if first_log is None else first_log
+                delay = start + (log_time - first_log) / 1e9 / self.rate - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+            self.publishers_by_topic[topic].publish(data)
+            self.published += 1
+        end = time.monotonic() + 0.5
+        while time.monotonic() < end:
+            rclpy.spin_once(self, timeout_sec=0.05)
+        self.get_logger().info(f"replayed {self.published} messages from {self.path}")
+        return 0
+
+
+def main(args=None) -> int:
+    return run_node(lambda: ReplayNode(), args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
