@@ -190,6 +190,24 @@ class BridgeSystem:
         return values, slopes
 
 
+def _contract_tyres(shapes: np.ndarray, loads: np.ndarray) -> np.ndarray:
+    """F_k = sum_l Phi_k(x_l) P_l as (modes, batch, samples), summed tyre by tyre in a fixed order: the result
+    does not depend on memory alignment (einsum's and BLAS's vector paths do), so every process agrees bit for
+    bit."""
+    forces = np.zeros((shapes.shape[-1],) + loads.shape[:2])
+    for tyre in range(loads.shape[2]):
+        forces += np.moveaxis(shapes[:, :, tyre, :], 2, 0) * loads[:, :, tyre]
+    return forces
+
+
+def _contract_modes(shapes: np.ndarray, modal: np.ndarray) -> np.ndarray:
+    """sum_k Phi_k(x_l) q_k as (batch, samples, tyres), summed mode by mode in a fixed order."""
+    total = np.zeros(shapes.shape[:3])
+    for mode in range(modal.shape[0]):
+        total += shapes[..., mode] * modal[mode][:, :, None]
+    return total
+
+
 class BridgeHalf:
     """The committed modal state of a batch of crossings; solves windows of the iteration."""
 
@@ -210,12 +228,12 @@ class BridgeHalf:
         tyre_x_m.
         """
         values, slopes = self.system.tyre_shapes(tyre_x_m)
-        forces = np.einsum("bstk,bst->kbs", values, tyre_loads_n)
+        forces = _contract_tyres(values, tyre_loads_n)
         displacement, velocity = self.system.oscillators.propagate(self.state, forces)
-        deflection = np.einsum("bstk,kbs->bst", values, displacement)
+        deflection = _contract_modes(values, displacement)
         speed = np.asarray(tyre_speed_m_s, dtype=float)
         speed = speed.reshape(-1, 1, 1) if speed.ndim <= 1 else speed
-        rate = np.einsum("bstk,kbs->bst", values, velocity) + speed * np.einsum("bstk,kbs->bst", slopes, displacement)
+        rate = _contract_modes(values, velocity) + speed * _contract_modes(slopes, displacement)
         return BridgeWindow(displacement, velocity, forces, deflection, rate)
 
     def commit(self, window: BridgeWindow) -> None:

@@ -24,6 +24,7 @@ vehicle_node:
     integration_method: exact
     vehicle_damping_scale: 1.0
     real_time_factor: 0.0
+    wait_for_subscribers: 0
     summary_path: ""
 
 recorder_node:

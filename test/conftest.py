@@ -16,6 +16,13 @@ def paper_scenario():
     return load_scenario(PAPER_SCENARIO)
 
 
+@pytest.fixture(scope="module")
+def module_ros_environment():
+    """One isolated domain shared by the tests of a module (for runs reused across tests)."""
+    with DomainLease() as lease:
+        yield localhost_environment(lease.domain_id)
+
+
 @pytest.fixture
 def ros_environment():
     """Environment for child processes: its own ROS_DOMAIN_ID and the LOCALHOST discovery range."""

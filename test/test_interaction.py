@@ -84,7 +84,8 @@ def test_whole_crossing_and_step_by_step_agree(paper_scenario):
 def test_converges_as_time_step_halves(paper_scenario):
     afs = []
     for dt in (4e-3, 2e-3, 1e-3, 5e-4):
-        model = build_crossing_model(with_overrides(paper_scenario, solver=dict(time_step_s=dt)))
+        scenario = with_overrides(paper_scenario, solver=dict(time_step_s=dt), sensors=dict(sample_rate_hz=50.0))
+        model = build_crossing_model(scenario)
         afs.append(solve_crossings(model, [30.0])[0].amplification_factors)
     differences = [np.abs(afs[i + 1] - afs[i]).max() for i in range(3)]
     assert differences[2] < differences[1] < differences[0]

@@ -295,6 +295,7 @@ def command_run(args: argparse.Namespace) -> int:
         road=args.road or "scenario", seed=-1 if args.seed is None else args.seed,
         window_steps=-1 if args.window_steps is None else args.window_steps,
         real_time_factor=args.real_time_factor, step_timeout_s=args.step_timeout_s,
+        extra_parameters={"bridge_node": {"wait_for_subscribers": args.wait_for_subscribers}},
     )
     try:
         summaries, wall_s = run_suite(request)
@@ -448,6 +449,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--bag", required=True, metavar="FILE.mcap", help="MCAP log to write, e.g. bags/run.mcap")
     run.add_argument("--real-time-factor", type=float, default=0.0, help="0: as fast as possible; 1: wall-clock pace")
     run.add_argument("--step-timeout-s", type=_positive("timeout"), default=10.0, help="lost-peer timeout (default 10 s)")
+    run.add_argument("--wait-for-subscribers", type=int, default=1, choices=range(1, 101), metavar="N",
+                     help="start when every sensor topic has N subscribers (1: the recorder; more for live "
+                     "subscribers of your own)")
     run.set_defaults(handler=command_run)
 
     export = commands.add_parser(

@@ -63,10 +63,12 @@ class LocalBridge:
         return self._pending.deflection_m, self._pending.deflection_rate_m_s
 
     def commit(self, window, start, stop):
+        """Keep the window's new samples; its first sample stays as the previous window committed it."""
         pending = self._pending
         self.half.commit(pending)
-        self.modal_states[:, start : stop + 1] = pending.modal_states
-        self.modal_forces[:, start : stop + 1] = pending.modal_forces
+        first = 0 if window == 0 else 1
+        self.modal_states[:, start + first : stop + 1] = pending.modal_states[:, first:]
+        self.modal_forces[:, start + first : stop + 1] = pending.modal_forces[:, first:]
 
 
 @dataclass
@@ -137,12 +139,13 @@ class WindowedCoupler:
                     break
             self.vehicle.commit(response)
             self.bridge.commit(index, start, stop)
-            window = slice(start, stop + 1)
-            history.tyre_loads_n[:, window] = response.tyre_loads_n
-            history.deflection_m[:, window] = deflection
-            history.deflection_rate_m_s[:, window] = rate
-            history.vehicle_states[:, window] = response.states
-            history.vehicle_accelerations[:, window] = response.accelerations
+            first = 0 if index == 0 else 1  # the window's first sample was committed by the previous window
+            window = slice(start + first, stop + 1)
+            history.tyre_loads_n[:, window] = response.tyre_loads_n[:, first:]
+            history.deflection_m[:, window] = deflection[:, first:]
+            history.deflection_rate_m_s[:, window] = rate[:, first:]
+            history.vehicle_states[:, window] = response.states[:, first:]
+            history.vehicle_accelerations[:, window] = response.accelerations[:, first:]
             history.iterations += monitor.iterations
             history.max_window_iterations = max(history.max_window_iterations, monitor.iterations)
             history.max_residual = max(history.max_residual, residual)

@@ -48,7 +48,7 @@ class BridgeNode(VbiNode):
         self.real_time_factor = declare(self, "real_time_factor", 0.0, "0: as fast as possible; 1: paced to the wall clock", 0.0, 1000.0)
         self.step_timeout_s = declare(self, "step_timeout_s", 10.0, "longest wait for the vehicle node during a run", 0.05, 3600.0)
         self.startup_timeout_s = declare(self, "startup_timeout_s", 60.0, "longest wait for the vehicle node to appear", 0.1, 3600.0)
-        self.wait_for_subscribers = declare(self, "wait_for_subscribers", 0, "start only when every sensor topic has this many subscribers", 0, 100)
+        self.wait_for_subscribers = declare(self, "wait_for_subscribers", 0, "start only when every sensor topic has this many subscribers (and /clock one)", 0, 100)
         self.gravity_in_acceleration = declare(self, "accelerometer_includes_gravity", True, "Imu z = a + g, as accelerometers report")
         self.summary_path = declare(self, "summary_path", "", "write a JSON run summary here")
         if self.bridge_model not in ("plate", "beam"):
@@ -132,10 +132,11 @@ class BridgeNode(VbiNode):
         self.get_logger().info(f"run {hello['run_id']}: {steps} steps, {len(self.active['windows'])} window(s)")
 
     def _subscribers_ready(self) -> bool:
+        """Every sensor topic has wait_for_subscribers subscribers and /clock at least one (the recorder)."""
         if not self.wait_for_subscribers:
             return True
-        publishers = [*self.sensor_pubs.values(), self.clock_pub]
-        return all(p.get_subscription_count() >= self.wait_for_subscribers for p in publishers)
+        sensors = all(p.get_subscription_count() >= self.wait_for_subscribers for p in self.sensor_pubs.values())
+        return sensors and self.clock_pub.get_subscription_count() >= 1
 
     def _noise(self, count: int) -> dict:
         noise = self.scenario.sensors.noise
@@ -282,7 +283,7 @@ class BridgeNode(VbiNode):
     def run(self) -> int:
         started = time.monotonic()
         while not self.done:
-            rclpy.spin_once(self, timeout_sec=0.05)
+            self.spin_executor.spin_once(timeout_sec=0.05)
             now = time.monotonic()
             if self.state == "preparing" and self._subscribers_ready():
                 self.state = "accepted"
@@ -302,7 +303,7 @@ class BridgeNode(VbiNode):
     def _linger(self, seconds: float = 0.3) -> None:
         end = time.monotonic() + seconds
         while time.monotonic() < end:
-            rclpy.spin_once(self, timeout_sec=0.05)
+            self.spin_executor.spin_once(timeout_sec=0.05)
 
     def failed(self, reason: str) -> int:
         self.state = "failed"

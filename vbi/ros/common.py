@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import importlib
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -15,7 +16,7 @@ import rclpy
 from builtin_interfaces.msg import Time
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import (
     DurabilityPolicy,
@@ -111,22 +112,45 @@ def run_node(factory, args=None) -> int:
         code = node.interrupted() if node is not None else 130
     except VbiError as error:
         print(f"{getattr(node, 'label', 'vbi node')}: error: {error}", file=sys.stderr)
-        code = node.failed(str(error)) if node is not None else 2
+        try:
+            code = node.failed(str(error)) if node is not None else 2
+        except (KeyboardInterrupt, ExternalShutdownException):
+            code = 1
     except rclpy.exceptions.ParameterException as error:
         print(f"vbi node: error: bad parameter: {error}", file=sys.stderr)
         code = 2
     finally:
         if node is not None:
             node.close()
+            node.spin_executor.shutdown()
             node.destroy_node()
         rclpy.try_shutdown()
     return code
+
+
+def make_executor():
+    """A persistent executor for one node. rclpy.spin_once(node) adds and removes the node on every call, which
+    costs more than a lockstep round trip; the events executor (rclpy 9) is faster still, driven by spin_once
+    (its spin() never runs callbacks in this build)."""
+    if os.environ.get("VBI_EXECUTOR", "events") == "events":
+        try:
+            from rclpy.experimental import EventsExecutor
+
+            return EventsExecutor()
+        except ImportError:
+            pass
+    return SingleThreadedExecutor()
 
 
 class VbiNode(Node):
     """Base of the suite's nodes: a label for messages, spin helpers, and the exit protocol."""
 
     label = "vbi node"
+
+    def __init__(self, name: str):
+        super().__init__(name)
+        self.spin_executor = make_executor()
+        self.spin_executor.add_node(self)
 
     def spin_until(self, condition, timeout_s: float, waiting_for: str) -> None:
         """spin_once until condition() holds; NodeFailure naming what it waited for after timeout_s."""
@@ -141,13 +165,15 @@ class VbiNode(Node):
             if now > next_log:
                 self.get_logger().info(f"waiting for {waiting_for}")
                 next_log = now + 5.0
-            rclpy.spin_once(self, timeout_sec=min(0.05, max(deadline - now, 0.0)))
+            self.spin_executor.spin_once(timeout_sec=min(0.05, max(deadline - now, 0.0)))
 
-    def flush_publishers(self, timeout_s: float) -> bool:
+    def flush_publishers(self, timeout_s: float, skip=()) -> bool:
         """Wait until every reliable subscriber has acknowledged everything this node published."""
         deadline = time.monotonic() + timeout_s
         acked = True
         for publisher in self.publishers:
+            if publisher in skip:
+                continue
             remaining = max(deadline - time.monotonic(), 0.0)
             acked = publisher.wait_for_all_acked(Duration(seconds=remaining)) and acked
         return acked

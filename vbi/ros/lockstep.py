@@ -68,7 +68,7 @@ def decode_window(message: JointState, samples: int, tyres: int) -> tuple[Window
         len(values) != expected for values in (message.position, message.velocity, message.effort)
     ):
         return None, "wrong_size"
-    arrays = [np.frombuffer(values, dtype=float).reshape(samples, tyres) for values in
+    arrays = [np.frombuffer(values, dtype=float).reshape(samples, tyres).copy() for values in
               (message.position, message.velocity, message.effort)]
     if not all(np.all(np.isfinite(values)) for values in arrays):
         return None, "not_finite"

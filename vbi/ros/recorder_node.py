@@ -88,7 +88,7 @@ class RecorderNode(VbiNode):
     def run(self) -> int:
         finished_at = None
         while True:
-            rclpy.spin_once(self, timeout_sec=0.05)
+            self.spin_executor.spin_once(timeout_sec=0.05)
             now = time.monotonic()
             if self._complete():
                 break
@@ -108,7 +108,7 @@ class RecorderNode(VbiNode):
     def _linger(self, seconds: float = 0.5) -> None:
         end = time.monotonic() + seconds
         while time.monotonic() < end:
-            rclpy.spin_once(self, timeout_sec=0.05)
+            self.spin_executor.spin_once(timeout_sec=0.05)
 
     def failed(self, reason: str) -> int:
         self.state = "failed"

@@ -84,7 +84,7 @@ class ReplayNode(VbiNode):
             self.published += 1
         end = time.monotonic() + 0.5
         while time.monotonic() < end:
-            rclpy.spin_once(self, timeout_sec=0.05)
+            self.spin_executor.spin_once(timeout_sec=0.05)
         self.get_logger().info(f"replayed {self.published} messages from {self.path}")
         return 0
 

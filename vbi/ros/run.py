@@ -92,7 +92,7 @@ class SuiteRun:
             "bridge_node": {**common, "wait_for_subscribers": 1, "real_time_factor": r.real_time_factor,
                             "step_timeout_s": r.step_timeout_s, "startup_timeout_s": r.startup_timeout_s,
                             "summary_path": summaries["bridge_node"]},
-            "vehicle_node": {**common, "speed_m_s": r.speed_m_s, "road": r.road, "seed": r.seed,
+            "vehicle_node": {**common, "wait_for_subscribers": 1, "speed_m_s": r.speed_m_s, "road": r.road, "seed": r.seed,
                              "window_steps": r.window_steps, "real_time_factor": r.real_time_factor,
                              "step_timeout_s": r.step_timeout_s, "startup_timeout_s": r.startup_timeout_s,
                              "summary_path": summaries["vehicle_node"]},

@@ -89,6 +89,7 @@ class VehicleNode(VbiNode):
         damping_scale = declare(self, "vehicle_damping_scale", 1.0, "factor on every vehicle damper", 0.0, 10.0)
         self.real_time_factor = declare(self, "real_time_factor", 0.0, "the bridge node's pacing (to size the final wait)", 0.0, 1000.0)
         self.summary_path = declare(self, "summary_path", "", "write a JSON run summary here")
+        self.wait_for_subscribers = declare(self, "wait_for_subscribers", 0, "start only when every vehicle stream has this many subscribers", 0, 100)
         if road not in ("scenario", "smooth", "rough"):
             raise InputError(f"parameter road must be scenario, smooth or rough, got {road!r}")
         if method not in METHODS:
@@ -166,12 +167,18 @@ class VehicleNode(VbiNode):
         return status.get("state") in states and status.get("run_id") == self.run_id
 
     def _matched(self) -> bool:
-        return self.request_pub.get_subscription_count() >= 1 and self.response_sub.get_publisher_count() >= 1 and \
-            self._bridge_is("accepted")
+        streams = [publisher for publisher, _ in [*self.stream_pubs.values(), self.loads_pub]]
+        return (
+            self.request_pub.get_subscription_count() >= 1
+            and self.response_sub.get_publisher_count() >= 1
+            and all(p.get_subscription_count() >= self.wait_for_subscribers for p in streams)
+            and self._bridge_is("accepted")
+        )
 
     def run(self) -> int:
         self._hello()
-        self.spin_until(self._matched, self.startup_timeout_s, "the bridge node (handshake and matched endpoints)")
+        self.spin_until(self._matched, self.startup_timeout_s,
+                        "the bridge node (handshake and matched endpoints) and the stream subscribers")
         self.state = "running"
         started = time.monotonic()
         self.history = self.coupler.run(on_commit=self.publish_streams)
@@ -182,7 +189,7 @@ class VehicleNode(VbiNode):
         self.state = "finished"
         self.status_pub.publish(status_message(node="vehicle", state="finished", run_id=self.run_id,
                                                published=self.published, dropped=self.dropped))
-        if not self.flush_publishers(self.step_timeout_s):
+        if not self.flush_publishers(self.step_timeout_s, skip=(self.request_pub,)):
             self.get_logger().warning("some subscribers did not acknowledge every sample before the timeout")
         write_summary(self.summary_path, {**self.summary(), "solve_wall_s": solve_wall_s})
         return 0

@@ -1,0 +1,88 @@
+"""The node suite against the in-process solve (same code, different transport). Asserts nothing.
+
+* W = whole crossing: the vehicle node's solve time (handshake excluded) against solve_crossings in-process —
+  target <= 2x; plus the whole `vbi run` wall time (three processes starting, discovery, recording).
+* W = 1: lockstep steps per second including sub-iterations — target >= 1,000 steps/s.
+
+Run: .venv/bin/python bench/bench_ros.py   (uses its own ROS domain, LOCALHOST discovery)
+"""
+
+import json
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from vbi.coupling import build_crossing_model, solve_crossings
+from vbi_common.ros_env import DomainLease, localhost_environment
+from vbi_common.scenario import load_scenario
+from vbi_common.threads import single_threaded_blas
+
+SCENARIO = Path(__file__).resolve().parent.parent / "msg_config" / "paper_three_span.yaml"
+SPEED = 20.0
+
+
+def ros_run(environment, window_steps: int, work: Path) -> dict:
+    bag = work / f"run_{window_steps}.mcap"
+    command = [sys.executable, "-m", "vbi.cli", "run", str(SCENARIO), "--speed-m-s", str(SPEED), "--bag", str(bag)]
+    if window_steps:
+        command += ["--window-steps", str(window_steps)]
+    start = time.perf_counter()
+    result = subprocess.run(command, env=environment, capture_output=True, text=True)
+    wall = time.perf_counter() - start
+    if result.returncode != 0:
+        raise SystemExit(result.stderr)
+    line = result.stdout.splitlines()[0]
+    return {"wall_s": wall, "line": line}
+
+
+def vehicle_solve_seconds(environment, window_steps: int, work: Path) -> tuple[float, int, int]:
+    """Run the nodes directly to read the vehicle node's own solve time from its summary."""
+    summary = work / f"vehicle_{window_steps}.json"
+    params = ["-p", f"scenario:={SCENARIO}"]
+    bridge = subprocess.Popen([sys.executable, "-m", "vbi.ros.bridge_node", "--ros-args", *params],
+                              env=environment, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        subprocess.run([sys.executable, "-m", "vbi.ros.vehicle_node", "--ros-args", *params,
+                        "-p", f"speed_m_s:={SPEED}", "-p", f"window_steps:={window_steps}",
+                        "-p", f"summary_path:={summary}"], env=environment, check=True,
+                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        bridge.wait(timeout=60)
+    finally:
+        if bridge.poll() is None:
+            bridge.kill()
+    data = json.loads(summary.read_text())
+    return data["solve_wall_s"], data["iterations"], data["windows"]
+
+
+def main() -> None:
+    limit = single_threaded_blas()  # noqa: F841
+    scenario = load_scenario(SCENARIO)
+    model = build_crossing_model(scenario)
+    solve_crossings(model, [SPEED])
+    samples = []
+    for _ in range(5):
+        start = time.perf_counter()
+        (result,) = solve_crossings(model, [SPEED], window_steps=0)
+        samples.append(time.perf_counter() - start)
+    in_process = statistics.median(samples)
+    steps = result.times_s.size - 1
+    with DomainLease() as lease, tempfile.TemporaryDirectory() as folder:
+        environment = localhost_environment(lease.domain_id)
+        work = Path(folder)
+        whole = statistics.median(vehicle_solve_seconds(environment, 0, work)[0] for _ in range(3))
+        stepwise, iterations, windows = vehicle_solve_seconds(environment, 1, work)
+        run = ros_run(environment, 0, work)
+    print(f"crossing at {SPEED:g} m/s, {steps} steps")
+    print(f"  in-process solve, W = whole: {in_process * 1e3:.1f} ms")
+    print(f"  ROS nodes, W = whole: {whole * 1e3:.1f} ms = {whole / in_process:.1f}x in-process (target <= 2x; "
+          "includes the vehicle's 4,160 stream messages)")
+    print(f"  ROS nodes, W = 1: {stepwise:.2f} s for {windows} windows ({iterations} iterations, "
+          f"{iterations + windows} request/response round trips): {windows / stepwise:,.0f} steps/s (target >= 1,000)")
+    print(f"  vbi run (3 processes, discovery, 33,280 messages recorded), W = whole: {run['wall_s']:.1f} s wall")
+
+
+if __name__ == "__main__":
+    main()
