@@ -75,7 +75,7 @@ def export_log(path: str | Path, out_dir: str | Path) -> dict[str, int]:
         with atomic_output(out_dir / f"{name}.csv") as temporary, open(temporary, "w", newline="") as handle:
             writer = csv.writer(handle)
             writer.writerow(["time_s", *columns])
-            writer.writerows([repr(t), *(repr(v) for v in row)] for t, row in zip(time_s, values))
+            writer.writerows([repr(float(t)), *(repr(float(v)) for v in row)] for t, row in zip(time_s, values))
         arrays[f"{name}__time_s"] = time_s
         arrays[f"{name}__values"] = values if values.shape[1] > 1 else values[:, 0]
         counts[topic] = time_s.size
