@@ -31,7 +31,7 @@ from bridge_sim.response import (
     static_deflection_envelope,
 )
 from vbi_common.convergence import IterationMonitor, deflection_residual
-from vbi_common.crossing import CrossingPlan, crossing_step_count, plan_crossing
+from vbi_common.crossing import CrossingPlan, check_time_step, crossing_step_count, plan_crossing
 from vbi_common.errors import InputError
 from vbi_common.scenario import Scenario, SensorPoint
 from vehicle_sim.crossing import VehicleHalf, prepare_crossings
@@ -186,13 +186,15 @@ def build_crossing_model(
         vehicle = vehicle_from_config(scenario.vehicle, damping_scale)
     except ValueError as error:
         raise InputError(str(error)) from None
+    dt = scenario.solver.time_step_s
+    check_time_step(dt, modal_model.modal_frequencies_hz, "the bridge")
+    check_time_step(dt, [mode.frequency_hz for mode in vehicle.modal_analysis()], "the vehicle")
     points = scenario.sensor_points + list(extra_points or [])
     point_shapes = modal_model.shapes([p.x_m for p in points], [p.y_m for p in points])
     plan = plan_crossing(scenario, 1.0, vehicle.tyre_x_offsets_m, vehicle.tyre_y_offsets_m)
     static = static_deflection_envelope(
         modal_model, point_shapes, vehicle.tyre_x_offsets_m, plan.tyre_y_m, vehicle.static_tyre_loads_n
     )
-    dt = scenario.solver.time_step_s
     return CrossingModel(
         scenario, bridge_model, modal_model, vehicle, points, point_shapes, static, plan.tyre_y_m,
         BridgeSystem(modal_model, dt, plan.tyre_y_m), VehicleIntegrator(vehicle, dt, integration_method), damping_scale,

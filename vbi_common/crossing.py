@@ -89,3 +89,17 @@ def crossing_step_count(scenario: Scenario, speed_m_s: float, tyre_x_offsets_m: 
     offsets = np.asarray(tyre_x_offsets_m, dtype=float)
     exit_time = (scenario.bridge.length_m + offsets.max() - offsets.min()) / speed_m_s
     return int(np.ceil((exit_time + scenario.crossing.free_vibration_tail_s) / scenario.solver.time_step_s - 1e-9))
+
+
+def check_time_step(time_step_s: float, frequencies_hz, what: str) -> None:
+    """The solver step must resolve every mode kept: dt <= 1 / (2 f_max), else InputError naming the mode."""
+    frequencies = np.asarray(frequencies_hz, dtype=float)
+    if frequencies.size == 0:
+        return
+    index = int(np.argmax(frequencies))
+    limit = 0.5 / frequencies[index]
+    if time_step_s > limit:
+        raise InputError(
+            f"solver.time_step_s = {time_step_s:g} s is above half the period of {what} mode {index + 1} "
+            f"({frequencies[index]:.4g} Hz), which it cannot resolve; must be at most {limit:.3g} s"
+        )

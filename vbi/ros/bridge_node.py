@@ -24,16 +24,19 @@ from bridge_sim.response import BridgeHalf, BridgeSystem, point_response, static
 from vbi.coupling import window_bounds
 from vbi.ros.common import (
     NodeFailure,
+    NodeInterrupted,
     VbiNode,
     declare,
     resolve_config_path,
     ros_qos,
     run_node,
     stamp,
+    stop_requested,
     write_summary,
 )
 from vbi.ros.lockstep import decode_commit, decode_status, decode_window, status_message, window_message
 from vbi_common.conventions import SENSOR_QUANTITIES, LockstepKey, load_conventions
+from vbi_common.crossing import check_time_step
 from vbi_common.scenario import load_scenario
 from vehicle_sim.vehicle import GRAVITY_M_S2
 
@@ -51,11 +54,13 @@ class BridgeNode(VbiNode):
         self.wait_for_subscribers = declare(self, "wait_for_subscribers", 0, "start only when every sensor topic has this many subscribers (and /clock one)", 0, 100)
         self.gravity_in_acceleration = declare(self, "accelerometer_includes_gravity", True, "Imu z = a + g, as accelerometers report")
         self.summary_path = declare(self, "summary_path", "", "write a JSON run summary here")
+        self.expected_run_id = declare(self, "run_id", "", "accept only this run (empty: the first vehicle that says hello)")
         if self.bridge_model not in ("plate", "beam"):
             raise NodeFailure(f"parameter bridge_model must be 'plate' or 'beam', got {self.bridge_model!r}")
         self.scenario = load_scenario(resolve_config_path(self.scenario_path))
         self.scenario_hash = self.scenario.content_hash()
         self.model = bridge_modal_model(self.scenario.bridge, self.bridge_model)
+        check_time_step(self.scenario.solver.time_step_s, self.model.modal_frequencies_hz, "the bridge")
         self.points = self.scenario.sensor_points
         self.point_shapes = self.model.shapes([p.x_m for p in self.points], [p.y_m for p in self.points])
         self.conventions = load_conventions()
@@ -89,8 +94,15 @@ class BridgeNode(VbiNode):
 
     def on_status(self, message: String) -> None:
         status = decode_status(message)
-        if status is None or status.get("node") != "vehicle" or status.get("state") != "hello":
+        if status is None or status.get("node") != "vehicle":
             return
+        if self.active is not None and status.get("run_id") == self.active["run_id"] and \
+                status.get("state") in ("failed", "interrupted"):
+            raise NodeFailure(f"the vehicle node {status['state']}: {status.get('reason', 'no reason given')}")
+        if status.get("state") != "hello":
+            return
+        if self.expected_run_id and status.get("run_id") != self.expected_run_id:
+            return self._drop("other_run")
         if self.active is not None:
             if status.get("run_id") != self.active["run_id"]:
                 self._drop("other_run")
@@ -282,9 +294,16 @@ class BridgeNode(VbiNode):
     # --- main loop -------------------------------------------------------------------------------------
     def run(self) -> int:
         started = time.monotonic()
+        next_log = started + 2.0
         while not self.done:
             self.spin_executor.spin_once(timeout_sec=0.05)
+            if stop_requested():
+                raise NodeInterrupted(f"signal {stop_requested()}")
             now = time.monotonic()
+            if self.state in ("waiting", "preparing") and now > next_log:
+                waited = "the vehicle node" if self.state == "waiting" else "the recorder's subscriptions"
+                self.get_logger().info(f"waiting for {waited}")
+                next_log = now + 5.0
             if self.state == "preparing" and self._subscribers_ready():
                 self.state = "accepted"
                 self.last_message = now
@@ -304,6 +323,14 @@ class BridgeNode(VbiNode):
         end = time.monotonic() + seconds
         while time.monotonic() < end:
             self.spin_executor.spin_once(timeout_sec=0.05)
+
+    def interrupted(self, number: int) -> int:
+        self.state = "interrupted"
+        self._announce(run_id=(self.active or {}).get("run_id"), reason=f"signal {number}",
+                       published=self.published, dropped=self.dropped)
+        self.flush_publishers(2.0)
+        write_summary(self.summary_path, self.summary())
+        return super().interrupted(number)
 
     def failed(self, reason: str) -> int:
         self.state = "failed"

@@ -8,6 +8,7 @@ from __future__ import annotations
 import importlib
 import json
 import os
+import signal
 import sys
 import time
 from pathlib import Path
@@ -18,6 +19,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 from rclpy.qos import (
     DurabilityPolicy,
     HistoryPolicy,
@@ -99,26 +101,46 @@ def write_summary(path: str, summary: dict) -> None:
         temporary.write_text(json.dumps(summary, indent=1))
 
 
+class NodeInterrupted(VbiError, RuntimeError):
+    """SIGINT or SIGTERM arrived; the node finishes cleanly (status, flush, summary) and exits 128 + signal."""
+
+
+_SIGNAL: list[int] = []
+
+
+def _on_signal(number, frame) -> None:
+    _SIGNAL.append(number)
+
+
+def stop_requested() -> int | None:
+    """The signal that asked this process to stop, if any."""
+    return _SIGNAL[0] if _SIGNAL else None
+
+
 def run_node(factory, args=None) -> int:
-    """Create the node and spin it until it is done; every failure is one clear line and a non-zero status."""
+    """Create the node and spin it until it is done; every failure is one clear line and a non-zero status.
+
+    SIGINT and SIGTERM are handled here rather than by rclpy, so that a node can still publish its final
+    status and flush its samples (and the recorder close its log) before it exits with 128 + signal."""
     limit = single_threaded_blas()  # noqa: F841 (the model's matrices are tiny)
-    rclpy.init(args=args)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    for number in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(number, _on_signal)
     node = None
     code = 1
     try:
         node = factory()
         code = node.run()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        code = node.interrupted() if node is not None else 130
+    except NodeInterrupted:
+        code = node.interrupted(stop_requested() or signal.SIGINT)
     except VbiError as error:
         print(f"{getattr(node, 'label', 'vbi node')}: error: {error}", file=sys.stderr)
-        try:
-            code = node.failed(str(error)) if node is not None else 2
-        except (KeyboardInterrupt, ExternalShutdownException):
-            code = 1
+        code = node.failed(str(error)) if node is not None else 2
     except rclpy.exceptions.ParameterException as error:
         print(f"vbi node: error: bad parameter: {error}", file=sys.stderr)
         code = 2
+    except ExternalShutdownException:
+        code = 130
     finally:
         if node is not None:
             node.close()
@@ -157,6 +179,8 @@ class VbiNode(Node):
         deadline = time.monotonic() + timeout_s
         next_log = time.monotonic() + 2.0
         while not condition():
+            if stop_requested():
+                raise NodeInterrupted(f"stopped by signal {stop_requested()}")
             if not rclpy.ok():
                 raise ExternalShutdownException()
             now = time.monotonic()
@@ -181,9 +205,10 @@ class VbiNode(Node):
     def run(self) -> int:
         raise NotImplementedError
 
-    def interrupted(self) -> int:
-        self.get_logger().info("interrupted")
-        return 130
+    def interrupted(self, number: int) -> int:
+        """Finish after SIGINT/SIGTERM: subclasses publish their final status and flush; exit 128 + signal."""
+        self.get_logger().info(f"stopping on signal {number}")
+        return 128 + number
 
     def failed(self, reason: str) -> int:
         return 1

@@ -15,7 +15,17 @@ from pathlib import Path
 import rclpy
 from std_msgs.msg import String
 
-from vbi.ros.common import NodeFailure, VbiNode, declare, message_class, resolve_config_path, ros_qos, run_node, write_summary
+from vbi.ros.common import (
+    NodeFailure,
+    VbiNode,
+    declare,
+    message_class,
+    resolve_config_path,
+    ros_qos,
+    run_node,
+    stop_requested,
+    write_summary,
+)
 from vbi.ros.lockstep import decode_status
 from vbi.ros.mcap_log import McapLog
 from vbi_common.conventions import TopicSpec, load_conventions
@@ -76,9 +86,7 @@ class RecorderNode(VbiNode):
         if status["state"] in ("finished", "failed"):
             self.finished[status["node"]] = status
 
-    def _complete(self) -> bool:
-        if not {"bridge", "vehicle"} <= set(self.finished):
-            return False
+    def _counts_reached(self) -> bool:
         expected: dict[str, int] = {}
         for status in self.finished.values():
             expected.update(status.get("published", {}))
@@ -86,29 +94,38 @@ class RecorderNode(VbiNode):
         return all(counts.get(topic, 0) >= count for topic, count in expected.items() if topic in counts)
 
     def run(self) -> int:
-        finished_at = None
+        """Record until both producers finished and everything they published arrived; on a producer's failure,
+        interruption or a signal to this node, drain what is still in flight, then close."""
+        final_since = None
         while True:
             self.spin_executor.spin_once(timeout_sec=0.05)
             now = time.monotonic()
-            if self._complete():
-                break
-            if {"bridge", "vehicle"} <= set(self.finished):
-                finished_at = finished_at or now
-                if now - finished_at > self.finish_timeout_s:
-                    raise NodeFailure("the nodes finished but some published messages never arrived")
-            if any(s["state"] == "failed" for s in self.finished.values()):
-                failed = [n for n, s in self.finished.items() if s["state"] == "failed"]
-                self._linger()
-                raise NodeFailure(f"the {' and '.join(failed)} node reported a failure; the log holds what was committed")
-            if self.idle_timeout_s and now - self.last_activity > self.idle_timeout_s:
+            both = {"bridge", "vehicle"} <= set(self.finished)
+            clean = both and all(s["state"] == "finished" for s in self.finished.values())
+            if clean and self._counts_reached():
+                self.state = "finished"
+                return 0
+            ending = both or any(s["state"] != "finished" for s in self.finished.values()) or stop_requested()
+            if ending:
+                final_since = final_since or now
+                quiet = now - self.last_activity
+                drained = self._counts_reached() and (both or quiet > 1.0)
+                if drained or quiet > 2.0 or now - final_since > self.finish_timeout_s:
+                    return self._final_code(clean)
+            elif self.idle_timeout_s and now - self.last_activity > self.idle_timeout_s:
                 raise NodeFailure(f"no message for idle_timeout_s = {self.idle_timeout_s:g} s")
-        self.state = "finished"
-        return 0
 
-    def _linger(self, seconds: float = 0.5) -> None:
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            self.spin_executor.spin_once(timeout_sec=0.05)
+    def _final_code(self, clean: bool) -> int:
+        if stop_requested():
+            self.state = "interrupted"
+            return 128 + stop_requested()
+        if clean:
+            raise NodeFailure("the nodes finished but some published messages never arrived")
+        reported = ", ".join(f"{node} {s['state']}" for node, s in sorted(self.finished.items()))
+        self.state = "closed"
+        print(f"recorder_node: the run did not finish ({reported or 'a producer vanished'}); the log holds "
+              "every committed sample that arrived", file=sys.stderr)
+        return 1
 
     def failed(self, reason: str) -> int:
         self.state = "failed"

@@ -16,6 +16,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -86,13 +87,14 @@ class SuiteRun:
         r = self.request
         summaries = {node: str(self.work / f"{node}.json") for node in NODES}
         common = {"scenario": str(r.scenario)}
+        run_id = uuid.uuid4().hex[:12]
         parameters = {
             "recorder_node": {**common, "output": str(r.bag), "chunk_size_bytes": r.chunk_size_bytes,
                               "summary_path": summaries["recorder_node"]},
-            "bridge_node": {**common, "wait_for_subscribers": 1, "real_time_factor": r.real_time_factor,
+            "bridge_node": {**common, "run_id": run_id, "wait_for_subscribers": 1, "real_time_factor": r.real_time_factor,
                             "step_timeout_s": r.step_timeout_s, "startup_timeout_s": r.startup_timeout_s,
                             "summary_path": summaries["bridge_node"]},
-            "vehicle_node": {**common, "wait_for_subscribers": 1, "speed_m_s": r.speed_m_s, "road": r.road, "seed": r.seed,
+            "vehicle_node": {**common, "run_id": run_id, "wait_for_subscribers": 1, "speed_m_s": r.speed_m_s, "road": r.road, "seed": r.seed,
                              "window_steps": r.window_steps, "real_time_factor": r.real_time_factor,
                              "step_timeout_s": r.step_timeout_s, "startup_timeout_s": r.startup_timeout_s,
                              "summary_path": summaries["vehicle_node"]},
@@ -143,8 +145,10 @@ class SuiteRun:
             failed = [node for node, code in codes.items() if code not in (None, 0)]
             if failed:
                 node = failed[0]
+                code = codes[node]
                 self.stop_all()
-                raise RunFailure(f"{node} failed (exit {codes[node]}): {self._last_error(node)}")
+                how = f"was killed by signal {-code}" if code < 0 else f"failed (exit {code})"
+                raise RunFailure(f"{node} {how}: {self._last_error(node)}")
             if all(code == 0 for code in codes.values()):
                 return
             time.sleep(0.05)

@@ -20,7 +20,7 @@ from vbi.coupling import WindowedCoupler
 from vbi.ros.common import NodeFailure, VbiNode, declare, resolve_config_path, ros_qos, run_node, stamp, write_summary
 from vbi.ros.lockstep import commit_message, decode_status, decode_window, status_message, window_message
 from vbi_common.conventions import LockstepKey, load_conventions
-from vbi_common.crossing import crossing_step_count
+from vbi_common.crossing import check_time_step, crossing_step_count
 from vbi_common.errors import InputError
 from vbi_common.scenario import load_scenario, with_overrides
 from vehicle_sim.crossing import prepare_crossings
@@ -48,8 +48,11 @@ class RosBridgeEndpoint:
         speeds = np.full((samples, tyre_x_m.shape[2]), node.plan.speed_m_s)
         node.request_pub.publish(window_message(key, start * node.dt_ns, node.tyre_names, tyre_x_m[0], speeds,
                                                 tyre_loads_n[0]))
-        node.spin_until(lambda: self.answer is not None, node.step_timeout_s,
-                        f"the bridge node's answer to window {window} iteration {iteration}")
+        try:
+            node.spin_until(lambda: self.answer is not None, node.step_timeout_s,
+                            f"the bridge node's answer to window {window} iteration {iteration}")
+        except NodeFailure as failure:
+            raise NodeFailure(f"lost the bridge node: {failure}") from None
         return self.answer.position[None], self.answer.velocity[None]
 
     def commit(self, window, start, stop):
@@ -104,6 +107,8 @@ class VehicleNode(VbiNode):
         solver = {} if window_steps < 0 else {"window_steps": window_steps}
         self.scenario = with_overrides(scenario, road=road_changes, solver=solver)
         self.vehicle = vehicle_from_config(self.scenario.vehicle, damping_scale)
+        check_time_step(self.scenario.solver.time_step_s, [m.frequency_hz for m in self.vehicle.modal_analysis()],
+                        "the vehicle")
         self.dt_ns = int(round(self.scenario.solver.time_step_s * 1e9))
         integrator = VehicleIntegrator(self.vehicle, self.scenario.solver.time_step_s, method)
         plans, self.half, self.tyre_x = prepare_crossings(
@@ -162,8 +167,8 @@ class VehicleNode(VbiNode):
         status = self.bridge_state or {}
         if status.get("scenario_hash") not in (None, self.scenario_hash) or status.get("state") == "rejected":
             raise NodeFailure("the bridge node loaded a different scenario (hash mismatch)")
-        if status.get("state") == "failed":
-            raise NodeFailure(f"the bridge node failed: {status.get('reason', 'no reason given')}")
+        if status.get("state") in ("failed", "interrupted"):
+            raise NodeFailure(f"the bridge node {status['state']}: {status.get('reason', 'no reason given')}")
         return status.get("state") in states and status.get("run_id") == self.run_id
 
     def _matched(self) -> bool:
@@ -205,12 +210,21 @@ class VehicleNode(VbiNode):
             "published": self.published, "dropped": self.dropped,
         }
 
+    def interrupted(self, number: int) -> int:
+        self.state = "interrupted"
+        self.status_pub.publish(status_message(node="vehicle", state="interrupted", run_id=self.run_id,
+                                               reason=f"signal {number}", published=self.published,
+                                               dropped=self.dropped))
+        self.flush_publishers(2.0, skip=(self.request_pub,))
+        write_summary(self.summary_path, self.summary())
+        return super().interrupted(number)
+
     def failed(self, reason: str) -> int:
         self.state = "failed"
         self.status_pub.publish(status_message(node="vehicle", state="failed", run_id=self.run_id, reason=reason,
                                                published=self.published, dropped=self.dropped))
         write_summary(self.summary_path, {**self.summary(), "reason": reason})
-        self.flush_publishers(1.0)
+        self.flush_publishers(1.0, skip=(self.request_pub,))
         return 1
 
     def publish_streams(self, window, start, stop, response, deflection, rate) -> None:

@@ -1,0 +1,395 @@
+"""Fault injection over Fast DDS with real processes: lost peers, signals, a killed recorder, late or missing
+peers, stray publishers, concurrent runs, bad parameters, a divergent coupling.
+
+Every test runs its processes in its own ROS domain with the LOCALHOST discovery range and stops them all.
+"""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+from mcap.reader import make_reader
+
+from test.conftest import PAPER_SCENARIO
+from test.ros_support import vbi_run
+
+STEP_TIMEOUT_S = 2.0
+
+
+def start_node(node: str, environment: dict, log: Path, **parameters) -> subprocess.Popen:
+    arguments = []
+    for key, value in {"scenario": str(PAPER_SCENARIO), **parameters}.items():
+        arguments += ["-p", f"{key}:={value}"]
+    return subprocess.Popen([sys.executable, "-m", f"vbi.ros.{node}", "--ros-args", *arguments], env=environment,
+                            stdout=open(log, "w"), stderr=subprocess.STDOUT)
+
+
+def stop(*processes: subprocess.Popen) -> None:
+    for process in processes:
+        if process.poll() is None:
+            process.kill()
+        process.wait()
+
+
+def wait_for_line(log: Path, text: str, timeout: float = 60.0) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if log.exists() and text in log.read_text():
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"{text!r} never appeared in {log}:\n{log.read_text() if log.exists() else ''}")
+
+
+def sensor_stamps(bag: Path) -> dict[str, list[int]]:
+    """Header stamps (ns) per sensor topic, read from the raw CDR (offset 4: the stamp's sec, nanosec)."""
+    stamps: dict[str, list[int]] = {}
+    with open(bag, "rb") as stream:
+        for _, channel, message in make_reader(stream).iter_messages(log_time_order=True):
+            if channel.topic.startswith("/bridge/sensors/"):
+                sec = int.from_bytes(message.data[4:8], "little", signed=True)
+                nanosec = int.from_bytes(message.data[8:12], "little")
+                stamps.setdefault(channel.topic, []).append(sec * 1_000_000_000 + nanosec)
+    return stamps
+
+
+def assert_committed_windows_only(bag: Path, published: dict[str, int]) -> None:
+    """A valid log whose every sensor topic holds the same gap-free prefix of samples the bridge published."""
+    stamps = sensor_stamps(bag)
+    assert len(stamps) == 27
+    counts = {len(values) for values in stamps.values()}
+    assert len(counts) == 1 and counts.pop() > 0
+    step = 5_000_000
+    for topic, values in stamps.items():
+        assert values == [k * step for k in range(len(values))], topic
+        assert len(values) == published[topic]
+
+
+def read_summary(path: Path) -> dict:
+    deadline = time.monotonic() + 10
+    while not path.exists() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    return json.loads(path.read_text())
+
+
+@pytest.mark.parametrize("victim", ["vehicle_node", "bridge_node"])
+def test_killed_peer_is_noticed_and_the_log_holds_every_committed_window(victim, ros_environment, tmp_path):
+    bag = tmp_path / "run.mcap"
+    logs = {node: tmp_path / f"{node}.log" for node in ("recorder_node", "bridge_node", "vehicle_node")}
+    summaries = {node: tmp_path / f"{node}.json" for node in logs}
+    recorder = start_node("recorder_node", ros_environment, logs["recorder_node"], output=str(bag),
+                          summary_path=summaries["recorder_node"])
+    bridge = start_node("bridge_node", ros_environment, logs["bridge_node"], step_timeout_s=STEP_TIMEOUT_S,
+                        wait_for_subscribers=1, summary_path=summaries["bridge_node"])
+    vehicle = start_node("vehicle_node", ros_environment, logs["vehicle_node"], speed_m_s=10.0, window_steps=1,
+                         step_timeout_s=STEP_TIMEOUT_S, wait_for_subscribers=1, summary_path=summaries["vehicle_node"])
+    processes = {"recorder_node": recorder, "bridge_node": bridge, "vehicle_node": vehicle}
+    try:
+        wait_for_line(logs["bridge_node"], "window(s)")
+        time.sleep(3.0)
+        assert all(p.poll() is None for p in processes.values()), "the run ended before the fault"
+        processes[victim].send_signal(signal.SIGKILL)
+        killed_at = time.monotonic()
+        survivor = "bridge_node" if victim == "vehicle_node" else "vehicle_node"
+        lost = "vehicle" if victim == "vehicle_node" else "bridge"
+        wait_for_line(logs[survivor], f"error: lost the {lost} node", timeout=STEP_TIMEOUT_S + 30)
+        noticed_after = time.monotonic() - killed_at
+        assert noticed_after <= STEP_TIMEOUT_S + 1.0, noticed_after
+        assert processes[survivor].wait(timeout=30) == 1
+        assert recorder.wait(timeout=30) == 1
+    finally:
+        stop(*processes.values())
+    bridge_published = read_summary(summaries["bridge_node"])["published"] if victim == "vehicle_node" else None
+    if bridge_published is None:
+        # The bridge was killed: the recorder's counts stand for what it published.
+        bridge_published = {t: c for t, c in read_summary(summaries["recorder_node"])["per_topic"].items()}
+    assert_committed_windows_only(bag, bridge_published)
+
+
+def children_of(pid: int) -> dict[str, int]:
+    found = {}
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            parent = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            command = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+        except (OSError, IndexError, ValueError):
+            continue
+        if parent == pid and "vbi.ros." in command:
+            found[command.split("vbi.ros.")[1].split()[0]] = int(entry.name)
+    return found
+
+
+def start_vbi_run(environment: dict, bag: Path, *args: str) -> subprocess.Popen:
+    command = [sys.executable, "-m", "vbi.cli", "run", str(PAPER_SCENARIO), "--bag", str(bag), *args]
+    return subprocess.Popen(command, env=environment, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def wait_for_children(run: subprocess.Popen, count: int = 3, timeout: float = 30.0) -> dict[str, int]:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        children = children_of(run.pid)
+        if len(children) == count:
+            return children
+        time.sleep(0.05)
+    raise AssertionError("vbi run did not start its nodes")
+
+
+def test_vbi_run_names_the_lost_peer(ros_environment, tmp_path):
+    bag = tmp_path / "run.mcap"
+    run = start_vbi_run(ros_environment, bag, "--speed-m-s", "10", "--window-steps", "1")
+    try:
+        children = wait_for_children(run)
+        time.sleep(6.0)
+        os.kill(children["vehicle_node"], signal.SIGKILL)
+        _, errors = run.communicate(timeout=60)
+    finally:
+        stop(run)
+    assert run.returncode != 0
+    assert "vehicle_node was killed by signal 9" in errors
+    with open(bag, "rb") as stream:
+        assert make_reader(stream).get_summary() is not None
+
+
+@pytest.mark.parametrize("number", [signal.SIGINT, signal.SIGTERM])
+def test_signal_stops_every_node_and_keeps_every_published_message(number, ros_environment, tmp_path):
+    bag = tmp_path / "run.mcap"
+    run = start_vbi_run(ros_environment, bag, "--speed-m-s", "10", "--window-steps", "1")
+    try:
+        children = wait_for_children(run)
+        time.sleep(7.0)
+        run.send_signal(number)
+        _, errors = run.communicate(timeout=60)
+        for pid in children.values():
+            assert not Path(f"/proc/{pid}").exists() or "zombie" in Path(f"/proc/{pid}/status").read_text()
+    finally:
+        stop(run)
+    assert run.returncode == 128 + number
+    work = Path(errors.split("node logs in ")[1].split(")")[0])
+    published = {}
+    for node in ("bridge_node", "vehicle_node"):
+        published.update(json.loads((work / f"{node}.json").read_text())["published"])
+    assert sum(published.values()) > 0
+    with open(bag, "rb") as stream:
+        reader = make_reader(stream)
+        counts = {channel.topic: 0 for channel in reader.get_summary().channels.values()}
+        for _, channel, _ in reader.iter_messages():
+            counts[channel.topic] += 1
+    for topic, count in published.items():
+        assert counts[topic] == count, topic
+
+
+def test_killed_recorder_log_can_be_repaired(ros_environment, tmp_path):
+    bag = tmp_path / "run.mcap"
+    run = start_vbi_run(ros_environment, bag, "--speed-m-s", "10", "--window-steps", "1")
+    try:
+        children = wait_for_children(run)
+        time.sleep(8.0)
+        os.kill(children["recorder_node"], signal.SIGKILL)
+        run.communicate(timeout=60)
+    finally:
+        stop(run)
+    assert run.returncode != 0
+    with open(bag, "rb") as stream:
+        with pytest.raises(Exception):
+            make_reader(stream).get_summary()
+    repaired = tmp_path / "repaired.mcap"
+    result = subprocess.run([sys.executable, "-m", "vbi.cli", "bag", "repair", str(bag), str(repaired)],
+                            capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0, result.stderr
+    with open(repaired, "rb") as stream:
+        summary = make_reader(stream).get_summary()
+    assert summary.statistics.message_count > 0
+    stamps = sensor_stamps(repaired)
+    for values in stamps.values():
+        assert values == sorted(values)
+
+
+@pytest.mark.parametrize("node, waiting_for", [("bridge_node", "vehicle node"), ("vehicle_node", "bridge node")])
+def test_a_peer_that_never_starts(node, waiting_for, ros_environment, tmp_path):
+    log = tmp_path / "node.log"
+    process = start_node(node, ros_environment, log, startup_timeout_s=3.0)
+    try:
+        assert process.wait(timeout=60) == 1
+    finally:
+        stop(process)
+    text = log.read_text()
+    assert "waiting for" in text and waiting_for in text and "Traceback" not in text
+
+
+def test_a_peer_that_starts_late(ros_environment, tmp_path):
+    vehicle_log, bridge_log = tmp_path / "vehicle.log", tmp_path / "bridge.log"
+    vehicle = start_node("vehicle_node", ros_environment, vehicle_log, speed_m_s=40.0)
+    try:
+        wait_for_line(vehicle_log, "waiting for the bridge node", timeout=30)
+        bridge = start_node("bridge_node", ros_environment, bridge_log)
+        try:
+            assert vehicle.wait(timeout=90) == 0, vehicle_log.read_text()
+            assert bridge.wait(timeout=30) == 0, bridge_log.read_text()
+        finally:
+            stop(bridge)
+    finally:
+        stop(vehicle)
+
+
+STRAY = textwrap.dedent("""
+    import math, sys, time
+    import rclpy
+    from rclpy.qos import QoSProfile, HistoryPolicy, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+    rclpy.init()
+    node = rclpy.create_node("stray_node")
+    qos = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE, depth=1)
+    request = node.create_publisher(JointState, "/vbi/lockstep/request", qos)
+    response = node.create_publisher(JointState, "/vbi/lockstep/response", qos)
+    names = ["front_left", "front_right", "rear_left", "rear_right"]
+    def junk(key, size, value=0.0):
+        message = JointState()
+        message.header.frame_id = key
+        message.name = names
+        message.position = [value] * size
+        message.velocity = [value] * size
+        message.effort = [value] * size
+        return message
+    kinds = [junk("other-run/0/0", 8), junk("RUN/99/0", 8), junk("RUN/0/7", 3), junk("RUN/0/1", 8, math.nan),
+             junk("garbage", 8)]
+    run_id = sys.argv[1]
+    for message in kinds:
+        message.header.frame_id = message.header.frame_id.replace("RUN", run_id)
+    end = time.monotonic() + float(sys.argv[2])
+    count = 0
+    while time.monotonic() < end:
+        for message in kinds:
+            request.publish(message)
+            response.publish(message)
+            count += 2
+        rclpy.spin_once(node, timeout_sec=0.002)
+    print(count)
+""")
+
+
+def sensor_payloads(bag: Path) -> dict[str, list[bytes]]:
+    payloads: dict[str, list[bytes]] = {}
+    with open(bag, "rb") as stream:
+        for _, channel, message in make_reader(stream).iter_messages(log_time_order=True):
+            if channel.topic.startswith("/bridge/sensors/"):
+                payloads.setdefault(channel.topic, []).append(message.data)
+    return payloads
+
+
+def test_stray_publisher_is_ignored_and_counted(ros_environment, tmp_path):
+    clean_bag, noisy_bag = tmp_path / "clean.mcap", tmp_path / "noisy.mcap"
+    clean = vbi_run(ros_environment, clean_bag, "--speed-m-s", "40", "--window-steps", "50")
+    assert clean.returncode == 0, clean.stderr
+    logs = {node: tmp_path / f"{node}.log" for node in ("recorder_node", "bridge_node", "vehicle_node")}
+    run_id = "strayprobe01"
+    recorder = start_node("recorder_node", ros_environment, logs["recorder_node"], output=str(noisy_bag))
+    bridge = start_node("bridge_node", ros_environment, logs["bridge_node"], run_id=run_id, wait_for_subscribers=1,
+                        summary_path=tmp_path / "bridge.json")
+    stray = subprocess.Popen([sys.executable, "-c", STRAY, run_id, "20"], env=ros_environment,
+                             stdout=subprocess.PIPE, text=True)
+    try:
+        time.sleep(2.0)
+        vehicle = subprocess.run(
+            [sys.executable, "-m", "vbi.ros.vehicle_node", "--ros-args", "-p", f"scenario:={PAPER_SCENARIO}",
+             "-p", "speed_m_s:=40.0", "-p", "window_steps:=50", "-p", f"run_id:={run_id}",
+             "-p", "wait_for_subscribers:=1", "-p", f"summary_path:={tmp_path / 'vehicle.json'}"],
+            env=ros_environment, capture_output=True, text=True, timeout=180,
+        )
+        assert vehicle.returncode == 0, vehicle.stderr
+        assert bridge.wait(timeout=60) == 0
+        assert recorder.wait(timeout=60) == 0
+    finally:
+        stop(recorder, bridge, stray)
+    dropped = {**read_summary(tmp_path / "bridge.json")["dropped"], **read_summary(tmp_path / "vehicle.json")["dropped"]}
+    assert sum(dropped.values()) > 0
+    assert {"other_run", "wrong_size", "not_finite", "bad_key"} & set(dropped)
+    assert sensor_payloads(noisy_bag) == sensor_payloads(clean_bag)
+
+
+def test_four_runs_at_once_do_not_cross_talk(tmp_path):
+    environment = {k: v for k, v in os.environ.items() if k != "ROS_DOMAIN_ID"}
+    environment["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    lone_bag = tmp_path / "lone.mcap"
+    lone = start_vbi_run(environment, lone_bag, "--speed-m-s", "40")
+    lone.communicate(timeout=240)
+    assert lone.returncode == 0
+    bags = [tmp_path / f"run{index}.mcap" for index in range(4)]
+    runs = [start_vbi_run(environment, bag, "--speed-m-s", "40") for bag in bags]
+    try:
+        for run in runs:
+            _, errors = run.communicate(timeout=400)
+            assert run.returncode == 0, errors
+    finally:
+        stop(*runs)
+    reference = sensor_payloads(lone_bag)
+    for bag in bags:
+        assert sensor_payloads(bag) == reference
+
+
+@pytest.mark.parametrize(
+    "node, parameter, value, reason",
+    [
+        ("bridge_node", "step_timeout_s", "-1.0", "step_timeout_s"),
+        ("bridge_node", "real_time_factor", "fast", "real_time_factor"),
+        ("vehicle_node", "speed_m_s", "0.0", "speed_m_s"),
+        ("vehicle_node", "window_steps", "2.5", "window_steps"),
+        ("vehicle_node", "road", "bumpy", "road"),
+        ("recorder_node", "output", "/no/such/folder/x.mcap", "output"),
+    ],
+)
+def test_bad_parameters_are_refused_at_start(node, parameter, value, reason, ros_environment, tmp_path):
+    result = subprocess.run(
+        [sys.executable, "-m", f"vbi.ros.{node}", "--ros-args", "-p", f"scenario:={PAPER_SCENARIO}",
+         "-p", f"{parameter}:={value}"],
+        env=ros_environment, capture_output=True, text=True, timeout=60,
+    )
+    assert result.returncode != 0
+    assert reason in result.stderr and "Traceback" not in result.stderr
+
+
+def test_parameters_out_of_range_are_refused_at_set_time(ros_environment, tmp_path):
+    log = tmp_path / "bridge.log"
+    bridge = start_node("bridge_node", ros_environment, log, startup_timeout_s=60.0)
+    script = textwrap.dedent("""
+        import rclpy
+        from rclpy.parameter import Parameter
+        from rclpy.parameter_client import AsyncParameterClient
+        rclpy.init()
+        node = rclpy.create_node("test_parameter_setter")
+        client = AsyncParameterClient(node, "bridge_node")
+        assert client.wait_for_services(timeout_sec=30.0)
+        future = client.set_parameters([Parameter("step_timeout_s", value=-3.0)])
+        rclpy.spin_until_future_complete(node, future, timeout_sec=30.0)
+        result = future.result().results[0]
+        print(result.successful, result.reason)
+    """)
+    try:
+        wait_for_line(log, "waiting for the vehicle node", timeout=60)
+        result = subprocess.run([sys.executable, "-c", script], env=ros_environment, capture_output=True,
+                                text=True, timeout=90)
+    finally:
+        stop(bridge)
+    assert result.stdout.startswith("False"), result.stdout + result.stderr
+    assert "step_timeout_s" in result.stdout or "range" in result.stdout
+
+
+def test_divergent_coupling_ends_the_run_with_its_cause(ros_environment, tmp_path):
+    scenario = tmp_path / "stiff.yaml"
+    scenario.write_text(PAPER_SCENARIO.read_text().replace("k1_n_m: 785.0e3", "k1_n_m: 1.0e15")
+                        .replace("k2_n_m: 1.57e6", "k2_n_m: 1.0e15"))
+    bag = tmp_path / "stiff.mcap"
+    command = [sys.executable, "-m", "vbi.cli", "run", str(scenario), "--speed-m-s", "20", "--bag", str(bag)]
+    result = subprocess.run(command, env=ros_environment, capture_output=True, text=True, timeout=180)
+    assert result.returncode != 0
+    assert "coupling diverged" in result.stderr
+    with open(bag, "rb") as stream:
+        reader = make_reader(stream)
+        assert reader.get_summary() is not None
+        assert sum(1 for _ in reader.iter_messages(topics=["/bridge/sensors/p1/displacement"])) == 0
