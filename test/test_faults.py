@@ -382,8 +382,14 @@ def test_parameters_out_of_range_are_refused_at_set_time(ros_environment, tmp_pa
 
 def test_divergent_coupling_ends_the_run_with_its_cause(ros_environment, tmp_path):
     scenario = tmp_path / "stiff.yaml"
-    scenario.write_text(PAPER_SCENARIO.read_text().replace("k1_n_m: 785.0e3", "k1_n_m: 1.0e15")
-                        .replace("k2_n_m: 1.57e6", "k2_n_m: 1.0e15"))
+    # Axles of 100 t on tyres of 1e10 N/m: every mode resolvable at 1 ms, but the iteration cannot converge.
+    text = PAPER_SCENARIO.read_text()
+    for old, new in (("k1_n_m: 785.0e3", "k1_n_m: 1.0e10"), ("k2_n_m: 1.57e6", "k2_n_m: 1.0e10"),
+                     ("m1_kg: 600.0", "m1_kg: 1.0e5"), ("m2_kg: 1000.0", "m2_kg: 1.0e5"),
+                     ("jx1_kg_m2: 550.0", "jx1_kg_m2: 1.0e5"), ("jx2_kg_m2: 600.0", "jx2_kg_m2: 1.0e5")):
+        assert old in text
+        text = text.replace(old, new)
+    scenario.write_text(text)
     bag = tmp_path / "stiff.mcap"
     command = [sys.executable, "-m", "vbi.cli", "run", str(scenario), "--speed-m-s", "20", "--bag", str(bag)]
     result = subprocess.run(command, env=ros_environment, capture_output=True, text=True, timeout=180)
@@ -393,3 +399,12 @@ def test_divergent_coupling_ends_the_run_with_its_cause(ros_environment, tmp_pat
         reader = make_reader(stream)
         assert reader.get_summary() is not None
         assert sum(1 for _ in reader.iter_messages(topics=["/bridge/sensors/p1/displacement"])) == 0
+
+
+def test_time_step_too_long_for_the_modes_is_refused(ros_environment, tmp_path):
+    scenario = tmp_path / "coarse.yaml"
+    scenario.write_text(PAPER_SCENARIO.read_text().replace("time_step_s: 0.001", "time_step_s: 0.05")
+                        .replace("sample_rate_hz: 200.0", "sample_rate_hz: 20.0"))
+    result = subprocess.run([sys.executable, "-m", "vbi.cli", "run", str(scenario), "--speed-m-s", "20", "--bag",
+                             str(tmp_path / "x.mcap")], env=ros_environment, capture_output=True, text=True, timeout=120)
+    assert result.returncode != 0 and "solver.time_step_s" in result.stderr

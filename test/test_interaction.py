@@ -130,7 +130,15 @@ def test_window_bounds_and_bad_input(paper_model):
 
 
 def test_divergent_coupling_is_a_clear_error(paper_scenario):
-    stiff = dict(paper_scenario.vehicle.model_dump(), k1_n_m=1e15, k2_n_m=1e15)
+    # Axles of 100 t on tyres of 1e10 N/m: every mode still resolved at 1 ms, but the iteration cannot converge.
+    stiff = dict(paper_scenario.vehicle.model_dump(), k1_n_m=1e10, k2_n_m=1e10, m1_kg=1e5, m2_kg=1e5,
+                 jx1_kg_m2=1e5, jx2_kg_m2=1e5)
     model = build_crossing_model(with_sections(paper_scenario, vehicle=stiff))
     with pytest.raises(CouplingError, match=r"window 0 at iteration \d+"):
         solve_crossings(model, [20.0])
+
+
+def test_absurd_tyre_stiffness_is_refused_by_the_time_step_check(paper_scenario):
+    stiff = dict(paper_scenario.vehicle.model_dump(), k1_n_m=1e15, k2_n_m=1e15)
+    with pytest.raises(InputError, match="solver.time_step_s .* the vehicle mode"):
+        build_crossing_model(with_sections(paper_scenario, vehicle=stiff))

@@ -342,7 +342,7 @@ class BridgeNode(VbiNode):
 
 
 def main(args=None) -> int:
-    return run_node(lambda: BridgeNode(), args)
+    return run_node(lambda: BridgeNode(), args, label="bridge_node")
 
 
 if __name__ == "__main__":

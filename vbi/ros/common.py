@@ -117,7 +117,7 @@ def stop_requested() -> int | None:
     return _SIGNAL[0] if _SIGNAL else None
 
 
-def run_node(factory, args=None) -> int:
+def run_node(factory, args=None, label: str = "vbi node") -> int:
     """Create the node and spin it until it is done; every failure is one clear line and a non-zero status.
 
     SIGINT and SIGTERM are handled here rather than by rclpy, so that a node can still publish its final
@@ -134,10 +134,10 @@ def run_node(factory, args=None) -> int:
     except NodeInterrupted:
         code = node.interrupted(stop_requested() or signal.SIGINT)
     except VbiError as error:
-        print(f"{getattr(node, 'label', 'vbi node')}: error: {error}", file=sys.stderr)
+        print(f"{label}: error: {error}", file=sys.stderr)
         code = node.failed(str(error)) if node is not None else 2
     except rclpy.exceptions.ParameterException as error:
-        print(f"vbi node: error: bad parameter: {error}", file=sys.stderr)
+        print(f"{label}: error: bad parameter: {error}", file=sys.stderr)
         code = 2
     except ExternalShutdownException:
         code = 130

@@ -140,7 +140,7 @@ class RecorderNode(VbiNode):
 
 
 def main(args=None) -> int:
-    return run_node(lambda: RecorderNode(), args)
+    return run_node(lambda: RecorderNode(), args, label="recorder_node")
 
 
 if __name__ == "__main__":

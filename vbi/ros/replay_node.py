@@ -90,7 +90,7 @@ class ReplayNode(VbiNode):
 
 
 def main(args=None) -> int:
-    return run_node(lambda: ReplayNode(), args)
+    return run_node(lambda: ReplayNode(), args, label="replay_node")
 
 
 if __name__ == "__main__":

@@ -144,14 +144,29 @@ class SuiteRun:
             codes = {node: child.poll() for node, child in self.children.items()}
             failed = [node for node, code in codes.items() if code not in (None, 0)]
             if failed:
-                node = failed[0]
-                code = codes[node]
+                self._settle()
+                codes = {node: child.poll() for node, child in self.children.items()}
                 self.stop_all()
+                node = self._root_cause(codes)
+                code = codes[node]
                 how = f"was killed by signal {-code}" if code < 0 else f"failed (exit {code})"
                 raise RunFailure(f"{node} {how}: {self._last_error(node)}")
             if all(code == 0 for code in codes.values()):
                 return
             time.sleep(0.05)
+
+    def _settle(self, seconds: float = 3.0) -> None:
+        """Give the other nodes a moment to notice the failure and exit on their own with their reason."""
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline and any(child.poll() is None for child in self.children.values()):
+            time.sleep(0.05)
+
+    def _root_cause(self, codes: dict[str, int | None]) -> str:
+        """The failed node whose error is its own (a kill, a timeout, a bad model), not a peer's echoed failure."""
+        failed = [node for node in ("vehicle_node", "bridge_node", "recorder_node") if codes[node] not in (None, 0)]
+        echoes = ("node failed", "node interrupted", "reported", "did not finish")
+        own = [node for node in failed if codes[node] < 0 or not any(e in self._last_error(node) for e in echoes)]
+        return (own or failed)[0]
 
     def summaries(self) -> dict[str, dict]:
         found = {}

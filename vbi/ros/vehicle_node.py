@@ -263,7 +263,7 @@ class VehicleNode(VbiNode):
 
 
 def main(args=None) -> int:
-    return run_node(lambda: VehicleNode(), args)
+    return run_node(lambda: VehicleNode(), args, label="vehicle_node")
 
 
 if __name__ == "__main__":
