@@ -140,5 +140,5 @@ def test_divergent_coupling_is_a_clear_error(paper_scenario):
 
 def test_absurd_tyre_stiffness_is_refused_by_the_time_step_check(paper_scenario):
     stiff = dict(paper_scenario.vehicle.model_dump(), k1_n_m=1e15, k2_n_m=1e15)
-    with pytest.raises(InputError, match="solver.time_step_s .* the vehicle mode"):
+    with pytest.raises(InputError, match="solver.time_step_s .* above the period of the vehicle mode"):
         build_crossing_model(with_sections(paper_scenario, vehicle=stiff))

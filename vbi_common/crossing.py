@@ -92,14 +92,16 @@ def crossing_step_count(scenario: Scenario, speed_m_s: float, tyre_x_offsets_m: 
 
 
 def check_time_step(time_step_s: float, frequencies_hz, what: str) -> None:
-    """The solver step must resolve every mode kept: dt <= 1 / (2 f_max), else InputError naming the mode."""
+    """The solver step must not exceed the period of the fastest mode kept (dt <= 1 / f_max), else InputError
+    naming the mode. The exact integrators stay stable beyond it, but the piecewise-linear sampling of the loads
+    and of the sensors could not represent that mode any more."""
     frequencies = np.asarray(frequencies_hz, dtype=float)
     if frequencies.size == 0:
         return
     index = int(np.argmax(frequencies))
-    limit = 0.5 / frequencies[index]
+    limit = 1.0 / frequencies[index]
     if time_step_s > limit:
         raise InputError(
-            f"solver.time_step_s = {time_step_s:g} s is above half the period of {what} mode {index + 1} "
+            f"solver.time_step_s = {time_step_s:g} s is above the period of {what} mode {index + 1} "
             f"({frequencies[index]:.4g} Hz), which it cannot resolve; must be at most {limit:.3g} s"
         )

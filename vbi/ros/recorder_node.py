@@ -42,7 +42,7 @@ class RecorderNode(VbiNode):
         scenario_path = declare(self, "scenario", "paper_three_span.yaml", "scenario (its sensor points name the topics)")
         topics = declare(self, "topics", [""], "topics to record (empty: every committed stream of the suite)")
         chunk_size = declare(self, "chunk_size_bytes", 262144, "MCAP chunk size: at most this much is lost if killed", 4096, 64 * 2**20)
-        self.finish_timeout_s = declare(self, "finish_timeout_s", 10.0, "after both nodes finished, longest wait for late messages", 0.1, 600.0)
+        self.finish_timeout_s = declare(self, "finish_timeout_s", 10.0, "after both nodes finished, longest silence before missing messages are an error", 0.1, 600.0)
         self.idle_timeout_s = declare(self, "idle_timeout_s", 0.0, "stop after this long without any message or status (0: never)", 0.0, 86400.0)
         self.summary_path = declare(self, "summary_path", "", "write a JSON summary here")
         output = Path(self.output)
@@ -96,7 +96,6 @@ class RecorderNode(VbiNode):
     def run(self) -> int:
         """Record until both producers finished and everything they published arrived; on a producer's failure,
         interruption or a signal to this node, drain what is still in flight, then close."""
-        final_since = None
         while True:
             self.spin_executor.spin_once(timeout_sec=0.05)
             now = time.monotonic()
@@ -107,10 +106,11 @@ class RecorderNode(VbiNode):
                 return 0
             ending = both or any(s["state"] != "finished" for s in self.finished.values()) or stop_requested()
             if ending:
-                final_since = final_since or now
                 quiet = now - self.last_activity
-                drained = self._counts_reached() and (both or quiet > 1.0)
-                if drained or quiet > 2.0 or now - final_since > self.finish_timeout_s:
+                if clean:
+                    if quiet > self.finish_timeout_s:
+                        return self._final_code(clean)
+                elif (self._counts_reached() and (both or quiet > 1.0)) or quiet > 2.0:
                     return self._final_code(clean)
             elif self.idle_timeout_s and now - self.last_activity > self.idle_timeout_s:
                 raise NodeFailure(f"no message for idle_timeout_s = {self.idle_timeout_s:g} s")
