@@ -7,7 +7,6 @@
 Run: .venv/bin/python bench/bench_interaction.py [--skip-campaign]
 """
 
-import statistics
 import sys
 import time
 from pathlib import Path
@@ -16,6 +15,7 @@ import numpy as np
 
 from vbi.coupling import build_crossing_model, solve_crossings
 from vbi.studies import run_campaign
+from timing import median_seconds
 from vbi_common.scenario import load_scenario
 from vbi_common.threads import single_threaded_blas
 
@@ -23,13 +23,6 @@ SCENARIO = Path(__file__).resolve().parent.parent / "msg_config" / "paper_three_
 SPEEDS = np.arange(10.0, 45.01, 1.25)
 
 
-def median_seconds(function, repeats: int) -> float:
-    samples = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        function()
-        samples.append(time.perf_counter() - start)
-    return statistics.median(samples)
 
 
 def main() -> None:
@@ -37,7 +30,7 @@ def main() -> None:
     scenario = load_scenario(SCENARIO)
     model = build_crossing_model(scenario)
     solve_crossings(model, [30.0])
-    seconds = median_seconds(lambda: [solve_crossings(model, [speed]) for speed in SPEEDS], 3)
+    seconds = median_seconds(lambda: [solve_crossings(model, [speed]) for speed in SPEEDS], 3, warm_up=False)
     print(f"smooth AF table, 29 speeds x 9 points, one core: {seconds:.2f} s (target < 0.6 s)")
     (result,) = solve_crossings(model, [20.0])
     steps = result.times_s.size - 1

@@ -3,25 +3,16 @@
 Run: .venv/bin/python bench/bench_modes.py  (reports numbers; asserts nothing)
 """
 
-import statistics
-import time
 from pathlib import Path
 
 from bridge_sim.modal import continuous_beam_modal_model, plate_modal_model
-from vbi_common.scenario import load_scenario
-from vbi_common.threads import single_threaded_blas, with_overrides
+from timing import median_seconds
+from vbi_common.scenario import load_scenario, with_overrides
+from vbi_common.threads import single_threaded_blas
 
 SCENARIO = Path(__file__).resolve().parent.parent / "msg_config" / "paper_three_span.yaml"
 
 
-def median_seconds(function, repeats: int = 15) -> float:
-    function()
-    samples = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        function()
-        samples.append(time.perf_counter() - start)
-    return statistics.median(samples)
 
 
 def main() -> None:
@@ -33,9 +24,9 @@ def main() -> None:
             scenario,
             **{"bridge.modal_basis": dict(longitudinal_terms=longitudinal, transverse_terms=transverse, modes=13)},
         ).bridge
-        seconds = median_seconds(lambda: plate_modal_model(bridge))
+        seconds = median_seconds(lambda: plate_modal_model(bridge), 15)
         print(f"  plate {longitudinal:>2}x{transverse}: {seconds * 1e3:8.2f} ms   (target < {target * 1e3:.0f} ms)")
-    seconds = median_seconds(lambda: continuous_beam_modal_model(scenario.bridge))
+    seconds = median_seconds(lambda: continuous_beam_modal_model(scenario.bridge), 15)
     print(f"  beam, 13 modes: {seconds * 1e3:6.2f} ms")
 
 

@@ -4,12 +4,11 @@
 Run: .venv/bin/python bench/bench_vehicle.py
 """
 
-import statistics
-import time
 from pathlib import Path
 
 import numpy as np
 
+from timing import median_seconds
 from vbi_common.scenario import load_scenario
 from vbi_common.threads import single_threaded_blas
 from vehicle_sim.integrators import VehicleIntegrator
@@ -19,14 +18,6 @@ SCENARIO = Path(__file__).resolve().parent.parent / "msg_config" / "paper_three_
 STEPS = 5000
 
 
-def median_seconds(function, repeats: int) -> float:
-    function()
-    samples = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        function()
-        samples.append(time.perf_counter() - start)
-    return statistics.median(samples)
 
 
 def main() -> None:
