@@ -187,18 +187,27 @@ def test_signal_stops_every_node_and_keeps_every_published_message(number, ros_e
 
 def test_killed_recorder_log_can_be_repaired(ros_environment, tmp_path):
     bag = tmp_path / "run.mcap"
-    run = start_vbi_run(ros_environment, bag, "--speed-m-s", "10", "--window-steps", "1")
+    logs = {node: tmp_path / f"{node}.log" for node in ("recorder_node", "bridge_node", "vehicle_node")}
+    recorder = start_node("recorder_node", ros_environment, logs["recorder_node"], output=str(bag),
+                          chunk_size_bytes=4096)
+    bridge = start_node("bridge_node", ros_environment, logs["bridge_node"], wait_for_subscribers=1)
+    vehicle = start_node("vehicle_node", ros_environment, logs["vehicle_node"], speed_m_s=10.0, window_steps=1,
+                         wait_for_subscribers=1)
     try:
-        children = wait_for_children(run)
-        time.sleep(8.0)
-        os.kill(children["recorder_node"], signal.SIGKILL)
-        run.communicate(timeout=60)
+        deadline = time.monotonic() + 90
+        while (not bag.exists() or bag.stat().st_size < 40_000) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert bag.stat().st_size >= 40_000, "the recorder wrote too little before the kill"
+        recorder.send_signal(signal.SIGKILL)
+        recorder.wait(timeout=10)
     finally:
-        stop(run)
-    assert run.returncode != 0
+        stop(recorder, bridge, vehicle)
     with open(bag, "rb") as stream:
-        with pytest.raises(Exception):
-            make_reader(stream).get_summary()
+        try:
+            summary = make_reader(stream).get_summary()
+        except Exception:  # noqa: BLE001 - a truncated file may fail to parse at all
+            summary = None
+    assert summary is None
     repaired = tmp_path / "repaired.mcap"
     result = subprocess.run([sys.executable, "-m", "vbi.cli", "bag", "repair", str(bag), str(repaired)],
                             capture_output=True, text=True, timeout=60)
@@ -207,8 +216,9 @@ def test_killed_recorder_log_can_be_repaired(ros_environment, tmp_path):
         summary = make_reader(stream).get_summary()
     assert summary.statistics.message_count > 0
     stamps = sensor_stamps(repaired)
+    assert stamps
     for values in stamps.values():
-        assert values == sorted(values)
+        assert values == [k * 5_000_000 for k in range(len(values))]
 
 
 @pytest.mark.parametrize("node, waiting_for", [("bridge_node", "vehicle node"), ("vehicle_node", "bridge node")])

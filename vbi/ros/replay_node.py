@@ -82,9 +82,8 @@ class ReplayNode(VbiNode):
                     time.sleep(delay)
             self.publishers_by_topic[topic].publish(data)
             self.published += 1
-        end = time.monotonic() + 0.5
-        while time.monotonic() < end:
-            self.spin_executor.spin_once(timeout_sec=0.05)
+        if not self.flush_publishers(self.startup_timeout_s):
+            self.get_logger().warning("some subscribers did not acknowledge every replayed message")
         self.get_logger().info(f"replayed {self.published} messages from {self.path}")
         return 0
 
