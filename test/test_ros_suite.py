@@ -15,7 +15,6 @@ import pytest
 from mcap.reader import make_reader
 from rosbags.highlevel import AnyReader
 
-from test.conftest import PAPER_SCENARIO
 from test.ros_support import sensor_series, vbi_run
 from vbi.coupling import build_crossing_model, solve_crossings
 from vbi_common.conventions import SENSOR_QUANTITIES, load_conventions

@@ -35,7 +35,7 @@ from vbi_common.crossing import CrossingPlan, check_time_step, crossing_step_cou
 from vbi_common.errors import InputError
 from vbi_common.scenario import Scenario, SensorPoint
 from vehicle_sim.crossing import VehicleHalf, prepare_crossings
-from vehicle_sim.integrators import VehicleIntegrator, VehicleResponse
+from vehicle_sim.integrators import VehicleIntegrator
 from vehicle_sim.models import vehicle_from_config
 
 

@@ -13,7 +13,6 @@ import sys
 import time
 
 import numpy as np
-import rclpy
 from geometry_msgs.msg import TwistStamped, Vector3Stamped
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState

@@ -69,10 +69,6 @@ def stamp(nanoseconds: int) -> Time:
     return Time(sec=nanoseconds // NANOSECONDS, nanosec=nanoseconds % NANOSECONDS)
 
 
-def stamp_ns(time_msg) -> int:
-    return time_msg.sec * NANOSECONDS + time_msg.nanosec
-
-
 def declare(node: Node, name: str, default, description: str, low=None, high=None):
     """Declare a typed parameter (with a range for numbers) and return its value."""
     descriptor = ParameterDescriptor(description=description)

@@ -12,7 +12,6 @@ import sys
 import time
 from pathlib import Path
 
-import rclpy
 from std_msgs.msg import String
 
 from vbi.ros.common import (

@@ -1,0 +1,48 @@
+"""The bridge half against independent references: the closed-form modal oscillators against the matrix
+exponential of eq 6's state space, the tabulated path shapes against direct evaluation, and a static check."""
+
+import numpy as np
+
+from bridge_sim.modal import plate_modal_model
+from bridge_sim.response import BridgeHalf, BridgeSystem, ModalOscillators, TyrePathShapes, modal_state_matrices
+from vbi_common.lti import DiscreteLTI
+
+
+def test_modal_oscillators_equal_the_matrix_exponential(paper_scenario):
+    model = plate_modal_model(paper_scenario.bridge)
+    oscillators = ModalOscillators(model, 1e-3)
+    reference = DiscreteLTI(*modal_state_matrices(model), 1e-3)
+    generator = np.random.default_rng(3)
+    forces = generator.standard_normal((2, 400, model.mode_count))
+    initial = 1e-3 * generator.standard_normal((2, 2 * model.mode_count))
+    for samples in (30, 400):  # the direct recurrence and the lfilter path
+        displacement, velocity = oscillators.propagate(initial, forces[:, :samples].transpose(2, 0, 1))
+        states = np.concatenate([displacement, velocity]).transpose(1, 2, 0)
+        expected = reference.propagate(initial, forces[:, :samples])
+        assert np.abs(states - expected).max() <= 1e-12 * np.abs(expected).max()
+
+
+def test_path_shapes_match_direct_evaluation(paper_scenario):
+    model = plate_modal_model(paper_scenario.bridge)
+    tyre_y = np.array([3.05, 1.0, 3.05, 1.0])
+    paths = TyrePathShapes(model, tyre_y)
+    x = np.random.default_rng(4).uniform(-3.0, 82.0, (500, 4))
+    values, slopes = paths.evaluate(x)
+    y = np.broadcast_to(tyre_y, x.shape).ravel()
+    direct = model.shapes(x.ravel(), y).reshape(values.shape)
+    direct_slopes = model.shapes(x.ravel(), y, x_order=1).reshape(values.shape)
+    assert np.abs(values - direct).max() < 1e-10 * np.abs(direct).max()
+    assert np.abs(slopes - direct_slopes).max() < 1e-9 * np.abs(direct_slopes).max()
+
+
+def test_a_standing_load_settles_to_the_static_deflection(paper_scenario):
+    # A constant load held long on a damped deck: w -> sum_k Phi_k(x)^2 P / omega_k^2 (flexibility by modes).
+    model = plate_modal_model(paper_scenario.bridge)
+    half = BridgeHalf(BridgeSystem(model, 1e-2, np.array([5.35])))
+    samples = 3000
+    tyre_x = np.full((1, samples, 1), 39.6)
+    loads = np.full((1, samples, 1), -1e5)
+    window = half.solve(tyre_x, np.zeros(1), loads)
+    shape = model.shapes([39.6], [5.35])[0]
+    static = np.sum(shape**2 / model.angular_frequencies_rad_s**2) * -1e5
+    assert abs(window.deflection_m[0, -1, 0] - static) < 1e-6 * abs(static)
