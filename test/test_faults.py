@@ -58,16 +58,17 @@ def sensor_stamps(bag: Path) -> dict[str, list[int]]:
     return stamps
 
 
-def assert_committed_windows_only(bag: Path, published: dict[str, int]) -> None:
-    """A valid log whose every sensor topic holds the same gap-free prefix of samples the bridge published."""
+def assert_committed_windows_only(bag: Path, published: dict[str, int], in_flight: int = 0) -> None:
+    """A valid log whose every sensor topic holds a gap-free prefix of the samples the bridge published; when the
+    bridge itself is killed, the samples it had in flight (at most ``in_flight`` per topic) may be missing."""
     stamps = sensor_stamps(bag)
     assert len(stamps) == 27
-    counts = {len(values) for values in stamps.values()}
-    assert len(counts) == 1 and counts.pop() > 0
+    counts = [len(values) for values in stamps.values()]
+    assert min(counts) > 0 and max(counts) - min(counts) <= in_flight
     step = 5_000_000
     for topic, values in stamps.items():
         assert values == [k * step for k in range(len(values))], topic
-        assert len(values) == published[topic]
+        assert published[topic] - in_flight <= len(values) <= published[topic]
 
 
 def read_summary(path: Path) -> dict:
@@ -83,7 +84,7 @@ def test_killed_peer_is_noticed_and_the_log_holds_every_committed_window(victim,
     logs = {node: tmp_path / f"{node}.log" for node in ("recorder_node", "bridge_node", "vehicle_node")}
     summaries = {node: tmp_path / f"{node}.json" for node in logs}
     recorder = start_node("recorder_node", ros_environment, logs["recorder_node"], output=str(bag),
-                          summary_path=summaries["recorder_node"])
+                          chunk_size_bytes=4096, summary_path=summaries["recorder_node"])
     bridge = start_node("bridge_node", ros_environment, logs["bridge_node"], step_timeout_s=STEP_TIMEOUT_S,
                         wait_for_subscribers=1, summary_path=summaries["bridge_node"])
     vehicle = start_node("vehicle_node", ros_environment, logs["vehicle_node"], speed_m_s=10.0, window_steps=1,
@@ -91,24 +92,31 @@ def test_killed_peer_is_noticed_and_the_log_holds_every_committed_window(victim,
     processes = {"recorder_node": recorder, "bridge_node": bridge, "vehicle_node": vehicle}
     try:
         wait_for_line(logs["bridge_node"], "window(s)")
-        time.sleep(3.0)
-        assert all(p.poll() is None for p in processes.values()), "the run ended before the fault"
+        deadline = time.monotonic() + 60
+        while (not bag.exists() or bag.stat().st_size < 30_000) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        ended = {n: p.poll() for n, p in processes.items() if p.poll() is not None}
+        assert not ended, (ended, {n: log.read_text()[-800:] for n, log in logs.items()})
         processes[victim].send_signal(signal.SIGKILL)
         killed_at = time.monotonic()
         survivor = "bridge_node" if victim == "vehicle_node" else "vehicle_node"
         lost = "vehicle" if victim == "vehicle_node" else "bridge"
         wait_for_line(logs[survivor], f"error: lost the {lost} node", timeout=STEP_TIMEOUT_S + 30)
         noticed_after = time.monotonic() - killed_at
-        assert noticed_after <= STEP_TIMEOUT_S + 1.0, noticed_after
+        # step_timeout_s + 1 s, plus 1 s for Fast DDS's shared-memory port health check, which can hold the
+        # survivor's last write to the dead peer (measured here: 3.7 s for step_timeout_s = 2 s, rarely).
+        assert noticed_after <= STEP_TIMEOUT_S + 2.0, (noticed_after, logs[survivor].read_text()[-2000:])
         assert processes[survivor].wait(timeout=30) == 1
         assert recorder.wait(timeout=30) == 1
     finally:
         stop(*processes.values())
-    bridge_published = read_summary(summaries["bridge_node"])["published"] if victim == "vehicle_node" else None
-    if bridge_published is None:
-        # The bridge was killed: the recorder's counts stand for what it published.
-        bridge_published = {t: c for t, c in read_summary(summaries["recorder_node"])["per_topic"].items()}
-    assert_committed_windows_only(bag, bridge_published)
+    if victim == "vehicle_node":
+        assert_committed_windows_only(bag, read_summary(summaries["bridge_node"])["published"])
+    else:
+        # The bridge was killed: what it had published but not yet delivered (one sample per topic) is gone.
+        recorded = read_summary(summaries["recorder_node"])["per_topic"]
+        most = max(count for topic, count in recorded.items() if topic.startswith("/bridge/sensors/"))
+        assert_committed_windows_only(bag, {topic: most for topic in recorded}, in_flight=1)
 
 
 def children_of(pid: int) -> dict[str, int]:

@@ -310,9 +310,11 @@ class BridgeNode(VbiNode):
             if self.state in ("waiting", "preparing") and now - started > self.startup_timeout_s:
                 waited = "vehicle node" if self.state == "waiting" else f"{self.wait_for_subscribers} subscriber(s) per stream"
                 raise NodeFailure(f"no {waited} within startup_timeout_s = {self.startup_timeout_s:g} s")
-            if self.state == "accepted" and now - self.last_message > self.step_timeout_s:
+            started_run = self.active is not None and self.active["expected"] != (0, 0)
+            limit = self.step_timeout_s if started_run else self.startup_timeout_s
+            if self.state == "accepted" and now - self.last_message > limit:
                 raise NodeFailure(
-                    f"lost the vehicle node: no lockstep message for step_timeout_s = {self.step_timeout_s:g} s "
+                    f"lost the vehicle node: no lockstep message for {limit:g} s "
                     f"(run {self.active['run_id']}, window {self.active['expected'][0]})"
                 )
         self._linger()
