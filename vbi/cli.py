@@ -206,6 +206,16 @@ def _scenario_for_run(args: argparse.Namespace) -> Scenario:
     return with_overrides(scenario, road=road) if road else scenario
 
 
+def _print_points(points: list[dict]) -> None:
+    """The per-point table of vbi simulate and vbi run: static and dynamic maxima (mm, downwards) and AF."""
+    print(f"{'point':>5}  {'x_m':>7}  {'y_m':>6}  {'static_mm':>9}  {'dynamic_mm':>10}  {'AF':>7}")
+    for point in points:
+        print(
+            f"{point['id']:>5}  {point['x_m']:>7.2f}  {point['y_m']:>6.2f}  {1e3 * point['max_static_deflection_m']:>9.4f}  "
+            f"{1e3 * point['max_dynamic_deflection_m']:>10.4f}  {point['amplification_factor']:>7.4f}"
+        )
+
+
 def command_simulate(args: argparse.Namespace) -> int:
     """vbi simulate: one crossing by the iterative procedure of Figure 4; AF per point."""
     from bridge_sim.response import static_deflection_history
@@ -228,12 +238,7 @@ def command_simulate(args: argparse.Namespace) -> int:
             f"{scenario.name}: V = {args.speed_m_s:g} m/s, {road} road, {result.windows} window(s), "
             f"{result.iterations} iterations, residual {result.residual:.2e}"
         )
-        print(f"{'point':>5}  {'x_m':>7}  {'y_m':>6}  {'static_mm':>9}  {'dynamic_mm':>10}  {'AF':>7}")
-        for point in summary["points"]:
-            print(
-                f"{point['id']:>5}  {point['x_m']:>7.2f}  {point['y_m']:>6.2f}  {1e3 * point['max_static_deflection_m']:>9.4f}  "
-                f"{1e3 * point['max_dynamic_deflection_m']:>10.4f}  {point['amplification_factor']:>7.4f}"
-            )
+        _print_points(summary["points"])
     if plot_path:
         from vbi.plots import plot_time_history
 
@@ -309,12 +314,7 @@ def command_run(args: argparse.Namespace) -> int:
         f"{scenario.name}: V = {args.speed_m_s:g} m/s, run {vehicle.get('run_id')}, {vehicle.get('windows')} window(s), "
         f"{vehicle.get('iterations')} iterations, residual {vehicle.get('residual', 0):.2e}, wall time {wall_s:.1f} s"
     )
-    print(f"{'point':>5}  {'x_m':>7}  {'y_m':>6}  {'static_mm':>9}  {'dynamic_mm':>10}  {'AF':>7}")
-    for point in bridge.get("points", []):
-        print(
-            f"{point['id']:>5}  {point['x_m']:>7.2f}  {point['y_m']:>6.2f}  {1e3 * point['max_static_deflection_m']:>9.4f}  "
-            f"{1e3 * point['max_dynamic_deflection_m']:>10.4f}  {point['amplification_factor']:>7.4f}"
-        )
+    _print_points(bridge.get("points", []))
     dropped = {**bridge.get("dropped", {}), **{f"vehicle {k}": v for k, v in vehicle.get("dropped", {}).items()}}
     print(f"recorded {recorder.get('messages', 0)} messages on {len(recorder.get('per_topic', {}))} topics to {request.bag}"
           + (f"; dropped lockstep messages: {dropped}" if dropped else ""))
