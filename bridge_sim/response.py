@@ -20,24 +20,29 @@ from vbi_common.lti import apply_matrix
 
 @dataclass(frozen=True)
 class BridgeWindow:
-    """One window's bridge solution. T, T' and the modal forces are kept mode-major (modes, batch, samples);
-    the deflection and its rate under each tyre are (batch, samples, tyres)."""
+    """One window's bridge solution. T, T' and the modal forces are (batch, modes, samples), so that every
+    filtered series is contiguous; the deflection and its rate under each tyre are (batch, samples, tyres)."""
 
     modal_displacement: np.ndarray
     modal_velocity: np.ndarray
-    modal_forces_kbs: np.ndarray
+    modal_forces_bms: np.ndarray
     deflection_m: np.ndarray
     deflection_rate_m_s: np.ndarray
 
     @property
     def modal_states(self) -> np.ndarray:
         """[T, T'] as (batch, samples, 2M)."""
-        return np.concatenate([self.modal_displacement, self.modal_velocity], axis=0).transpose(1, 2, 0)
+        return np.concatenate([self.modal_displacement, self.modal_velocity], axis=1).transpose(0, 2, 1)
 
     @property
     def modal_forces(self) -> np.ndarray:
         """F_k as (batch, samples, M)."""
-        return self.modal_forces_kbs.transpose(1, 2, 0)
+        return self.modal_forces_bms.transpose(0, 2, 1)
+
+    @property
+    def final_state(self) -> np.ndarray:
+        """[T, T'] at the window's last sample, (batch, 2M)."""
+        return np.concatenate([self.modal_displacement[:, :, -1], self.modal_velocity[:, :, -1]], axis=1)
 
 
 @dataclass(frozen=True)
@@ -62,6 +67,29 @@ def modal_state_matrices(model) -> tuple[np.ndarray, np.ndarray]:
     return a, b
 
 
+@dataclass(frozen=True)
+class TyreShapes:
+    """Phi_k and dPhi_k/dx under each tyre over a window's samples, kept only on the samples [first, stop) where
+    the tyre can be on the deck (zero elsewhere in that range): values[l], slopes[l] are (batch, modes, n_l)."""
+
+    sample_count: int
+    ranges: tuple[tuple[int, int], ...]
+    values: tuple[np.ndarray, ...]
+    slopes: tuple[np.ndarray, ...]
+
+    def window(self, start: int, stop: int) -> "TyreShapes":
+        """The shapes of samples start..stop-1 (a view)."""
+        ranges, values, slopes = [], [], []
+        for (first, end), value, slope in zip(self.ranges, self.values, self.slopes):
+            low, high = max(first, start), min(end, stop)
+            if high <= low:
+                low = high = start
+            ranges.append((low - start, high - start))
+            values.append(value[:, :, low - first : high - first])
+            slopes.append(slope[:, :, low - first : high - first])
+        return TyreShapes(stop - start, tuple(ranges), tuple(values), tuple(slopes))
+
+
 class TyrePathShapes:
     """Phi_k(x, y_l) and dPhi_k/dx along the tyre paths y = y_l, tabulated once on a fine x grid with their
     x-derivatives and read back by cubic Hermite interpolation (error ~ h^4 max|d4 Phi/dx4| / 384, below
@@ -74,34 +102,46 @@ class TyrePathShapes:
         grid = np.linspace(0.0, model.length_m, intervals + 1)
         self.tyre_y_m = np.asarray(tyre_y_m, dtype=float)
         paths, self._tyre_path = np.unique(self.tyre_y_m, return_inverse=True)
-        tables = []
-        for y in paths:
-            ys = np.full_like(grid, y)
-            tables.append([model.shapes(grid, ys, x_order=order) for order in range(3)])
-        # (paths, grid, 3 M): value, slope and curvature of every mode side by side, one gather per node.
-        stacked = np.array(tables)  # (paths, orders, grid, modes)
-        self.tables = np.concatenate([stacked[:, order] for order in range(3)], axis=-1)
+        # (paths, [value; slope; curvature] x modes, grid): each series contiguous, gathered in one call per side.
+        self.tables = np.array([
+            np.concatenate([model.shapes(grid, np.full_like(grid, y), x_order=order).T for order in range(3)])
+            for y in paths
+        ])
         self.mode_count = model.mode_count
 
-    def evaluate(self, tyre_x_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Values and x-slopes at tyre positions (..., tyres) -> (..., tyres, modes) each."""
+    def along_tyres(self, tyre_x_m: np.ndarray) -> TyreShapes:
+        """Shapes under every tyre at positions (batch, samples, tyres)."""
         x = np.asarray(tyre_x_m, dtype=float)
-        count = self.mode_count
-        values = np.zeros(x.shape + (count,))
-        slopes = np.zeros(x.shape + (count,))
-        on_deck = (x >= 0.0) & (x <= self.length_m)
-        path = np.broadcast_to(self._tyre_path, x.shape)[on_deck]
-        scaled = x[on_deck] / self.spacing_m
-        index = np.minimum(scaled.astype(int), self.tables.shape[1] - 2)
-        t = (scaled - index)[:, None]
-        h = self.spacing_m
-        t2, t3 = t * t, t * t * t
-        w0, w1, w2, w3 = 2 * t3 - 3 * t2 + 1, (t3 - 2 * t2 + t) * h, -2 * t3 + 3 * t2, (t3 - t2) * h
-        left, right = self.tables[path, index], self.tables[path, index + 1]
-        f, df, ddf = slice(0, count), slice(count, 2 * count), slice(2 * count, 3 * count)
-        values[on_deck] = w0 * left[:, f] + w1 * left[:, df] + w2 * right[:, f] + w3 * right[:, df]
-        slopes[on_deck] = w0 * left[:, df] + w1 * left[:, ddf] + w2 * right[:, df] + w3 * right[:, ddf]
-        return values, slopes
+        batch, samples, tyres = x.shape
+        h, last, modes = self.spacing_m, self.tables.shape[-1] - 2, self.mode_count
+        ranges, values, slopes = [], [], []
+        for tyre in range(tyres):
+            position = x[:, :, tyre]
+            on_deck = (position >= 0.0) & (position <= self.length_m)
+            columns = np.flatnonzero(on_deck.any(axis=0))
+            first, stop = (int(columns[0]), int(columns[-1]) + 1) if columns.size else (0, 0)
+            scaled = np.clip(position[:, first:stop], 0.0, self.length_m) / h
+            index = np.minimum(scaled.astype(np.intp), last)
+            t = scaled - index
+            t2 = t * t
+            t3 = t2 * t
+            w0, w2 = 2.0 * t3 - 3.0 * t2 + 1.0, 3.0 * t2 - 2.0 * t3
+            w1, w3 = (t3 - 2.0 * t2 + t) * h, (t3 - t2) * h
+            table = self.tables[self._tyre_path[tyre]]
+            count = index.size
+            left = np.take(table, index.ravel(), axis=1)  # (3M, batch n), rows contiguous
+            right = np.take(table, index.ravel() + 1, axis=1)
+            w0, w1, w2, w3 = (weight.reshape(1, count) for weight in (w0, w1, w2, w3))
+            f, df, ddf = slice(0, modes), slice(modes, 2 * modes), slice(2 * modes, 3 * modes)
+            value = (w0 * left[f] + w1 * left[df] + w2 * right[f] + w3 * right[df]).reshape(modes, batch, -1)
+            slope = (w0 * left[df] + w1 * left[ddf] + w2 * right[df] + w3 * right[ddf]).reshape(modes, batch, -1)
+            if not on_deck[:, first:stop].all():
+                value *= on_deck[:, first:stop]
+                slope *= on_deck[:, first:stop]
+            ranges.append((first, stop))
+            values.append(np.ascontiguousarray(value.transpose(1, 0, 2)))
+            slopes.append(np.ascontiguousarray(slope.transpose(1, 0, 2)))
+        return TyreShapes(samples, tuple(ranges), tuple(values), tuple(slopes))
 
 
 def _ramp_integral(z: np.ndarray) -> np.ndarray:
@@ -131,8 +171,9 @@ class ModalOscillators:
         self.transition = np.exp(z)
         coupling = 1.0 / (self.eigenvalues - np.conj(self.eigenvalues))
         ramp = h * _ramp_integral(z)
-        self.start_gain = coupling * (h * np.expm1(z) / z - ramp)
-        self.end_gain = coupling * ramp
+        # The factor 2 of T = 2 Re(eta) is folded into the gains and the initial coordinate: the recurrence runs on 2 eta.
+        self.start_gain = (2.0 * coupling * (h * np.expm1(z) / z - ramp))[:, None]
+        self.end_gain = (2.0 * coupling * ramp)[:, None]
         self.mode_count = omega.size
 
     def to_modal(self, state: np.ndarray) -> np.ndarray:
@@ -141,22 +182,25 @@ class ModalOscillators:
         return (conjugate * state[..., :count] - state[..., count:]) / (conjugate - self.eigenvalues)
 
     def propagate(self, initial_state: np.ndarray, forces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """T and T' (modes, batch, samples) from initial_state [T, T'] (batch, 2M) and forces (modes, batch,
-        samples); the mode-major layout keeps every filtered series contiguous."""
-        count, batch, steps = forces.shape
-        forcing = self.start_gain[:, None, None] * forces[:, :, :-1] + self.end_gain[:, None, None] * forces[:, :, 1:]
-        modal = np.empty((count, batch, steps), dtype=complex)
-        modal[:, :, 0] = self.to_modal(initial_state).T
+        """T and T' (batch, modes, samples) from initial_state [T, T'] (batch, 2M) and forces (batch, modes,
+        samples)."""
+        batch, count, steps = forces.shape
+        forcing = self.start_gain * forces[:, :, :-1] + self.end_gain * forces[:, :, 1:]
+        modal = np.empty((batch, count, steps), dtype=complex)
+        modal[:, :, 0] = 2.0 * self.to_modal(initial_state)
         if steps <= _DIRECT_STEPS:
-            transition = self.transition[:, None]
+            transition = self.transition
             for k in range(steps - 1):
                 modal[:, :, k + 1] = transition * modal[:, :, k] + forcing[:, :, k]
         else:
             for index, transition in enumerate(self.transition):
-                modal[index, :, 1:], _ = scipy.signal.lfilter(
-                    [1.0], [1.0, -transition], forcing[index], axis=1, zi=(transition * modal[index, :, 0])[:, None]
+                modal[:, index, 1:], _ = scipy.signal.lfilter(
+                    [1.0], [1.0, -transition], forcing[:, index], axis=-1,
+                    zi=(transition * modal[:, index, 0])[:, None],
                 )
-        return 2.0 * modal.real, 2.0 * (self.eigenvalues[:, None, None] * modal).real
+        displacement = np.ascontiguousarray(modal.real)
+        velocity = self.eigenvalues.real[:, None] * displacement - self.eigenvalues.imag[:, None] * modal.imag
+        return displacement, velocity
 
 
 _DIRECT_STEPS = 64
@@ -172,72 +216,88 @@ class BridgeSystem:
         self.tyre_y_m = np.asarray(tyre_y_m, dtype=float)
         self.oscillators = ModalOscillators(model, time_step_s)
         self.path_shapes = TyrePathShapes(model, self.tyre_y_m)
-        self._shape_cache: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
-
-    def tyre_shapes(self, tyre_x_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Phi_k and dPhi_k/dx at the tyres, (batch, samples, tyres, M); the last answer is reused while the
-        positions repeat (every iteration of a window, every profile at one speed)."""
-        cache = self._shape_cache
-        if cache is not None and cache[0].shape == tyre_x_m.shape and np.array_equal(cache[0], tyre_x_m):
-            return cache[1], cache[2]
-        if tyre_x_m.shape[0] > 1 and np.all(tyre_x_m == tyre_x_m[:1]):
-            values, slopes = self.path_shapes.evaluate(tyre_x_m[:1])
-            values = np.broadcast_to(values, tyre_x_m.shape + values.shape[-1:])
-            slopes = np.broadcast_to(slopes, values.shape)
-        else:
-            values, slopes = self.path_shapes.evaluate(tyre_x_m)
-        self._shape_cache = (np.array(tyre_x_m, copy=True), values, slopes)
-        return values, slopes
 
 
-def _contract_tyres(shapes: np.ndarray, loads: np.ndarray) -> np.ndarray:
-    """F_k = sum_l Phi_k(x_l) P_l as (modes, batch, samples), summed tyre by tyre in a fixed order: the result
-    does not depend on memory alignment (einsum's and BLAS's vector paths do), so every process agrees bit for
-    bit."""
-    forces = np.zeros((shapes.shape[-1],) + loads.shape[:2])
-    for tyre in range(loads.shape[2]):
-        forces += np.moveaxis(shapes[:, :, tyre, :], 2, 0) * loads[:, :, tyre]
+def modal_forces(shapes: TyreShapes, loads: np.ndarray) -> np.ndarray:
+    """F_k = sum_l Phi_k(x_l) P_l (eq 6 for point loads) as (batch, modes, samples) from loads (batch, samples,
+    tyres), summed tyre by tyre in a fixed order (no BLAS or einsum, whose vector paths depend on memory
+    alignment), so that every process agrees bit for bit."""
+    batch, modes = shapes.values[0].shape[:2]
+    forces = np.zeros((batch, modes, shapes.sample_count))
+    for tyre, ((first, stop), values) in enumerate(zip(shapes.ranges, shapes.values)):
+        if stop > first:
+            forces[:, :, first:stop] += values * loads[:, None, first:stop, tyre]
     return forces
 
 
-def _contract_modes(shapes: np.ndarray, modal: np.ndarray) -> np.ndarray:
-    """sum_k Phi_k(x_l) q_k as (batch, samples, tyres), summed mode by mode in a fixed order."""
-    total = np.zeros(shapes.shape[:3])
-    for mode in range(modal.shape[0]):
-        total += shapes[..., mode] * modal[mode][:, :, None]
-    return total
+def under_tyres(shapes: TyreShapes, displacement: np.ndarray, velocity: np.ndarray,
+                tyre_speed_m_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """w(x_l, t) = sum_k Phi_k(x_l) T_k (eq 2) and its rate as the tyre sees it,
+    sum_k [Phi_k T_k' + x_l' dPhi_k/dx T_k], as (batch, samples, tyres) each."""
+    batch, samples = displacement.shape[0], shapes.sample_count
+    tyres = len(shapes.ranges)
+    deflection = np.zeros((batch, samples, tyres))
+    rate = np.zeros((batch, samples, tyres))
+    speed = np.asarray(tyre_speed_m_s, dtype=float)
+    for tyre, ((first, stop), values, slopes) in enumerate(zip(shapes.ranges, shapes.values, shapes.slopes)):
+        if stop <= first:
+            continue
+        position = displacement[:, :, first:stop]
+        tyre_speed = speed.reshape(-1, 1, 1) if speed.ndim <= 1 else speed[:, None, first:stop, tyre]
+        deflection[:, first:stop, tyre] = (values * position).sum(axis=1)
+        rate[:, first:stop, tyre] = (values * velocity[:, :, first:stop] + tyre_speed * (slopes * position)).sum(axis=1)
+    return deflection, rate
 
 
 class BridgeHalf:
-    """The committed modal state of a batch of crossings; solves windows of the iteration."""
+    """The committed modal state of a batch of crossings; solves windows of the iteration.
 
-    def __init__(self, system: BridgeSystem, batch: int = 1):
+    ``tyre_x_m`` (batch, samples, tyres), when the whole crossing's tyre positions are known in advance,
+    tabulates the shapes under the tyres once; windows whose positions match are sliced from it."""
+
+    def __init__(self, system: BridgeSystem, batch: int = 1, tyre_x_m: np.ndarray | None = None):
         self.system = system
         self.model = system.model
         self.batch = batch
         self.state = np.zeros((batch, 2 * system.model.mode_count))
+        self._crossing_x = None if tyre_x_m is None else np.asarray(tyre_x_m, dtype=float)
+        self._crossing_shapes = None if tyre_x_m is None else system.path_shapes.along_tyres(self._crossing_x)
+        self._last: tuple[np.ndarray, TyreShapes] | None = None
 
     @property
     def mode_count(self) -> int:
         return self.model.mode_count
 
-    def solve(self, tyre_x_m: np.ndarray, tyre_speed_m_s: np.ndarray, tyre_loads_n: np.ndarray) -> BridgeWindow:
+    def tyre_shapes(self, tyre_x_m: np.ndarray, start: int | None) -> TyreShapes:
+        """The shapes under the tyres for a window starting at sample ``start`` of the crossing: sliced from the
+        crossing's table when the positions match it, else the last window's when they repeat, else evaluated."""
+        samples = tyre_x_m.shape[1]
+        crossing = self._crossing_x
+        if crossing is not None and start is not None and start + samples <= crossing.shape[1] and \
+                np.array_equal(crossing[:, start : start + samples], tyre_x_m):
+            return self._crossing_shapes.window(start, start + samples)
+        last = self._last
+        if last is not None and last[0].shape == tyre_x_m.shape and np.array_equal(last[0], tyre_x_m):
+            return last[1]
+        shapes = self.system.path_shapes.along_tyres(tyre_x_m)
+        self._last = (np.array(tyre_x_m, copy=True), shapes)
+        return shapes
+
+    def solve(self, tyre_x_m: np.ndarray, tyre_speed_m_s: np.ndarray, tyre_loads_n: np.ndarray,
+              start: int | None = None) -> BridgeWindow:
         """Bridge response over a window whose first sample is the committed state (eqs 6–8).
 
         tyre_x_m, tyre_loads_n: (batch, samples, tyres); tyre_speed_m_s: the tyres' dx/dt, (batch,) or like
-        tyre_x_m.
+        tyre_x_m; start: the window's first sample in the crossing, if known.
         """
-        values, slopes = self.system.tyre_shapes(tyre_x_m)
-        forces = _contract_tyres(values, tyre_loads_n)
+        shapes = self.tyre_shapes(np.asarray(tyre_x_m, dtype=float), start)
+        forces = modal_forces(shapes, tyre_loads_n)
         displacement, velocity = self.system.oscillators.propagate(self.state, forces)
-        deflection = _contract_modes(values, displacement)
-        speed = np.asarray(tyre_speed_m_s, dtype=float)
-        speed = speed.reshape(-1, 1, 1) if speed.ndim <= 1 else speed
-        rate = _contract_modes(values, velocity) + speed * _contract_modes(slopes, displacement)
+        deflection, rate = under_tyres(shapes, displacement, velocity, tyre_speed_m_s)
         return BridgeWindow(displacement, velocity, forces, deflection, rate)
 
     def commit(self, window: BridgeWindow) -> None:
-        self.state = np.concatenate([window.modal_displacement[:, :, -1], window.modal_velocity[:, :, -1]]).T.copy()
+        self.state = window.final_state
 
 
 def point_response(model, modal_states: np.ndarray, modal_forces: np.ndarray, point_shapes: np.ndarray) -> PointResponse:

@@ -16,8 +16,8 @@ def test_modal_oscillators_equal_the_matrix_exponential(paper_scenario):
     forces = generator.standard_normal((2, 400, model.mode_count))
     initial = 1e-3 * generator.standard_normal((2, 2 * model.mode_count))
     for samples in (30, 400):  # the direct recurrence and the lfilter path
-        displacement, velocity = oscillators.propagate(initial, forces[:, :samples].transpose(2, 0, 1))
-        states = np.concatenate([displacement, velocity]).transpose(1, 2, 0)
+        displacement, velocity = oscillators.propagate(initial, forces[:, :samples].transpose(0, 2, 1))
+        states = np.concatenate([displacement, velocity], axis=1).transpose(0, 2, 1)
         expected = reference.propagate(initial, forces[:, :samples])
         assert np.abs(states - expected).max() <= 1e-12 * np.abs(expected).max()
 
@@ -26,13 +26,23 @@ def test_path_shapes_match_direct_evaluation(paper_scenario):
     model = plate_modal_model(paper_scenario.bridge)
     tyre_y = np.array([3.05, 1.0, 3.05, 1.0])
     paths = TyrePathShapes(model, tyre_y)
-    x = np.random.default_rng(4).uniform(-3.0, 82.0, (500, 4))
-    values, slopes = paths.evaluate(x)
-    y = np.broadcast_to(tyre_y, x.shape).ravel()
-    direct = model.shapes(x.ravel(), y).reshape(values.shape)
-    direct_slopes = model.shapes(x.ravel(), y, x_order=1).reshape(values.shape)
-    assert np.abs(values - direct).max() < 1e-10 * np.abs(direct).max()
-    assert np.abs(slopes - direct_slopes).max() < 1e-9 * np.abs(direct_slopes).max()
+    x = np.random.default_rng(4).uniform(-3.0, 82.0, (2, 500, 4))
+    x[:, :20] = -1.0  # every tyre off the deck at first: the tabulated range starts later
+    shapes = paths.along_tyres(x)
+    for tyre, ((first, stop), values, slopes) in enumerate(zip(shapes.ranges, shapes.values, shapes.slopes)):
+        assert first == 20 and stop == 500
+        position = x[:, first:stop, tyre].ravel()
+        y = np.full_like(position, tyre_y[tyre])
+        on_deck = ((position >= 0.0) & (position <= model.length_m))[:, None]
+        direct = np.where(on_deck, model.shapes(position, y), 0.0)
+        direct_slopes = np.where(on_deck, model.shapes(position, y, x_order=1), 0.0)
+        values = values.transpose(0, 2, 1).reshape(direct.shape)
+        slopes = slopes.transpose(0, 2, 1).reshape(direct.shape)
+        assert np.abs(values - direct).max() < 1e-10 * np.abs(direct).max()
+        assert np.abs(slopes - direct_slopes).max() < 1e-9 * np.abs(direct_slopes).max()
+    window = shapes.window(10, 30)
+    assert window.ranges[0] == (10, 20)
+    assert np.array_equal(window.values[0], shapes.values[0][:, :, :10])
 
 
 def test_a_standing_load_settles_to_the_static_deflection(paper_scenario):

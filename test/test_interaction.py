@@ -73,7 +73,7 @@ def test_whole_crossing_and_step_by_step_agree(paper_scenario):
     (whole,) = solve_crossings(model, [40.0], window_steps=0)
     (stepwise,) = solve_crossings(model, [40.0], window_steps=1)
     (middle,) = solve_crossings(model, [40.0], window_steps=250)
-    assert whole.windows == 1 and stepwise.windows == whole.times_s.size - 1
+    assert whole.windows == 2 and stepwise.windows == whole.times_s.size - 1  # the crossing, then its tail
     reference = whole.point_response().displacement_m
     scale = np.abs(reference).max()
     for other in (stepwise, middle):
@@ -122,6 +122,7 @@ def test_tyre_loads_sum_to_weight_on_smooth_slow_crossing(paper_model):
 
 def test_window_bounds_and_bad_input(paper_model):
     assert window_bounds(10, 0) == [(0, 10)]
+    assert window_bounds(10, 0, 7) == [(0, 7), (7, 10)] and window_bounds(10, 0, 10) == [(0, 10)]
     assert window_bounds(10, 4) == [(0, 4), (4, 8), (8, 10)]
     with pytest.raises(InputError, match="speed"):
         solve_crossings(paper_model, [0.0])

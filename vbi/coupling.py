@@ -31,7 +31,7 @@ from bridge_sim.response import (
     static_deflection_envelope,
 )
 from vbi_common.convergence import IterationMonitor, deflection_residual
-from vbi_common.crossing import CrossingPlan, check_time_step, crossing_step_count, plan_crossing
+from vbi_common.crossing import CrossingPlan, check_time_step, contact_step_count, crossing_step_count, plan_crossing
 from vbi_common.errors import InputError
 from vbi_common.scenario import Scenario, SensorPoint
 from vehicle_sim.crossing import VehicleHalf, prepare_crossings
@@ -59,7 +59,7 @@ class LocalBridge:
         self._pending: BridgeWindow | None = None
 
     def solve(self, window, iteration, start, tyre_x_m, tyre_loads_n):
-        self._pending = self.half.solve(tyre_x_m, self.speeds_m_s, tyre_loads_n)
+        self._pending = self.half.solve(tyre_x_m, self.speeds_m_s, tyre_loads_n, start)
         return self._pending.deflection_m, self._pending.deflection_rate_m_s
 
     def commit(self, window, start, stop):
@@ -86,19 +86,26 @@ class CoupledHistory:
     windows: int = 0
 
 
-def window_bounds(step_count: int, window_steps: int) -> list[tuple[int, int]]:
-    """Windows [s, e] of W steps covering samples 0..step_count (W = 0: one window, the whole crossing)."""
+def window_bounds(step_count: int, window_steps: int, contact_steps: int | None = None) -> list[tuple[int, int]]:
+    """Windows [s, e] of W steps covering samples 0..step_count.
+
+    W = 0 is the whole crossing in one window; when ``contact_steps`` (the first sample from which no tyre
+    touches the deck) comes before the end, the free-vibration tail after it is a second window: nothing couples
+    the two halves there, so it converges at the first iteration instead of being re-solved by every one."""
     if window_steps < 0:
         raise InputError(f"window_steps must be >= 1 (or 0 for the whole crossing), got {window_steps}")
-    width = step_count if window_steps == 0 else window_steps
-    return [(start, min(start + width, step_count)) for start in range(0, max(step_count, 1), width)]
+    if window_steps == 0:
+        if contact_steps is not None and 0 < contact_steps < step_count:
+            return [(0, contact_steps), (contact_steps, step_count)]
+        return [(0, step_count)]
+    return [(start, min(start + window_steps, step_count)) for start in range(0, max(step_count, 1), window_steps)]
 
 
 class WindowedCoupler:
     """Runs Figure 4's iteration window by window, from the vehicle side."""
 
     def __init__(self, vehicle: VehicleHalf, bridge: BridgeEndpoint, tyre_x_m: np.ndarray, window_steps: int,
-                 tolerance: float, max_iterations: int):
+                 tolerance: float, max_iterations: int, deck_length_m: float):
         if not (tolerance > 0 and np.isfinite(tolerance)):
             raise InputError(f"tolerance must be positive, got {tolerance}")
         if max_iterations < 1:
@@ -106,7 +113,7 @@ class WindowedCoupler:
         self.vehicle = vehicle
         self.bridge = bridge
         self.tyre_x_m = tyre_x_m
-        self.windows = window_bounds(tyre_x_m.shape[1] - 1, window_steps)
+        self.windows = window_bounds(tyre_x_m.shape[1] - 1, window_steps, contact_step_count(tyre_x_m, deck_length_m))
         self.tolerance = tolerance
         self.max_iterations = max_iterations
 
@@ -263,9 +270,9 @@ def solve_crossings(
     vehicle = model.vehicle
     plans, vehicle_half, tyre_x = prepare_crossings(scenario, model.integrator, speeds, seeds, road)
     steps = plans[0].step_count
-    bridge = LocalBridge(BridgeHalf(model.bridge_system, speeds.size), speeds, steps + 1)
+    bridge = LocalBridge(BridgeHalf(model.bridge_system, speeds.size, tyre_x), speeds, steps + 1)
     coupler = WindowedCoupler(vehicle_half, bridge, tyre_x, window_steps, scenario.solver.tolerance,
-                              scenario.solver.max_iterations)
+                              scenario.solver.max_iterations, scenario.bridge.length_m)
     history = coupler.run()
     results = []
     for index, (plan, seed) in enumerate(zip(plans, seeds)):

@@ -91,6 +91,14 @@ def crossing_step_count(scenario: Scenario, speed_m_s: float, tyre_x_offsets_m: 
     return int(np.ceil((exit_time + scenario.crossing.free_vibration_tail_s) / scenario.solver.time_step_s - 1e-9))
 
 
+def contact_step_count(tyre_x_m: np.ndarray, deck_length_m: float) -> int:
+    """The first sample from which no tyre of any crossing in the batch (batch, samples, tyres) touches the deck
+    (0 <= x <= L) again: the end of the interaction, the start of the free-vibration tail."""
+    on_deck = np.any((tyre_x_m >= 0.0) & (tyre_x_m <= deck_length_m), axis=(0, 2))
+    touching = np.flatnonzero(on_deck)
+    return int(touching[-1]) + 1 if touching.size else 0
+
+
 def check_time_step(time_step_s: float, frequencies_hz, what: str) -> None:
     """The solver step must not exceed the period of the fastest mode kept (dt <= 1 / f_max), else InputError
     naming the mode. The exact integrators stay stable beyond it, but the piecewise-linear sampling of the loads

@@ -35,7 +35,7 @@ from vbi.ros.common import (
 )
 from vbi.ros.lockstep import decode_commit, decode_status, decode_window, status_message, window_message
 from vbi_common.conventions import SENSOR_QUANTITIES, LockstepKey, load_conventions
-from vbi_common.crossing import check_time_step
+from vbi_common.crossing import check_time_step, contact_step_count, plan_crossing
 from vbi_common.scenario import load_scenario
 from vehicle_sim.vehicle import GRAVITY_M_S2
 
@@ -117,8 +117,11 @@ class BridgeNode(VbiNode):
         dt = self.scenario.solver.time_step_s
         system = BridgeSystem(self.model, dt, tyre_y)
         steps = int(hello["step_count"])
+        tyre_x_offsets = np.asarray(hello["tyre_x_offsets_m"], dtype=float)
+        speed = float(hello["speed_m_s"])
+        expected_x = plan_crossing(self.scenario, speed, tyre_x_offsets, tyre_y, steps).tyre_x_m()[None]
         static = static_deflection_envelope(
-            self.model, self.point_shapes, np.asarray(hello["tyre_x_offsets_m"]), tyre_y,
+            self.model, self.point_shapes, tyre_x_offsets, tyre_y,
             np.asarray(hello["static_tyre_loads_n"]),
         )
         decimation = self.scenario.sensor_decimation
@@ -127,10 +130,11 @@ class BridgeNode(VbiNode):
             "run_id": hello["run_id"],
             "tyres": len(hello["tyre_names"]),
             "tyre_names": list(hello["tyre_names"]),
-            "speed_m_s": float(hello["speed_m_s"]),
+            "speed_m_s": speed,
             "own_steps": int(hello["own_step_count"]),
-            "windows": window_bounds(steps, int(hello["window_steps"])),
-            "half": BridgeHalf(system, 1),
+            "windows": window_bounds(steps, int(hello["window_steps"]),
+                                     contact_step_count(expected_x, self.scenario.bridge.length_m)),
+            "half": BridgeHalf(system, 1, expected_x),
             "pending": None,
             "expected": (0, 0),
             "static": static,
@@ -182,7 +186,7 @@ class BridgeNode(VbiNode):
         data, reason = decode_window(message, stop - start + 1, run["tyres"])
         if data is None:
             return self._drop(reason)
-        result = run["half"].solve(data.position[None], data.velocity[None], data.effort[None])
+        result = run["half"].solve(data.position[None], data.velocity[None], data.effort[None], start)
         run["pending"] = (window, result)
         run["expected"] = (window, iteration + 1)
         self.response_pub.publish(window_message(

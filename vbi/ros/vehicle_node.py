@@ -134,7 +134,8 @@ class VehicleNode(VbiNode):
         spec = conventions.vehicle.tyre_loads
         self.loads_pub = (self.create_publisher(JointState, spec.topic, qos(spec)), spec.topic)
         self.coupler = WindowedCoupler(self.half, self.endpoint, self.tyre_x, self.scenario.solver.window_steps,
-                                       self.scenario.solver.tolerance, self.scenario.solver.max_iterations)
+                                       self.scenario.solver.tolerance, self.scenario.solver.max_iterations,
+                                       self.scenario.bridge.length_m)
         self.bridge_state: dict | None = None
         self.published: dict[str, int] = {}
         self.dropped: dict[str, int] = {}
