@@ -185,7 +185,13 @@ class ModalOscillators:
         """T and T' (batch, modes, samples) from initial_state [T, T'] (batch, 2M) and forces (batch, modes,
         samples)."""
         batch, count, steps = forces.shape
-        forcing = self.start_gain * forces[:, :, :-1] + self.end_gain * forces[:, :, 1:]
+        forcing = np.empty((batch, count, steps - 1), dtype=complex)
+        parts = forcing.view(float).reshape(batch, count, steps - 1, 2)
+        start, end = forces[:, :, :-1], forces[:, :, 1:]
+        for part, start_gain, end_gain in ((0, self.start_gain.real, self.end_gain.real),
+                                           (1, self.start_gain.imag, self.end_gain.imag)):
+            np.multiply(start_gain, start, out=parts[..., part])  # real arithmetic: complex * real costs 3x more
+            parts[..., part] += end_gain * end
         modal = np.empty((batch, count, steps), dtype=complex)
         modal[:, :, 0] = 2.0 * self.to_modal(initial_state)
         if steps <= _DIRECT_STEPS:
@@ -243,9 +249,11 @@ def under_tyres(shapes: TyreShapes, displacement: np.ndarray, velocity: np.ndarr
         if stop <= first:
             continue
         position = displacement[:, :, first:stop]
-        tyre_speed = speed.reshape(-1, 1, 1) if speed.ndim <= 1 else speed[:, None, first:stop, tyre]
+        tyre_speed = speed.reshape(-1, 1) if speed.ndim <= 1 else speed[:, first:stop, tyre]
         deflection[:, first:stop, tyre] = (values * position).sum(axis=1)
-        rate[:, first:stop, tyre] = (values * velocity[:, :, first:stop] + tyre_speed * (slopes * position)).sum(axis=1)
+        convective = (slopes * position).sum(axis=1)
+        convective *= tyre_speed
+        rate[:, first:stop, tyre] = (values * velocity[:, :, first:stop]).sum(axis=1) + convective
     return deflection, rate
 
 
