@@ -59,10 +59,13 @@ class DiscreteLTI:
         inverse = np.linalg.inv(vectors)[keep]
         start_gain = inverse @ (self.input_gain - self.ramp_gain)
         end_gain = inverse @ self.ramp_gain
-        # Real forms: complex gains as stacked [Re; Im] rows, and x = Re(V y) = [Re V, -Im V] [Re y; Im y].
-        stack = lambda matrix: np.vstack([matrix.real, matrix.imag])  # noqa: E731
+        # Real forms with Re and Im interleaved, so that a product's float columns are the complex array itself:
+        # rows (Re g_0, Im g_0, Re g_1, ...), and x = Re(V y) = sum_i Re V_i Re y_i - Im V_i Im y_i.
+        interleave = lambda matrix: np.stack([matrix.real, matrix.imag], axis=1).reshape(-1, matrix.shape[1])  # noqa: E731
         output = vectors[:, keep] * weights
-        return eigenvalues[keep], np.hstack([output.real, -output.imag]), stack(inverse), stack(start_gain), stack(end_gain)
+        output = np.stack([output.real, -output.imag], axis=2).reshape(output.shape[0], -1)
+        forcing = np.vstack([interleave(start_gain), interleave(end_gain)])
+        return eigenvalues[keep], output, interleave(inverse), forcing
 
     @property
     def state_size(self) -> int:
@@ -98,13 +101,12 @@ class DiscreteLTI:
         return states
 
     def _modal_filter(self, state: np.ndarray, inputs: np.ndarray) -> np.ndarray:
-        eigenvalues, output, inverse, start_gain, end_gain = self._modal
+        eigenvalues, output, inverse, forcing_gains = self._modal
         count = eigenvalues.size
-        stacked = apply_matrix(inputs[:, :-1], start_gain) + apply_matrix(inputs[:, 1:], end_gain)
-        modal_forcing = stacked[..., :count] + 1j * stacked[..., count:]
-        initial = apply_matrix(state, inverse)
-        modal_initial = initial[:, :count] + 1j * initial[:, count:]
         batch, steps = inputs.shape[0], inputs.shape[1]
+        gains = apply_matrix(inputs, forcing_gains)  # G0 w_k and G1 w_k of every sample, in modal coordinates
+        modal_forcing = (gains[:, :-1, : 2 * count] + gains[:, 1:, 2 * count :]).view(complex)
+        modal_initial = apply_matrix(state, inverse).view(complex)
         modal = np.empty((batch, steps, count), dtype=complex)
         modal[:, 0] = modal_initial
         for index, eigenvalue in enumerate(eigenvalues):
@@ -112,4 +114,4 @@ class DiscreteLTI:
                 [1.0], [1.0, -eigenvalue], modal_forcing[:, :, index], axis=1,
                 zi=(eigenvalue * modal_initial[:, index])[:, None],
             )
-        return apply_matrix(modal.view(float).reshape(batch, steps, count, 2).transpose(0, 1, 3, 2).reshape(batch, steps, 2 * count), output)
+        return apply_matrix(modal.view(float), output)
