@@ -39,6 +39,13 @@ class BridgeWindow:
         """F_k as (batch, samples, M)."""
         return self.modal_forces_bms.transpose(0, 2, 1)
 
+    def window(self, first: int, stop: int | None) -> BridgeWindow:
+        """Samples first..stop-1 of the solution (views)."""
+        samples = slice(first, stop)
+        return BridgeWindow(self.modal_displacement[:, :, samples], self.modal_velocity[:, :, samples],
+                            self.modal_forces_bms[:, :, samples], self.deflection_m[:, samples],
+                            self.deflection_rate_m_s[:, samples])
+
     @property
     def final_state(self) -> np.ndarray:
         """[T, T'] at the window's last sample, (batch, 2M)."""
@@ -88,6 +95,17 @@ class TyreShapes:
             values.append(value[:, :, low - first : high - first])
             slopes.append(slope[:, :, low - first : high - first])
         return TyreShapes(stop - start, tuple(ranges), tuple(values), tuple(slopes))
+
+    def dense(self) -> tuple[np.ndarray, np.ndarray]:
+        """Values and slopes as (batch, tyres, modes, samples), zero where a tyre is off the deck: for short
+        windows, whose cost is the number of array operations rather than their size."""
+        batch, modes = self.values[0].shape[:2]
+        values = np.zeros((batch, len(self.ranges), modes, self.sample_count))
+        slopes = np.zeros_like(values)
+        for tyre, ((first, stop), value, slope) in enumerate(zip(self.ranges, self.values, self.slopes)):
+            values[:, tyre, :, first:stop] = value
+            slopes[:, tyre, :, first:stop] = slope
+        return values, slopes
 
 
 class TyrePathShapes:
@@ -174,31 +192,34 @@ class ModalOscillators:
         # The factor 2 of T = 2 Re(eta) is folded into the gains and the initial coordinate: the recurrence runs on 2 eta.
         self.start_gain = (2.0 * coupling * (h * np.expm1(z) / z - ramp))[:, None]
         self.end_gain = (2.0 * coupling * ramp)[:, None]
+        self._conjugate = np.conj(self.eigenvalues)
+        self._modal_scale = 2.0 / (self._conjugate - self.eigenvalues)
         self.mode_count = omega.size
 
     def to_modal(self, state: np.ndarray) -> np.ndarray:
+        """2 eta from [T, T'] (..., 2M)."""
         count = self.mode_count
-        conjugate = np.conj(self.eigenvalues)
-        return (conjugate * state[..., :count] - state[..., count:]) / (conjugate - self.eigenvalues)
+        return (self._conjugate * state[..., :count] - state[..., count:]) * self._modal_scale
 
     def propagate(self, initial_state: np.ndarray, forces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """T and T' (batch, modes, samples) from initial_state [T, T'] (batch, 2M) and forces (batch, modes,
         samples)."""
         batch, count, steps = forces.shape
-        forcing = np.empty((batch, count, steps - 1), dtype=complex)
-        parts = forcing.view(float).reshape(batch, count, steps - 1, 2)
         start, end = forces[:, :, :-1], forces[:, :, 1:]
-        for part, start_gain, end_gain in ((0, self.start_gain.real, self.end_gain.real),
-                                           (1, self.start_gain.imag, self.end_gain.imag)):
-            np.multiply(start_gain, start, out=parts[..., part])  # real arithmetic: complex * real costs 3x more
-            parts[..., part] += end_gain * end
         modal = np.empty((batch, count, steps), dtype=complex)
-        modal[:, :, 0] = 2.0 * self.to_modal(initial_state)
+        modal[:, :, 0] = self.to_modal(initial_state)
         if steps <= _DIRECT_STEPS:
+            forcing = self.start_gain * start + self.end_gain * end
             transition = self.transition
             for k in range(steps - 1):
                 modal[:, :, k + 1] = transition * modal[:, :, k] + forcing[:, :, k]
         else:
+            forcing = np.empty((batch, count, steps - 1), dtype=complex)
+            parts = forcing.view(float).reshape(batch, count, steps - 1, 2)
+            for part, start_gain, end_gain in ((0, self.start_gain.real, self.end_gain.real),
+                                               (1, self.start_gain.imag, self.end_gain.imag)):
+                np.multiply(start_gain, start, out=parts[..., part])  # real arithmetic: complex * real costs 3x more
+                parts[..., part] += end_gain * end
             for index, transition in enumerate(self.transition):
                 modal[:, index, 1:], _ = scipy.signal.lfilter(
                     [1.0], [1.0, -transition], forcing[:, index], axis=-1,
@@ -210,6 +231,7 @@ class ModalOscillators:
 
 
 _DIRECT_STEPS = 64
+_SHORT_WINDOW_SAMPLES = 16
 
 
 class BridgeSystem:
@@ -270,19 +292,26 @@ class BridgeHalf:
         self.state = np.zeros((batch, 2 * system.model.mode_count))
         self._crossing_x = None if tyre_x_m is None else np.asarray(tyre_x_m, dtype=float)
         self._crossing_shapes = None if tyre_x_m is None else system.path_shapes.along_tyres(self._crossing_x)
+        self._crossing_dense: tuple[np.ndarray, np.ndarray] | None = None
         self._last: tuple[np.ndarray, TyreShapes] | None = None
 
     @property
     def mode_count(self) -> int:
         return self.model.mode_count
 
+    def _on_crossing(self, tyre_x_m: np.ndarray, start: int | None) -> bool:
+        """Whether a window's positions are the crossing's from sample ``start`` on."""
+        crossing = self._crossing_x
+        if crossing is None or start is None or start + tyre_x_m.shape[1] > crossing.shape[1]:
+            return False
+        window = crossing[:, start : start + tyre_x_m.shape[1]]
+        return window.shape == tyre_x_m.shape and bool((window == tyre_x_m).all())
+
     def tyre_shapes(self, tyre_x_m: np.ndarray, start: int | None) -> TyreShapes:
         """The shapes under the tyres for a window starting at sample ``start`` of the crossing: sliced from the
         crossing's table when the positions match it, else the last window's when they repeat, else evaluated."""
         samples = tyre_x_m.shape[1]
-        crossing = self._crossing_x
-        if crossing is not None and start is not None and start + samples <= crossing.shape[1] and \
-                np.array_equal(crossing[:, start : start + samples], tyre_x_m):
+        if self._on_crossing(tyre_x_m, start):
             return self._crossing_shapes.window(start, start + samples)
         last = self._last
         if last is not None and last[0].shape == tyre_x_m.shape and np.array_equal(last[0], tyre_x_m):
@@ -292,17 +321,39 @@ class BridgeHalf:
         return shapes
 
     def solve(self, tyre_x_m: np.ndarray, tyre_speed_m_s: np.ndarray, tyre_loads_n: np.ndarray,
-              start: int | None = None) -> BridgeWindow:
-        """Bridge response over a window whose first sample is the committed state (eqs 6–8).
+              start: int | None = None, initial_state: np.ndarray | None = None) -> BridgeWindow:
+        """Bridge response over a window whose first sample is the committed state (eqs 6–8), or
+        ``initial_state`` [T, T'] (batch, 2M) if given.
 
         tyre_x_m, tyre_loads_n: (batch, samples, tyres); tyre_speed_m_s: the tyres' dx/dt, (batch,) or like
         tyre_x_m; start: the window's first sample in the crossing, if known.
         """
-        shapes = self.tyre_shapes(np.asarray(tyre_x_m, dtype=float), start)
+        tyre_x = np.asarray(tyre_x_m, dtype=float)
+        state = self.state if initial_state is None else initial_state
+        if tyre_x.shape[1] <= _SHORT_WINDOW_SAMPLES and self._on_crossing(tyre_x, start):
+            return self._solve_short(start, tyre_x.shape[1], tyre_speed_m_s, tyre_loads_n, state)
+        shapes = self.tyre_shapes(tyre_x, start)
         forces = modal_forces(shapes, tyre_loads_n)
-        displacement, velocity = self.system.oscillators.propagate(self.state, forces)
+        displacement, velocity = self.system.oscillators.propagate(state, forces)
         deflection, rate = under_tyres(shapes, displacement, velocity, tyre_speed_m_s)
         return BridgeWindow(displacement, velocity, forces, deflection, rate)
+
+    def _solve_short(self, start: int, samples: int, tyre_speed_m_s, tyre_loads_n, state) -> BridgeWindow:
+        """The same sums as :func:`modal_forces` and :func:`under_tyres`, in the same order, over dense shapes:
+        a step-by-step window costs a dozen array operations instead of a dozen per tyre."""
+        if self._crossing_dense is None:
+            self._crossing_dense = self._crossing_shapes.dense()
+        values, slopes = (table[..., start : start + samples] for table in self._crossing_dense)
+        loads = np.asarray(tyre_loads_n, dtype=float).transpose(0, 2, 1)[:, :, None, :]
+        forces = (values * loads).sum(axis=1)
+        displacement, velocity = self.system.oscillators.propagate(state, forces)
+        position = displacement[:, None]
+        deflection = (values * position).sum(axis=2)
+        convective = (slopes * position).sum(axis=2)
+        speed = np.asarray(tyre_speed_m_s, dtype=float)
+        convective *= speed.reshape(-1, 1, 1) if speed.ndim <= 1 else speed.transpose(0, 2, 1)
+        rate = (values * velocity[:, None]).sum(axis=2) + convective
+        return BridgeWindow(displacement, velocity, forces, deflection.transpose(0, 2, 1), rate.transpose(0, 2, 1))
 
     def commit(self, window: BridgeWindow) -> None:
         self.state = window.final_state

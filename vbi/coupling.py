@@ -140,9 +140,9 @@ class WindowedCoupler:
                 new_deflection, new_rate = self.bridge.solve(
                     index, monitor.iterations + 1, start, tyre_x, response.tyre_loads_n
                 )
-                residual = deflection_residual(new_deflection[:, 1:], deflection[:, 1:])
+                residual, magnitude = deflection_residual(new_deflection[:, 1:], deflection[:, 1:])
                 deflection, rate = new_deflection, new_rate
-                if monitor.converged(residual, float(np.max(np.abs(deflection), initial=0.0))):
+                if monitor.converged(residual, magnitude):
                     break
             self.vehicle.commit(response)
             self.bridge.commit(index, start, stop)

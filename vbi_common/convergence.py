@@ -3,6 +3,8 @@ ROS vehicle node alike."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from vbi_common.errors import VbiError
@@ -17,12 +19,14 @@ class CouplingError(VbiError, RuntimeError):
     """The vehicle–bridge iteration did not converge; the message names the window, iteration and residual."""
 
 
-def deflection_residual(new: np.ndarray, old: np.ndarray) -> float:
-    """max |w_new - w_old| / max |w_new| under the tyres over the window (scale-free for a linear problem)."""
-    if not (np.all(np.isfinite(new)) and np.all(np.isfinite(old))):
-        return float("inf")
-    scale = max(float(np.max(np.abs(new), initial=0.0)), _MINIMUM_SCALE_M)
-    return float(np.max(np.abs(new - old), initial=0.0)) / scale
+def deflection_residual(new: np.ndarray, old: np.ndarray) -> tuple[float, float]:
+    """(max |w_new - w_old| / max |w_new|, max |w_new|) under the tyres over the window; the first is scale-free
+    for a linear problem, the second watches for divergence. Not finite if either deflection is not."""
+    magnitude = float(np.abs(new).max(initial=0.0))
+    change = float(np.abs(new - old).max(initial=0.0))
+    if not (math.isfinite(magnitude) and math.isfinite(change)):
+        return float("inf"), magnitude
+    return change / max(magnitude, _MINIMUM_SCALE_M), magnitude
 
 
 class IterationMonitor:
@@ -41,14 +45,14 @@ class IterationMonitor:
         self.iterations += 1
         self.residuals.append(residual)
         self.magnitudes.append(magnitude_m)
+        if residual <= self.tolerance and math.isfinite(magnitude_m):
+            return True
         where = f"window {self.window} at iteration {self.iterations}"
-        if not (np.isfinite(residual) and np.isfinite(magnitude_m)):
+        if not (math.isfinite(residual) and math.isfinite(magnitude_m)):
             raise CouplingError(
                 f"coupling diverged in {where}: the deflection is not finite "
                 "(check the time step against the highest mode and the tyre stiffness)"
             )
-        if residual <= self.tolerance:
-            return True
         recent = self.magnitudes[-(_DIVERGING_ITERATIONS + 1) :]
         growing = len(recent) > _DIVERGING_ITERATIONS and all(b > _GROWTH * a for a, b in zip(recent, recent[1:]))
         if magnitude_m > _ABSURD_DEFLECTION_M or (residual > 0.5 and growing):

@@ -11,6 +11,8 @@ short windows (step-by-step coupling) by the direct recurrence, which has less o
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import scipy.linalg
 import scipy.signal
@@ -22,7 +24,7 @@ _DIRECT_RECURRENCE_MAX_STEPS = 64
 
 def apply_matrix(array: np.ndarray, matrix: np.ndarray) -> np.ndarray:
     """array @ matrix.T over the last axis, as one BLAS product (a stacked 3-D matmul is far slower)."""
-    rows = int(np.prod(array.shape[:-1]))
+    rows = math.prod(array.shape[:-1])
     flat = np.ascontiguousarray(array).reshape(rows, array.shape[-1])
     return (flat @ matrix.T).reshape(array.shape[:-1] + (matrix.shape[0],))
 
@@ -43,6 +45,7 @@ class DiscreteLTI:
         self.transition = exponential[:n, :n]
         self.input_gain = exponential[:n, n : n + m]
         self.ramp_gain = exponential[:n, n + m :] / self.time_step_s
+        self._hold_gains = np.vstack([self.input_gain - self.ramp_gain, self.ramp_gain])
         self._modal = self._modal_form()
 
     def _modal_form(self):
@@ -73,9 +76,9 @@ class DiscreteLTI:
 
     def forcing(self, inputs: np.ndarray) -> np.ndarray:
         """f_k = G0 w_k + G1 (w_{k+1} - w_k) for every step of inputs (batch, steps, m)."""
-        return apply_matrix(inputs[:, :-1], self.input_gain - self.ramp_gain) + apply_matrix(
-            inputs[:, 1:], self.ramp_gain
-        )
+        n = self.state_size
+        gains = apply_matrix(inputs, self._hold_gains)
+        return gains[:, :-1, :n] + gains[:, 1:, n:]
 
     def propagate(self, initial_state: np.ndarray, inputs: np.ndarray) -> np.ndarray:
         """States at every input sample (batch, steps, n), starting from initial_state (batch, n) at sample 0."""

@@ -58,6 +58,9 @@ class VehicleIntegrator:
         self.method = method
         self.a, self.b = vehicle.state_matrices()
         self.c, self.d = vehicle.contact_force_matrices()
+        n = vehicle.dof_count
+        # [P_dynamic; q''] = [[C, D], [A_q, B_q]] [x; w]: tyre loads and accelerations in one product.
+        self._outputs = np.block([[self.c, self.d], [self.a[n:], self.b[n:]]])
         self._discrete = DiscreteLTI(self.a, self.b, time_step_s) if method == "exact" else None
 
     def initial_state(self, batch: int = 1) -> np.ndarray:
@@ -88,11 +91,10 @@ class VehicleIntegrator:
 
     def response(self, states: np.ndarray, inputs: np.ndarray) -> VehicleResponse:
         """Tyre loads P = -(N_static + C x + D w) and accelerations for states and inputs w = [u, u']."""
-        dynamic = apply_matrix(states, self.c) + apply_matrix(inputs, self.d)
-        loads = -(self.vehicle.static_tyre_loads_n + dynamic)
-        n = self.vehicle.dof_count
-        accelerations = apply_matrix(states, self.a[n:]) + apply_matrix(inputs, self.b[n:])
-        return VehicleResponse(states, loads, accelerations)
+        outputs = apply_matrix(np.concatenate([states, inputs], axis=2), self._outputs)
+        tyres = self.vehicle.tyre_count
+        loads = -(self.vehicle.static_tyre_loads_n + outputs[..., :tyres])
+        return VehicleResponse(states, loads, outputs[..., tyres:])
 
     def _rk4(self, state: np.ndarray, inputs: np.ndarray) -> np.ndarray:
         dt = self.time_step_s

@@ -21,6 +21,7 @@ from std_msgs.msg import String
 from bridge_sim.modal import bridge_modal_model
 from bridge_sim.response import BridgeHalf, BridgeSystem, point_response, static_deflection_envelope
 from vbi.coupling import window_bounds
+from vbi.ros.batch_serializer import BatchSerializer
 from vbi.ros.common import (
     NodeFailure,
     NodeInterrupted,
@@ -29,7 +30,6 @@ from vbi.ros.common import (
     resolve_config_path,
     ros_qos,
     run_node,
-    stamp,
     stop_requested,
     write_summary,
 )
@@ -38,6 +38,14 @@ from vbi_common.conventions import SENSOR_QUANTITIES, LockstepKey, load_conventi
 from vbi_common.crossing import check_time_step, contact_step_count, plan_crossing
 from vbi_common.scenario import load_scenario
 from vehicle_sim.vehicle import GRAVITY_M_S2
+
+
+#: Committed steps gathered before the sensor streams are published (unless paced to the wall clock).
+PUBLISH_BATCH_STEPS = 50
+
+#: Message type and varying field of each sensor quantity (vertical, z up).
+SENSOR_MESSAGES = {"displacement": (Vector3Stamped, "vector.z"), "velocity": (TwistStamped, "twist.linear.z"),
+                   "acceleration": (Imu, "linear_acceleration.z")}
 
 
 class BridgeNode(VbiNode):
@@ -70,12 +78,22 @@ class BridgeNode(VbiNode):
         self.create_subscription(JointState, lockstep.request.topic, self.on_request, qos(lockstep.request))
         self.create_subscription(String, lockstep.status.topic, self.on_status, qos(lockstep.status))
         self.clock_pub = self.create_publisher(Clock, self.conventions.clock.topic, qos(self.conventions.clock))
-        self.sensor_pubs = {}
-        types = {"displacement": Vector3Stamped, "velocity": TwistStamped, "acceleration": Imu}
+        self.clock_serializer = BatchSerializer.for_template(Clock(), [], stamp="clock")
+        self.sensor_streams = {}
         for point in self.points:
             for quantity in SENSOR_QUANTITIES:
                 spec = self.conventions.sensor(point.id, quantity)
-                self.sensor_pubs[(point.id, quantity)] = self.create_publisher(types[quantity], spec.topic, qos(spec))
+                kind, field = SENSOR_MESSAGES[quantity]
+                template = kind()
+                template.header.frame_id = f"p{point.id}"
+                if kind is Imu:
+                    template.orientation_covariance[0] = -1.0  # no orientation or rate: an accelerometer
+                    template.angular_velocity_covariance[0] = -1.0
+                self.sensor_streams[(point.id, quantity)] = (
+                    self.create_publisher(kind, spec.topic, qos(spec)), spec.topic,
+                    BatchSerializer.for_template(template, [field]),
+                )
+        self.sensor_pubs = [publisher for publisher, _, _ in self.sensor_streams.values()]
         self.published: dict[str, int] = {}
         self.dropped: dict[str, int] = {}
         self.active = None
@@ -135,8 +153,12 @@ class BridgeNode(VbiNode):
             "windows": window_bounds(steps, int(hello["window_steps"]),
                                      contact_step_count(expected_x, self.scenario.bridge.length_m)),
             "half": BridgeHalf(system, 1, expected_x),
+            "expected_x": expected_x,
+            "answered": None,
             "pending": None,
-            "expected": (0, 0),
+            "look_ahead": None,
+            "next_window": 0,
+            "committed": [],
             "static": static,
             "max_down": np.full(len(self.points), -np.inf),
             "noise": self._noise(published_samples),
@@ -150,7 +172,7 @@ class BridgeNode(VbiNode):
         """Every sensor topic has wait_for_subscribers subscribers and /clock at least one (the recorder)."""
         if not self.wait_for_subscribers:
             return True
-        sensors = all(p.get_subscription_count() >= self.wait_for_subscribers for p in self.sensor_pubs.values())
+        sensors = all(p.get_subscription_count() >= self.wait_for_subscribers for p in self.sensor_pubs)
         return sensors and self.clock_pub.get_subscription_count() >= 1
 
     def _noise(self, count: int) -> dict:
@@ -175,87 +197,131 @@ class BridgeNode(VbiNode):
         if run is None or key.run_id != run["run_id"]:
             return self._drop("other_run")
         self.last_message = time.monotonic()
-        window, iteration = run["expected"]
         if key.step == "commit":
-            return self._commit(message, key)
+            return self._explicit_commit(message, key)
         if key.step == "finish":
             return self._finish()
-        if key.iteration is None or key.window != window or key.iteration != iteration:
+        if key.iteration is None:
             return self._drop("unexpected_window_or_iteration")
-        start, stop = run["windows"][window]
+        answered = run["answered"]
+        if answered is None:
+            accepted, commits = (key.window, key.iteration) == (0, 0), False
+        else:
+            window, iteration = answered
+            another = key.window == window and key.iteration == iteration + 1 and run["next_window"] == window
+            following = key.window == window + 1 and key.iteration == 1 and run["look_ahead"] is not None
+            accepted, commits = another or following, following and run["next_window"] == window
+        if not accepted:
+            return self._drop("unexpected_window_or_iteration")
+        start, stop = run["windows"][key.window]
         data, reason = decode_window(message, stop - start + 1, run["tyres"])
         if data is None:
             return self._drop(reason)
-        result = run["half"].solve(data.position[None], data.velocity[None], data.effort[None], start)
-        run["pending"] = (window, result)
-        run["expected"] = (window, iteration + 1)
-        self.response_pub.publish(window_message(
-            key, start * run["dt_ns"], run["tyre_names"], result.deflection_m[0], result.deflection_rate_m_s[0],
-            data.effort,
-        ))
+        if commits:
+            self._commit(answered[0])
+        result, look_ahead, answered_loads = self._solve_with_look_ahead(key.window, start, stop, data)
+        self.response_pub.publish(window_message(key, start * run["dt_ns"], run["tyre_names"], result.deflection_m[0],
+                                                 result.deflection_rate_m_s[0], answered_loads))
+        run["answered"], run["pending"] = (key.window, key.iteration), result.window(0, stop - start + 1)
+        run["look_ahead"] = None if look_ahead is None else result.window(stop - start, None)
+        self._publish_committed()
 
-    def _commit(self, message: JointState, key: LockstepKey) -> None:
+    def _solve_with_look_ahead(self, window: int, start: int, stop: int, data):
+        """The window's answer and, unless it is the last window, the look-ahead: iteration 0 of the next window
+        as if this answer were committed, i.e. with the loads held at this window's last sample (what the vehicle
+        would send) and the crossing plan's tyre positions. Both in one solve over the two windows (the hold
+        makes the load piecewise linear across them). It travels with the answer, so a window that converges at
+        its first iteration costs one round trip. Returns the solution, the look-ahead flag, the loads answered."""
         run = self.active
-        window, _ = run["expected"]
+        loads, speeds, tyre_x = data.effort, data.velocity, data.position
+        following = window + 1 < len(run["windows"])
+        if following:
+            end = run["windows"][window + 1][1]
+            extra = end - stop
+            loads = np.concatenate([loads, np.repeat(loads[-1:], extra, axis=0)])
+            speeds = np.concatenate([speeds, np.full((extra, run["tyres"]), run["speed_m_s"])])
+            tyre_x = np.concatenate([tyre_x, run["expected_x"][0, stop + 1 : end + 1]])
+        result = run["half"].solve(tyre_x[None], speeds[None], loads[None], start)
+        return result, following or None, loads
+
+    def _commit(self, window: int) -> None:
+        """Accept the last answer of ``window``: advance the modal state, queue its samples for the streams."""
+        run = self.active
+        run["half"].commit(run["pending"])
+        run["committed"].append((window, run["pending"]))
+        run["next_window"] = window + 1
+        if run["look_ahead"] is not None:
+            run["pending"] = run["look_ahead"]  # iteration 0 of the next window, already answered
+
+    def _explicit_commit(self, message: JointState, key: LockstepKey) -> None:
+        run = self.active
         _, bounds = decode_commit(message)
-        if key.window != window or run["pending"] is None or run["pending"][0] != window:
+        answered = run["answered"]
+        if answered is None or key.window != answered[0] or run["next_window"] != key.window:
             return self._drop("unexpected_window_or_iteration")
-        if bounds != run["windows"][window]:
+        if bounds != run["windows"][key.window]:
             return self._drop("wrong_size")
-        result = run["pending"][1]
-        run["half"].commit(result)
-        run["pending"] = None
-        run["expected"] = (window + 1, 0)
-        self._publish_window(window, result)
+        self._commit(key.window)
+        self._publish_committed(force=run["next_window"] == len(run["windows"]))
 
-    def _publish_window(self, window: int, result) -> None:
+    def _publish_committed(self, force: bool = False) -> None:
+        """Publish the committed windows not yet published, once they hold PUBLISH_BATCH_STEPS steps (or when
+        ``force``d, or paced to the wall clock). Called after each answer, so that the streams are written while
+        the vehicle computes, and in batches, so that short windows do not pay the per-call cost each."""
         run = self.active
-        start, stop = run["windows"][window]
-        first = 0 if window == 0 else 1
-        response = point_response(self.model, result.modal_states[0], result.modal_forces[0], self.point_shapes)
-        samples = np.arange(start + first, stop + 1)
-        own = samples < run["own_steps"] + 1
-        if np.any(own):
-            run["max_down"] = np.maximum(run["max_down"], np.max(-response.displacement_m[first:][own], axis=0))
-        decimation = self.scenario.sensor_decimation
-        gravity = GRAVITY_M_S2 if self.gravity_in_acceleration else 0.0
-        for offset, sample in enumerate(samples):
-            if sample % decimation or sample > run["own_steps"]:
-                continue
-            row = first + offset
-            time_ns = int(sample) * run["dt_ns"]
-            self._pace(time_ns)
-            index = int(sample) // decimation
-            header_stamp = stamp(time_ns)
-            for column, point in enumerate(self.points):
-                values = {
-                    "displacement": response.displacement_m[row, column],
-                    "velocity": response.velocity_m_s[row, column],
-                    "acceleration": response.acceleration_m_s2[row, column],
-                }
-                for quantity, value in values.items():
-                    noise = run["noise"].get((point.id, quantity))
-                    values[quantity] = float(value + (noise[index] if noise is not None else 0.0))
-                self._publish_point(point.id, header_stamp, values, gravity)
-            self.clock_pub.publish(Clock(clock=header_stamp))
-            self._count(self.conventions.clock.topic)
+        committed = run["committed"]
+        steps = 0
+        for window, _ in committed:
+            start, stop = run["windows"][window]
+            steps += stop - start + (window == 0)
+        if not committed or (steps < PUBLISH_BATCH_STEPS and not force and self.real_time_factor <= 0):
+            return
+        samples, states, forces = [], [], []
+        for window, result in committed:
+            start, stop = run["windows"][window]
+            first = 0 if window == 0 else 1
+            samples.append(np.arange(start + first, stop + 1))
+            states.append(result.modal_states[0, first:])
+            forces.append(result.modal_forces[0, first:])
+        committed.clear()
+        self._publish_samples(np.concatenate(samples), np.concatenate(states), np.concatenate(forces))
 
-    def _publish_point(self, point_id: int, header_stamp, values: dict, gravity: float) -> None:
-        frame = f"p{point_id}"
-        displacement = Vector3Stamped()
-        displacement.header.stamp, displacement.header.frame_id = header_stamp, frame
-        displacement.vector.z = values["displacement"]
-        velocity = TwistStamped()
-        velocity.header.stamp, velocity.header.frame_id = header_stamp, frame
-        velocity.twist.linear.z = values["velocity"]
-        imu = Imu()
-        imu.header.stamp, imu.header.frame_id = header_stamp, frame
-        imu.orientation_covariance[0] = -1.0
-        imu.angular_velocity_covariance[0] = -1.0
-        imu.linear_acceleration.z = values["acceleration"] + gravity
-        for quantity, message in (("displacement", displacement), ("velocity", velocity), ("acceleration", imu)):
-            self.sensor_pubs[(point_id, quantity)].publish(message)
-            self._count(self.conventions.sensor(point_id, quantity).topic)
+    def _publish_samples(self, samples: np.ndarray, modal_states: np.ndarray, modal_forces: np.ndarray) -> None:
+        """Committed samples at the sensor rate: every point's displacement, velocity and acceleration (noise
+        added if configured), then /clock, sample by sample."""
+        run = self.active
+        response = point_response(self.model, modal_states, modal_forces, self.point_shapes)
+        own = samples <= run["own_steps"]
+        if np.any(own):
+            run["max_down"] = np.maximum(run["max_down"], np.max(-response.displacement_m[own], axis=0))
+        decimation = self.scenario.sensor_decimation
+        chosen = own & (samples % decimation == 0)
+        if not np.any(chosen):
+            return
+        rows = np.flatnonzero(chosen)
+        times = samples[chosen] * run["dt_ns"]
+        index = samples[chosen] // decimation
+        gravity = GRAVITY_M_S2 if self.gravity_in_acceleration else 0.0
+        series = {"displacement": response.displacement_m[rows], "velocity": response.velocity_m_s[rows],
+                  "acceleration": response.acceleration_m_s2[rows]}
+        streams = []
+        for column, point in enumerate(self.points):
+            for quantity in SENSOR_QUANTITIES:
+                values = series[quantity][:, column]
+                noise = run["noise"].get((point.id, quantity))
+                if noise is not None:
+                    values = values + noise[index]
+                if quantity == "acceleration":
+                    values = values + gravity
+                publisher, topic, serializer = self.sensor_streams[(point.id, quantity)]
+                streams.append((publisher, topic, serializer.serialize(times, values)))
+        streams.append((self.clock_pub, self.conventions.clock.topic, self.clock_serializer.serialize(times, [])))
+        for sample, time_ns in enumerate(times):
+            self._pace(int(time_ns))
+            for publisher, _, messages in streams:
+                publisher.publish(messages[sample])
+        for _, topic, messages in streams:
+            self.published[topic] = self.published.get(topic, 0) + len(messages)
 
     def _count(self, topic: str) -> None:
         self.published[topic] = self.published.get(topic, 0) + 1
@@ -274,7 +340,7 @@ class BridgeNode(VbiNode):
 
     def _finish(self) -> None:
         run = self.active
-        if run["expected"][0] != len(run["windows"]):
+        if run["next_window"] != len(run["windows"]):
             return self._drop("unexpected_window_or_iteration")
         self.state = "finished"
         self._announce(run_id=run["run_id"], published=self.published, dropped=self.dropped)
@@ -314,12 +380,12 @@ class BridgeNode(VbiNode):
             if self.state in ("waiting", "preparing") and now - started > self.startup_timeout_s:
                 waited = "vehicle node" if self.state == "waiting" else f"{self.wait_for_subscribers} subscriber(s) per stream"
                 raise NodeFailure(f"no {waited} within startup_timeout_s = {self.startup_timeout_s:g} s")
-            started_run = self.active is not None and self.active["expected"] != (0, 0)
+            started_run = self.active is not None and self.active["answered"] is not None
             limit = self.step_timeout_s if started_run else self.startup_timeout_s
             if self.state == "accepted" and now - self.last_message > limit:
                 raise NodeFailure(
                     f"lost the vehicle node: no lockstep message for {limit:g} s "
-                    f"(run {self.active['run_id']}, window {self.active['expected'][0]})"
+                    f"(run {self.active['run_id']}, window {self.active['next_window']})"
                 )
         self._linger()
         return 0
@@ -330,6 +396,8 @@ class BridgeNode(VbiNode):
             self.spin_executor.spin_once(timeout_sec=0.05)
 
     def interrupted(self, number: int) -> int:
+        if self.active is not None:
+            self._publish_committed(force=True)
         self.state = "interrupted"
         self._announce(run_id=(self.active or {}).get("run_id"), reason=f"signal {number}",
                        published=self.published, dropped=self.dropped)
@@ -338,6 +406,8 @@ class BridgeNode(VbiNode):
         return super().interrupted(number)
 
     def failed(self, reason: str) -> int:
+        if self.active is not None:
+            self._publish_committed(force=True)
         self.state = "failed"
         self._announce(run_id=(self.active or {}).get("run_id"), reason=reason, published=self.published,
                        dropped=self.dropped)

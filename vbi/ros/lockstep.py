@@ -5,9 +5,13 @@ sample-major into the arrays; ``header.stamp`` is the simulation time of the win
 ``header.frame_id`` the key ``run_id/window/iteration`` (:class:`vbi_common.conventions.LockstepKey`).
 
 * request, iteration i: position = tyre x [m], velocity = tyre dx/dt [m/s], effort = tyre load P [N, up];
+  a request for iteration 1 of window w + 1 also commits window w (it was computed from the look-ahead below);
 * response, iteration i: position = deck deflection under the tyre [m, up], velocity = its rate as the tyre
-  sees it [m/s], effort = the loads it answers [N];
-* request ``commit``: name = (start_sample, stop_sample), position = (start, stop), velocity = effort = 0.
+  sees it [m/s], effort = the loads it answers [N]; unless w is the last window the arrays run on over window
+  w + 1 (whose first sample is w's last) with the loads held at their value at w's last sample: the
+  look-ahead, iteration 0 of window w + 1 as if this answer were committed;
+* request ``commit`` (the last window only): name = (start_sample, stop_sample), position = (start, stop),
+  velocity = effort = 0.
 
 The handshake and run state travel as JSON in ``std_msgs/String`` on the status topic.
 """
@@ -56,6 +60,11 @@ class WindowData:
     position: np.ndarray
     velocity: np.ndarray
     effort: np.ndarray
+
+    def rows(self, first: int, stop: int) -> "WindowData":
+        """Samples first..stop-1 (an answer's own window, or the look-ahead that follows it)."""
+        return WindowData(self.key, self.time_ns, self.position[first:stop], self.velocity[first:stop],
+                          self.effort[first:stop])
 
 
 def decode_window(message: JointState, samples: int, tyres: int) -> tuple[WindowData | None, str]:

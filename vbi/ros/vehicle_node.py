@@ -17,7 +17,8 @@ from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import String
 
 from vbi.coupling import WindowedCoupler
-from vbi.ros.common import NodeFailure, VbiNode, declare, resolve_config_path, ros_qos, run_node, stamp, write_summary
+from vbi.ros.batch_serializer import BatchSerializer
+from vbi.ros.common import NodeFailure, VbiNode, declare, resolve_config_path, ros_qos, run_node, write_summary
 from vbi.ros.lockstep import commit_message, decode_status, decode_window, status_message, window_message
 from vbi_common.conventions import LockstepKey, load_conventions
 from vbi_common.crossing import check_time_step, crossing_step_count
@@ -28,26 +29,50 @@ from vehicle_sim.integrators import METHODS, VehicleIntegrator
 from vehicle_sim.models import vehicle_from_config
 from vehicle_sim.vehicle import GRAVITY_M_S2
 
+#: Committed steps gathered before the vehicle's streams are published.
+PUBLISH_BATCH_STEPS = 50
+
 #: The vehicle's Imu streams: (translation DOF, roll DOF, pitch DOF) by stream name.
 STREAM_DOFS = {"body": ("z", "phi", "theta"), "front_axle": ("z1", "phi1", None), "rear_axle": ("z2", "phi2", None)}
 
 
 class RosBridgeEndpoint:
-    """The coupler's bridge endpoint over topics: publish a window's loads, spin until the matching answer."""
+    """The coupler's bridge endpoint over topics: publish a window's loads, spin until the matching answer.
 
-    def __init__(self, node: "VehicleNode"):
+    Each answer also carries the bridge's look-ahead: iteration 0 of the next window, solved as if this answer
+    were committed. The request for iteration 1 of the next window (computed from that look-ahead) is therefore
+    the commit of this one; only the last window is committed by a message of its own. A window that converges
+    at its first iteration costs one round trip. Committed windows are handed to :meth:`defer` and published
+    (in batches of PUBLISH_BATCH_STEPS steps) while the bridge computes."""
+
+    def __init__(self, node: VehicleNode):
         self.node = node
         self.awaited: LockstepKey | None = None
         self.answer = None
+        self.look_ahead = None
+        self.committed: list[tuple] = []
+
+    def defer(self, committed: tuple) -> None:
+        """Keep a committed window (window, start, stop, response, deflection, rate) for the streams."""
+        self.committed.append(committed)
+
+    def run_deferred(self, force: bool = False) -> None:
+        steps = sum(stop - start + (window == 0) for window, start, stop, *_ in self.committed)
+        if self.committed and (force or steps >= PUBLISH_BATCH_STEPS):
+            self.node.publish_streams(self.committed)
+            self.committed = []
 
     def solve(self, window, iteration, start, tyre_x_m, tyre_loads_n):
         node = self.node
+        if iteration == 0 and window > 0:
+            return self._look_ahead_answer(window, tyre_loads_n)
         key = LockstepKey(node.run_id, window, str(iteration))
         samples = tyre_x_m.shape[1]
-        self.awaited, self.answer = key, None
+        self.awaited, self.answer, self.look_ahead = key, None, None
         speeds = np.full((samples, tyre_x_m.shape[2]), node.plan.speed_m_s)
         node.request_pub.publish(window_message(key, start * node.dt_ns, node.tyre_names, tyre_x_m[0], speeds,
                                                 tyre_loads_n[0]))
+        self.run_deferred()
         try:
             node.spin_until(lambda: self.answer is not None, node.step_timeout_s,
                             f"the bridge node's answer to window {window} iteration {iteration}")
@@ -55,9 +80,19 @@ class RosBridgeEndpoint:
             raise NodeFailure(f"lost the bridge node: {failure}") from None
         return self.answer.position[None], self.answer.velocity[None]
 
+    def _look_ahead_answer(self, window, tyre_loads_n):
+        answer = self.look_ahead
+        if answer is None or not np.array_equal(answer.effort, tyre_loads_n[0]):
+            raise NodeFailure(f"the bridge node's look-ahead to window {window} is missing or was solved for other "
+                              "loads than the committed ones (protocol mismatch)")
+        self.look_ahead = None
+        return answer.position[None], answer.velocity[None]
+
     def commit(self, window, start, stop):
         node = self.node
-        node.request_pub.publish(commit_message(LockstepKey(node.run_id, window, "commit"), start * node.dt_ns, start, stop))
+        if window == len(node.coupler.windows) - 1:
+            node.request_pub.publish(commit_message(LockstepKey(node.run_id, window, "commit"), start * node.dt_ns,
+                                                    start, stop))
 
     def on_response(self, message: JointState) -> None:
         key = LockstepKey.decode(message.header.frame_id)
@@ -68,11 +103,15 @@ class RosBridgeEndpoint:
             return node.drop("other_run")
         if key != self.awaited or self.answer is not None:
             return node.drop("unexpected_window_or_iteration")
-        start, stop = node.coupler.windows[key.window]
-        data, reason = decode_window(message, stop - start + 1, len(node.tyre_names))
+        windows = node.coupler.windows
+        start, stop = windows[key.window]
+        samples = stop - start + 1
+        following = windows[key.window + 1][1] - windows[key.window + 1][0] if key.window + 1 < len(windows) else 0
+        data, reason = decode_window(message, samples + following, len(node.tyre_names))
         if data is None:
             return node.drop(reason)
-        self.answer = data
+        self.answer = data.rows(0, samples)
+        self.look_ahead = data.rows(samples - 1, samples + following) if following else None
 
 
 class VehicleNode(VbiNode):
@@ -130,9 +169,21 @@ class VehicleNode(VbiNode):
         for name, dofs in STREAM_DOFS.items():
             if dofs[0] in self.vehicle.dof_names:
                 spec = getattr(conventions.vehicle, name)
-                self.stream_pubs[name] = (self.create_publisher(Imu, spec.topic, qos(spec)), spec.topic)
+                template = Imu()
+                template.header.frame_id = name
+                template.orientation_covariance[0] = -1.0  # no orientation estimate
+                serializer = BatchSerializer.for_template(
+                    template, ["linear_acceleration.z", "angular_velocity.x", "angular_velocity.y"])
+                self.stream_pubs[name] = (self.create_publisher(Imu, spec.topic, qos(spec)), spec.topic, serializer)
         spec = conventions.vehicle.tyre_loads
-        self.loads_pub = (self.create_publisher(JointState, spec.topic, qos(spec)), spec.topic)
+        template = JointState()
+        template.header.frame_id = "deck"
+        template.name = self.tyre_names
+        tyres = len(self.tyre_names)
+        template.position, template.velocity, template.effort = [0.0] * tyres, [0.0] * tyres, [0.0] * tyres
+        fields = [f"{array}[{tyre}]" for array in ("position", "velocity", "effort") for tyre in range(tyres)]
+        self.loads_pub = (self.create_publisher(JointState, spec.topic, qos(spec)), spec.topic,
+                          BatchSerializer.for_template(template, fields))
         self.coupler = WindowedCoupler(self.half, self.endpoint, self.tyre_x, self.scenario.solver.window_steps,
                                        self.scenario.solver.tolerance, self.scenario.solver.max_iterations,
                                        self.scenario.bridge.length_m)
@@ -173,7 +224,7 @@ class VehicleNode(VbiNode):
         return status.get("state") in states and status.get("run_id") == self.run_id
 
     def _matched(self) -> bool:
-        streams = [publisher for publisher, _ in [*self.stream_pubs.values(), self.loads_pub]]
+        streams = [publisher for publisher, *_ in [*self.stream_pubs.values(), self.loads_pub]]
         return (
             self.request_pub.get_subscription_count() >= 1
             and self.response_sub.get_publisher_count() >= 1
@@ -187,7 +238,8 @@ class VehicleNode(VbiNode):
                         "the bridge node (handshake and matched endpoints) and the stream subscribers")
         self.state = "running"
         started = time.monotonic()
-        self.history = self.coupler.run(on_commit=self.publish_streams)
+        self.history = self.coupler.run(on_commit=lambda *committed: self.endpoint.defer(committed))
+        self.endpoint.run_deferred(force=True)
         solve_wall_s = time.monotonic() - started
         self.request_pub.publish(commit_message(LockstepKey(self.run_id, len(self.coupler.windows), "finish"), 0, 0, 0))
         remaining = self.plan.step_count * self.plan.time_step_s / self.real_time_factor if self.real_time_factor else 0.0
@@ -212,6 +264,7 @@ class VehicleNode(VbiNode):
         }
 
     def interrupted(self, number: int) -> int:
+        self.endpoint.run_deferred(force=True)
         self.state = "interrupted"
         self.status_pub.publish(status_message(node="vehicle", state="interrupted", run_id=self.run_id,
                                                reason=f"signal {number}", published=self.published,
@@ -221,6 +274,7 @@ class VehicleNode(VbiNode):
         return super().interrupted(number)
 
     def failed(self, reason: str) -> int:
+        self.endpoint.run_deferred(force=True)
         self.state = "failed"
         self.status_pub.publish(status_message(node="vehicle", state="failed", run_id=self.run_id, reason=reason,
                                                published=self.published, dropped=self.dropped))
@@ -228,39 +282,42 @@ class VehicleNode(VbiNode):
         self.flush_publishers(1.0, skip=(self.request_pub,))
         return 1
 
-    def publish_streams(self, window, start, stop, response, deflection, rate) -> None:
-        """The vehicle's committed samples: Imu per body/axle, tyre loads with contact displacement/velocity."""
-        first = 0 if window == 0 else 1
-        decimation = self.scenario.sensor_decimation
-        n = self.vehicle.dof_count
-        names = self.vehicle.dof_names
-        states, accelerations = response.states[0], response.accelerations[0]
-        contact = deflection[0] + self.half.road_elevation_m[0, start : stop + 1]
-        contact_rate = rate[0] + self.half.road_rate_m_s[0, start : stop + 1]
-        for row in range(first, stop - start + 1):
-            sample = start + row
-            if sample % decimation or sample > self.own_steps:
-                continue
-            header_stamp = stamp(sample * self.dt_ns)
-            for name, (publisher, topic) in self.stream_pubs.items():
-                heave, roll, pitch = STREAM_DOFS[name]
-                imu = Imu()
-                imu.header.stamp, imu.header.frame_id = header_stamp, name
-                imu.orientation_covariance[0] = -1.0
-                imu.linear_acceleration.z = float(accelerations[row, names.index(heave)]) + GRAVITY_M_S2
-                imu.angular_velocity.x = float(states[row, n + names.index(roll)]) if roll in names else 0.0
-                imu.angular_velocity.y = float(states[row, n + names.index(pitch)]) if pitch in names else 0.0
-                publisher.publish(imu)
-                self.published[topic] = self.published.get(topic, 0) + 1
-            publisher, topic = self.loads_pub
-            loads = JointState()
-            loads.header.stamp, loads.header.frame_id = header_stamp, "deck"
-            loads.name = self.tyre_names
-            loads.position = contact[row].tolist()
-            loads.velocity = contact_rate[row].tolist()
-            loads.effort = (-response.tyre_loads_n[0, row]).tolist()
-            publisher.publish(loads)
-            self.published[topic] = self.published.get(topic, 0) + 1
+    def publish_streams(self, committed: list[tuple]) -> None:
+        """Committed windows' samples at the sensor rate: Imu per body/axle, tyre loads with the contact
+        displacement and velocity. ``committed``: (window, start, stop, response, deflection, rate) each."""
+        parts = {"samples": [], "states": [], "accelerations": [], "contact": [], "contact_rate": [], "loads": []}
+        for window, start, stop, response, deflection, rate in committed:
+            first = 0 if window == 0 else 1
+            samples = np.arange(start + first, stop + 1)
+            rows = first + np.flatnonzero((samples % self.scenario.sensor_decimation == 0) & (samples <= self.own_steps))
+            parts["samples"].append(start + rows)
+            parts["states"].append(response.states[0, rows])
+            parts["accelerations"].append(response.accelerations[0, rows])
+            parts["contact"].append(deflection[0, rows] + self.half.road_elevation_m[0, start + rows])
+            parts["contact_rate"].append(rate[0, rows] + self.half.road_rate_m_s[0, start + rows])
+            parts["loads"].append(-response.tyre_loads_n[0, rows])
+        samples, states, accelerations, contact, contact_rate, loads = (np.concatenate(v) for v in parts.values())
+        if samples.size == 0:
+            return
+        times = samples * self.dt_ns
+        n, names = self.vehicle.dof_count, self.vehicle.dof_names
+        zeros = np.zeros(samples.size)
+        streams = []
+        for name, (publisher, topic, serializer) in self.stream_pubs.items():
+            heave, roll, pitch = STREAM_DOFS[name]
+            values = np.column_stack([
+                accelerations[:, names.index(heave)] + GRAVITY_M_S2,
+                states[:, n + names.index(roll)] if roll in names else zeros,
+                states[:, n + names.index(pitch)] if pitch in names else zeros,
+            ])
+            streams.append((publisher, topic, serializer.serialize(times, values)))
+        publisher, topic, serializer = self.loads_pub
+        streams.append((publisher, topic, serializer.serialize(times, np.hstack([contact, contact_rate, loads]))))
+        for sample in range(samples.size):
+            for publisher, _, messages in streams:
+                publisher.publish(messages[sample])
+        for _, topic, messages in streams:
+            self.published[topic] = self.published.get(topic, 0) + len(messages)
 
 
 def main(args=None) -> int:

@@ -1,0 +1,123 @@
+"""Serialise many messages of one fixed layout at once, for the sensor and vehicle streams.
+
+A stream's messages differ only in a few numbers (the stamp, one or a few float64 fields); their frame id, array
+lengths and every other field are fixed. rclpy itself serialises a template message (so the CDR layout, alignment
+and encapsulation are rclpy's own, not re-implemented here); the byte offset of each varying field is found by
+serialising the template again with that field changed, and the alignment padding (bytes rclpy's deserializer
+ignores, which the serializer leaves uninitialised) is set to zero so that equal samples give equal bytes. A
+window's samples are then written into copies of the template with numpy, and each message is published as its
+serialised bytes (``Publisher.publish(bytes)``): a fraction of the cost of building and converting a Python
+message per sample.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import os
+import sys
+from dataclasses import dataclass
+from functools import reduce
+
+import numpy as np
+from rclpy.serialization import deserialize_message, serialize_message
+
+_FLOAT_PROBE = 1.2345678901234567e-300
+_INT_PROBE = 0x5A3C_71E9
+
+
+def _set_field(message, path: str, value) -> None:
+    *parents, name = path.split(".")
+    target = reduce(getattr, parents, message)
+    if "[" in name:
+        name, index = name[:-1].split("[")
+        getattr(target, name)[int(index)] = value
+    else:
+        setattr(target, name, value)
+
+
+def _offset(template, path: str, probe, size: int, padding: np.ndarray) -> int:
+    """Byte offset of a field in the template's serialisation: the one place where the probe value appears,
+    every other byte (but the uninitialised padding) unchanged."""
+    base = np.frombuffer(serialize_message(template), dtype=np.uint8)
+    probed = copy.deepcopy(template)
+    try:
+        _set_field(probed, path, probe)
+    except (AttributeError, IndexError) as error:
+        raise ValueError(f"the template has no field {path}: {error}") from None
+    changed = serialize_message(probed)
+    if len(changed) != base.size:
+        raise ValueError(f"field {path} changes the message size: not a fixed-layout field")
+    pattern = np.array([probe], dtype="<f8" if isinstance(probe, float) else "<u4").tobytes()
+    offset = changed.find(pattern)
+    differs = (base != np.frombuffer(changed, dtype=np.uint8)) & ~padding
+    differs[offset : offset + size] = False
+    if offset < 0 or changed.find(pattern, offset + 1) >= 0 or differs.any():
+        raise ValueError(f"cannot locate field {path} in the serialised template")
+    return offset
+
+
+@contextlib.contextmanager
+def _quiet_native_stderr():
+    """Silence what the native deserializer prints about the deliberately corrupted probes."""
+    sys.stderr.flush()
+    saved = os.dup(2)
+    try:
+        with open(os.devnull, "w") as sink:
+            os.dup2(sink.fileno(), 2)
+            yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+
+
+def padding_mask(template) -> np.ndarray:
+    """True at the bytes of the template's serialisation that its deserialisation ignores (alignment padding,
+    string terminators): each byte is flipped in turn and the message read back."""
+    data = bytearray(serialize_message(template))
+    mask = np.zeros(len(data), dtype=bool)
+    with _quiet_native_stderr():
+        for index in range(4, len(data)):  # after the 4-byte encapsulation header
+            original = data[index]
+            data[index] = original ^ 0xFF
+            try:
+                mask[index] = deserialize_message(bytes(data), type(template)) == template
+            except Exception:  # noqa: BLE001 - a corrupted length or string: certainly not padding
+                mask[index] = False
+            data[index] = original
+    return mask
+
+
+@dataclass(frozen=True)
+class BatchSerializer:
+    """Serialises messages like ``template`` with a header stamp and the named float64 fields varying."""
+
+    template: bytes
+    stamp_offsets: tuple[int, int]
+    field_offsets: tuple[int, ...]
+
+    @classmethod
+    def for_template(cls, template, float_fields: list[str], stamp: str = "header.stamp") -> "BatchSerializer":
+        """``stamp`` names the template's builtin_interfaces/Time; ``float_fields`` are dotted paths such as
+        'vector.z' or 'position[2]' (array entries of a template whose arrays already have their final length)."""
+        padding = padding_mask(template)
+        seconds = _offset(template, f"{stamp}.sec", _INT_PROBE, 4, padding)
+        nanoseconds = _offset(template, f"{stamp}.nanosec", _INT_PROBE, 4, padding)
+        fields = tuple(_offset(template, path, _FLOAT_PROBE, 8, padding) for path in float_fields)
+        data = np.frombuffer(serialize_message(template), dtype=np.uint8).copy()
+        data[padding] = 0
+        return cls(data.tobytes(), (seconds, nanoseconds), fields)
+
+    def serialize(self, time_ns: np.ndarray, values: np.ndarray) -> list[bytes]:
+        """One serialised message per sample: stamps (samples,) in ns, values (samples, fields)."""
+        time_ns = np.asarray(time_ns, dtype=np.int64)
+        values = np.asarray(values, dtype="<f8").reshape(time_ns.size, len(self.field_offsets))
+        size = len(self.template)
+        records = np.tile(np.frombuffer(self.template, dtype=np.uint8), (time_ns.size, 1))
+        seconds, nanoseconds = np.divmod(time_ns, 1_000_000_000)
+        for offset, column in zip(self.stamp_offsets, (seconds, nanoseconds)):
+            records[:, offset : offset + 4] = column.astype("<u4").view(np.uint8).reshape(-1, 4)
+        for offset, column in zip(self.field_offsets, values.T):
+            records[:, offset : offset + 8] = np.ascontiguousarray(column).view(np.uint8).reshape(-1, 8)
+        flat = records.tobytes()
+        return [flat[start : start + size] for start in range(0, len(flat), size)]
