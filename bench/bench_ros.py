@@ -54,7 +54,7 @@ def vehicle_solve_seconds(environment, window_steps: int, work: Path) -> tuple[f
         if bridge.poll() is None:
             bridge.kill()
     data = json.loads(summary.read_text())
-    return data["solve_wall_s"], data["iterations"], data["windows"]
+    return data["solve_wall_s"], data["iterations"], data["windows"], data["stream_publish_s"]
 
 
 def main() -> None:
@@ -72,15 +72,21 @@ def main() -> None:
     with DomainLease() as lease, tempfile.TemporaryDirectory() as folder:
         environment = localhost_environment(lease.domain_id)
         work = Path(folder)
-        whole = statistics.median(vehicle_solve_seconds(environment, 0, work)[0] for _ in range(3))
-        stepwise, iterations, windows = vehicle_solve_seconds(environment, 1, work)
+        whole_runs = [vehicle_solve_seconds(environment, 0, work) for _ in range(5)]
+        stepwise_runs = [vehicle_solve_seconds(environment, 1, work) for _ in range(3)]
         run = ros_run(environment, 0, work)
+    whole = statistics.median(seconds for seconds, *_ in whole_runs)
+    lockstep = statistics.median(seconds - streams for seconds, _, _, streams in whole_runs)
+    stepwise = statistics.median(seconds for seconds, *_ in stepwise_runs)
+    _, iterations, windows, _ = stepwise_runs[0]
     print(f"crossing at {SPEED:g} m/s, {steps} steps")
-    print(f"  in-process solve, W = whole: {in_process * 1e3:.1f} ms")
-    print(f"  ROS nodes, W = whole: {whole * 1e3:.1f} ms = {whole / in_process:.1f}x in-process (target <= 2x; "
-          "includes the vehicle's 4,160 stream messages)")
-    print(f"  ROS nodes, W = 1: {stepwise:.2f} s for {windows} windows ({iterations} iterations, "
-          f"{iterations + windows} request/response round trips): {windows / stepwise:,.0f} steps/s (target >= 1,000)")
+    print(f"  in-process solve, W = whole: {in_process * 1e3:.1f} ms (median of 5)")
+    print(f"  ROS nodes, W = whole: {whole * 1e3:.1f} ms (median of 5) = {whole / in_process:.1f}x in-process "
+          f"(target <= 2x); without publishing the vehicle's 4,160 stream messages {lockstep * 1e3:.1f} ms = "
+          f"{lockstep / in_process:.1f}x")
+    print(f"  ROS nodes, W = 1: {stepwise:.2f} s (median of 3) for {windows} windows ({iterations} iterations, "
+          f"one request/response round trip per converged window): {windows / stepwise:,.0f} steps/s "
+          f"(target >= 1,000; runs: {', '.join(f'{windows / seconds:,.0f}' for seconds, *_ in stepwise_runs)})")
     print(f"  vbi run (3 processes, discovery, 33,280 messages recorded), W = whole: {run['wall_s']:.1f} s wall")
 
 

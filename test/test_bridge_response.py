@@ -56,3 +56,23 @@ def test_a_standing_load_settles_to_the_static_deflection(paper_scenario):
     shape = model.shapes([39.6], [5.35])[0]
     static = np.sum(shape**2 / model.angular_frequencies_rad_s**2) * -1e5
     assert abs(window.deflection_m[0, -1, 0] - static) < 1e-6 * abs(static)
+
+
+def test_short_windows_sum_like_long_ones(paper_scenario):
+    # A step-by-step window is solved over dense shapes; the sums and their order are those of the per-tyre path.
+    model = plate_modal_model(paper_scenario.bridge)
+    tyre_y = np.array([3.05, 1.0, 3.05, 1.0])
+    system = BridgeSystem(model, 1e-3, tyre_y)
+    crossing = (np.arange(4000) * 0.02 - 4.7)[None, :, None] + np.array([4.73, 4.73, 0.0, 0.0])
+    half = BridgeHalf(system, 1, crossing)
+    generator = np.random.default_rng(5)
+    state = 1e-4 * generator.standard_normal((1, 2 * model.mode_count))
+    for start in (0, 230, 1500, 3960, 3990):  # entering, one axle on, both, leaving, gone
+        x = crossing[:, start : start + 3]
+        loads = -4e4 * (1.0 + 0.1 * generator.standard_normal((1, 3, 4)))
+        speed = np.full((1, 3, 4), 20.0)
+        short = half.solve(x, speed, loads, start, initial_state=state)
+        long = half.solve(x, speed, loads, None, initial_state=state)  # evaluated along the tyres, per tyre
+        assert np.array_equal(short.deflection_m, long.deflection_m)
+        assert np.array_equal(short.deflection_rate_m_s, long.deflection_rate_m_s)
+        assert np.array_equal(short.final_state, long.final_state)

@@ -159,6 +159,7 @@ class BridgeNode(VbiNode):
             "look_ahead": None,
             "next_window": 0,
             "committed": [],
+            "committed_steps": 0,
             "static": static,
             "max_down": np.full(len(self.points), -np.inf),
             "noise": self._noise(published_samples),
@@ -249,6 +250,8 @@ class BridgeNode(VbiNode):
         run = self.active
         run["half"].commit(run["pending"])
         run["committed"].append((window, run["pending"]))
+        start, stop = run["windows"][window]
+        run["committed_steps"] += stop - start + (window == 0)
         run["next_window"] = window + 1
         if run["look_ahead"] is not None:
             run["pending"] = run["look_ahead"]  # iteration 0 of the next window, already answered
@@ -270,12 +273,9 @@ class BridgeNode(VbiNode):
         the vehicle computes, and in batches, so that short windows do not pay the per-call cost each."""
         run = self.active
         committed = run["committed"]
-        steps = 0
-        for window, _ in committed:
-            start, stop = run["windows"][window]
-            steps += stop - start + (window == 0)
-        if not committed or (steps < PUBLISH_BATCH_STEPS and not force and self.real_time_factor <= 0):
+        if not committed or (run["committed_steps"] < PUBLISH_BATCH_STEPS and not force and self.real_time_factor <= 0):
             return
+        run["committed_steps"] = 0
         samples, states, forces = [], [], []
         for window, result in committed:
             start, stop = run["windows"][window]

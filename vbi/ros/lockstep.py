@@ -26,7 +26,7 @@ import numpy as np
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from vbi.ros.common import stamp
+from vbi.ros.common import NANOSECONDS
 from vbi_common.conventions import LockstepKey
 
 
@@ -37,10 +37,9 @@ def _float_array(values: np.ndarray) -> array.array:
 
 
 def window_message(key: LockstepKey, time_ns: int, tyre_names: list[str], position, velocity, effort) -> JointState:
-    message = JointState()
-    message.header.stamp = stamp(time_ns)
+    message = JointState(name=tyre_names)
+    message.header.stamp.sec, message.header.stamp.nanosec = divmod(int(time_ns), NANOSECONDS)
     message.header.frame_id = key.encode()
-    message.name = list(tyre_names)
     message.position = _float_array(position)
     message.velocity = _float_array(velocity)
     message.effort = _float_array(effort)
@@ -77,9 +76,9 @@ def decode_window(message: JointState, samples: int, tyres: int) -> tuple[Window
         len(values) != expected for values in (message.position, message.velocity, message.effort)
     ):
         return None, "wrong_size"
-    arrays = [np.frombuffer(values, dtype=float).reshape(samples, tyres).copy() for values in
-              (message.position, message.velocity, message.effort)]
-    if not all(np.all(np.isfinite(values)) for values in arrays):
+    arrays = [np.frombuffer(values, dtype=float).reshape(samples, tyres) for values in
+              (message.position, message.velocity, message.effort)]  # read-only views of the message's buffers
+    if not all(np.isfinite(values).all() for values in arrays):
         return None, "not_finite"
     time_ns = message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec
     return WindowData(key, time_ns, *arrays), ""

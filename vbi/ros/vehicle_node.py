@@ -51,16 +51,20 @@ class RosBridgeEndpoint:
         self.answer = None
         self.look_ahead = None
         self.committed: list[tuple] = []
+        self.committed_steps = 0
 
     def defer(self, committed: tuple) -> None:
         """Keep a committed window (window, start, stop, response, deflection, rate) for the streams."""
+        window, start, stop = committed[:3]
         self.committed.append(committed)
+        self.committed_steps += stop - start + (window == 0)
 
     def run_deferred(self, force: bool = False) -> None:
-        steps = sum(stop - start + (window == 0) for window, start, stop, *_ in self.committed)
-        if self.committed and (force or steps >= PUBLISH_BATCH_STEPS):
+        if self.committed and (force or self.committed_steps >= PUBLISH_BATCH_STEPS):
+            started = time.monotonic()
             self.node.publish_streams(self.committed)
-            self.committed = []
+            self.node.stream_publish_s += time.monotonic() - started
+            self.committed, self.committed_steps = [], 0
 
     def solve(self, window, iteration, start, tyre_x_m, tyre_loads_n):
         node = self.node
@@ -190,6 +194,7 @@ class VehicleNode(VbiNode):
         self.bridge_state: dict | None = None
         self.published: dict[str, int] = {}
         self.dropped: dict[str, int] = {}
+        self.stream_publish_s = 0.0
         self.history = None
         self.state = "hello"
 
@@ -260,7 +265,7 @@ class VehicleNode(VbiNode):
             "windows": history.windows if history else None,
             "max_window_iterations": history.max_window_iterations if history else None,
             "residual": history.max_residual if history else None,
-            "published": self.published, "dropped": self.dropped,
+            "published": self.published, "dropped": self.dropped, "stream_publish_s": self.stream_publish_s,
         }
 
     def interrupted(self, number: int) -> int:
