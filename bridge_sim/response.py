@@ -244,6 +244,17 @@ class BridgeSystem:
         self.tyre_y_m = np.asarray(tyre_y_m, dtype=float)
         self.oscillators = ModalOscillators(model, time_step_s)
         self.path_shapes = TyrePathShapes(model, self.tyre_y_m)
+        self._crossing: tuple[np.ndarray, TyreShapes] | None = None
+
+    def crossing_shapes(self, tyre_x_m: np.ndarray) -> TyreShapes:
+        """The shapes under the tyres over a whole crossing (batch, samples, tyres); the last crossing's are
+        reused when the positions repeat (every road profile at one speed)."""
+        last = self._crossing
+        if last is not None and last[0].shape == tyre_x_m.shape and np.array_equal(last[0], tyre_x_m):
+            return last[1]
+        shapes = self.path_shapes.along_tyres(tyre_x_m)
+        self._crossing = (np.array(tyre_x_m, copy=True), shapes)
+        return shapes
 
 
 def modal_forces(shapes: TyreShapes, loads: np.ndarray) -> np.ndarray:
@@ -291,7 +302,7 @@ class BridgeHalf:
         self.batch = batch
         self.state = np.zeros((batch, 2 * system.model.mode_count))
         self._crossing_x = None if tyre_x_m is None else np.asarray(tyre_x_m, dtype=float)
-        self._crossing_shapes = None if tyre_x_m is None else system.path_shapes.along_tyres(self._crossing_x)
+        self._crossing_shapes = None if tyre_x_m is None else system.crossing_shapes(self._crossing_x)
         self._crossing_dense: tuple[np.ndarray, np.ndarray] | None = None
         self._last: tuple[np.ndarray, TyreShapes] | None = None
 

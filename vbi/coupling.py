@@ -33,6 +33,7 @@ from bridge_sim.response import (
 from vbi_common.convergence import IterationMonitor, deflection_residual
 from vbi_common.crossing import CrossingPlan, check_time_step, contact_step_count, crossing_step_count, plan_crossing
 from vbi_common.errors import InputError
+from vbi_common.lti import apply_matrix
 from vbi_common.scenario import Scenario, SensorPoint
 from vehicle_sim.crossing import VehicleHalf, prepare_crossings
 from vehicle_sim.integrators import VehicleIntegrator
@@ -241,7 +242,8 @@ class CrossingResult:
     @property
     def max_dynamic_deflection_m(self) -> np.ndarray:
         """Maximum downward deflection at each sensor point during the crossing window."""
-        return np.max(-self.point_response().displacement_m, axis=0)
+        count = self.model.modal_model.mode_count
+        return np.max(-apply_matrix(self.modal_states[:, :count], self.model.point_shapes), axis=0)
 
     @property
     def amplification_factors(self) -> np.ndarray:

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import csv
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -88,10 +89,15 @@ class RoadProfile:
         """r(x) on one track, linear between stations; zero outside the profile."""
         return np.interp(x_m, self.x_m, self.track(side), left=0.0, right=0.0)
 
+    @cached_property
+    def _gradients(self) -> dict[str, np.ndarray]:
+        if self.x_m.size < 2:
+            return {"left": np.zeros(1), "right": np.zeros(1)}
+        return {side: np.gradient(self.track(side), self.x_m) for side in ("left", "right")}
+
     def slope(self, x_m, side: str) -> np.ndarray:
         """dr/dx on one track (central differences, linear between stations): the convective input V dr/dx."""
-        gradient = np.gradient(self.track(side), self.x_m) if self.x_m.size > 1 else np.zeros(1)
-        return np.interp(x_m, self.x_m, gradient, left=0.0, right=0.0)
+        return np.interp(x_m, self.x_m, self._gradients[side], left=0.0, right=0.0)
 
     def write_csv(self, path: Path) -> None:
         """Columns x_m,left_m,right_m; written atomically."""
