@@ -2,7 +2,8 @@
 
 * W = whole crossing: the vehicle node's solve time (handshake excluded) against solve_crossings in-process —
   target <= 2x; plus the whole `vbi run` wall time (three processes starting, discovery, recording).
-* W = 1: lockstep steps per second including sub-iterations — target >= 1,000 steps/s.
+* W = 1: lockstep steps per second including sub-iterations — target >= 1,000 steps/s — and, for scale, the
+  bare round trip of a JointState between two rclpy processes measured in the same minutes.
 
 Run: .venv/bin/python bench/bench_ros.py   (uses its own ROS domain, LOCALHOST discovery)
 """
@@ -15,6 +16,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from ros_round_trip import round_trip_us
 from vbi.coupling import build_crossing_model, solve_crossings
 from vbi_common.ros_env import DomainLease, localhost_environment
 from vbi_common.scenario import load_scenario
@@ -75,6 +77,7 @@ def main() -> None:
         whole_runs = [vehicle_solve_seconds(environment, 0, work) for _ in range(5)]
         stepwise_runs = [vehicle_solve_seconds(environment, 1, work) for _ in range(3)]
         run = ros_run(environment, 0, work)
+        floor_us = round_trip_us(environment)
     whole = statistics.median(seconds for seconds, *_ in whole_runs)
     lockstep = statistics.median(seconds - streams for seconds, _, _, streams in whole_runs)
     stepwise = statistics.median(seconds for seconds, *_ in stepwise_runs)
@@ -86,7 +89,9 @@ def main() -> None:
           f"{lockstep / in_process:.1f}x")
     print(f"  ROS nodes, W = 1: {stepwise:.2f} s (median of 3) for {windows} windows ({iterations} iterations, "
           f"one request/response round trip per converged window): {windows / stepwise:,.0f} steps/s "
-          f"(target >= 1,000; runs: {', '.join(f'{windows / seconds:,.0f}' for seconds, *_ in stepwise_runs)})")
+          f"(target >= 1,000; runs: {', '.join(f'{windows / seconds:,.0f}' for seconds, *_ in stepwise_runs)}); "
+          f"{stepwise / windows * 1e6:,.0f} us per step against a bare JointState round trip of {floor_us:.0f} us "
+          "(bench/ros_round_trip.py, same minutes)")
     print(f"  vbi run (3 processes, discovery, 33,280 messages recorded), W = whole: {run['wall_s']:.1f} s wall")
 
 

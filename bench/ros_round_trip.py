@@ -1,0 +1,82 @@
+"""The transport floor of the lockstep: a bare JointState request/response between two rclpy processes, with the
+lockstep's QoS and executor and the message size of a W = 1 window. Asserts nothing.
+
+Run: python bench/ros_round_trip.py [count]   (own ROS domain, LOCALHOST discovery; prints the median in us)
+     python bench/ros_round_trip.py --echo     (the answering side, started by the first)
+"""
+
+import statistics
+import subprocess
+import sys
+import time
+
+import rclpy
+from sensor_msgs.msg import JointState
+
+from vbi.ros.common import make_executor, ros_qos
+from vbi_common.conventions import load_conventions
+from vbi_common.ros_env import DomainLease, localhost_environment
+
+REQUEST, RESPONSE = "/bench/round_trip/request", "/bench/round_trip/response"
+
+
+def _endpoint(name: str, publish_on: str, listen_on: str):
+    rclpy.init()
+    node = rclpy.create_node(name)
+    qos = ros_qos(load_conventions().qos(load_conventions().lockstep.request))
+    inbox: list = []
+    publisher = node.create_publisher(JointState, publish_on, qos)
+    subscription = node.create_subscription(JointState, listen_on, inbox.append, qos)
+    executor = make_executor()
+    executor.add_node(node)
+    while publisher.get_subscription_count() < 1 or subscription.get_publisher_count() < 1:
+        executor.spin_once(timeout_sec=0.01)
+    return publisher, executor, inbox
+
+
+def echo() -> None:
+    publisher, executor, inbox = _endpoint("round_trip_echo", RESPONSE, REQUEST)
+    last = time.monotonic()
+    while time.monotonic() - last < 5.0:
+        executor.spin_once(timeout_sec=0.05)
+        while inbox:
+            publisher.publish(inbox.pop(0))
+            last = time.monotonic()
+
+
+def measure(count: int) -> float:
+    publisher, executor, inbox = _endpoint("round_trip_ping", REQUEST, RESPONSE)
+    message = JointState(name=["front_left", "front_right", "rear_left", "rear_right"])
+    message.header.frame_id = "0123456789ab/1234/1"
+    message.position, message.velocity, message.effort = [0.0] * 8, [0.0] * 8, [0.0] * 8
+    samples = []
+    for index in range(count + 100):
+        start = time.perf_counter()
+        publisher.publish(message)
+        while not inbox:
+            executor.spin_once(timeout_sec=0.05)
+        inbox.clear()
+        if index >= 100:  # warm-up
+            samples.append(time.perf_counter() - start)
+    return statistics.median(samples)
+
+
+def round_trip_us(environment: dict, count: int = 2000) -> float:
+    """Median round trip in microseconds, measured in two fresh processes in the given environment."""
+    echoing = subprocess.Popen([sys.executable, __file__, "--echo"], env=environment)
+    try:
+        result = subprocess.run([sys.executable, __file__, str(count)], env=environment, capture_output=True,
+                                text=True, check=True, timeout=120)
+    finally:
+        echoing.wait(timeout=30)
+    return float(result.stdout.split()[-1])
+
+
+if __name__ == "__main__":
+    if "--echo" in sys.argv:
+        echo()
+    elif len(sys.argv) > 1:
+        print(f"{measure(int(sys.argv[1])) * 1e6:.0f}")
+    else:
+        with DomainLease() as lease:
+            print(f"median round trip {round_trip_us(localhost_environment(lease.domain_id)):.0f} us")
