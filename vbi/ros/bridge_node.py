@@ -40,8 +40,10 @@ from vbi_common.scenario import load_scenario
 from vehicle_sim.vehicle import GRAVITY_M_S2
 
 
-#: Committed steps gathered before the sensor streams are published (unless paced to the wall clock).
+#: Committed steps gathered before the sensor streams are published (unless paced to the wall clock), and the
+#: longest a committed sample waits (wall clock) when the steps come slowly.
 PUBLISH_BATCH_STEPS = 50
+PUBLISH_BATCH_AGE_S = 0.1
 
 #: Message type and varying field of each sensor quantity (vertical, z up).
 SENSOR_MESSAGES = {"displacement": (Vector3Stamped, "vector.z"), "velocity": (TwistStamped, "twist.linear.z"),
@@ -160,6 +162,7 @@ class BridgeNode(VbiNode):
             "next_window": 0,
             "committed": [],
             "committed_steps": 0,
+            "committed_since": 0.0,
             "static": static,
             "max_down": np.full(len(self.points), -np.inf),
             "noise": self._noise(published_samples),
@@ -249,6 +252,8 @@ class BridgeNode(VbiNode):
         """Accept the last answer of ``window``: advance the modal state, queue its samples for the streams."""
         run = self.active
         run["half"].commit(run["pending"])
+        if not run["committed"]:
+            run["committed_since"] = time.monotonic()
         run["committed"].append((window, run["pending"]))
         start, stop = run["windows"][window]
         run["committed_steps"] += stop - start + (window == 0)
@@ -268,12 +273,14 @@ class BridgeNode(VbiNode):
         self._publish_committed(force=run["next_window"] == len(run["windows"]))
 
     def _publish_committed(self, force: bool = False) -> None:
-        """Publish the committed windows not yet published, once they hold PUBLISH_BATCH_STEPS steps (or when
-        ``force``d, or paced to the wall clock). Called after each answer, so that the streams are written while
-        the vehicle computes, and in batches, so that short windows do not pay the per-call cost each."""
+        """Publish the committed windows not yet published, once they hold PUBLISH_BATCH_STEPS steps or the oldest
+        has waited PUBLISH_BATCH_AGE_S (or when ``force``d, or paced to the wall clock). Called after each answer,
+        so that the streams are written while the vehicle computes, and in batches, so that short windows do not
+        pay the per-call cost each; the main loop calls it too, for the age limit."""
         run = self.active
         committed = run["committed"]
-        if not committed or (run["committed_steps"] < PUBLISH_BATCH_STEPS and not force and self.real_time_factor <= 0):
+        due = run["committed_steps"] >= PUBLISH_BATCH_STEPS or time.monotonic() - run["committed_since"] > PUBLISH_BATCH_AGE_S
+        if not committed or not (force or due or self.real_time_factor > 0):
             return
         run["committed_steps"] = 0
         samples, states, forces = [], [], []
@@ -380,6 +387,8 @@ class BridgeNode(VbiNode):
             if self.state in ("waiting", "preparing") and now - started > self.startup_timeout_s:
                 waited = "vehicle node" if self.state == "waiting" else f"{self.wait_for_subscribers} subscriber(s) per stream"
                 raise NodeFailure(f"no {waited} within startup_timeout_s = {self.startup_timeout_s:g} s")
+            if self.active is not None:
+                self._publish_committed()
             started_run = self.active is not None and self.active["answered"] is not None
             limit = self.step_timeout_s if started_run else self.startup_timeout_s
             if self.state == "accepted" and now - self.last_message > limit:

@@ -29,8 +29,10 @@ from vehicle_sim.integrators import METHODS, VehicleIntegrator
 from vehicle_sim.models import vehicle_from_config
 from vehicle_sim.vehicle import GRAVITY_M_S2
 
-#: Committed steps gathered before the vehicle's streams are published.
+#: Committed steps gathered before the vehicle's streams are published, and the longest (wall clock) a committed
+#: sample waits when the steps come slowly.
 PUBLISH_BATCH_STEPS = 50
+PUBLISH_BATCH_AGE_S = 0.1
 
 #: The vehicle's Imu streams: (translation DOF, roll DOF, pitch DOF) by stream name.
 STREAM_DOFS = {"body": ("z", "phi", "theta"), "front_axle": ("z1", "phi1", None), "rear_axle": ("z2", "phi2", None)}
@@ -43,7 +45,7 @@ class RosBridgeEndpoint:
     were committed. The request for iteration 1 of the next window (computed from that look-ahead) is therefore
     the commit of this one; only the last window is committed by a message of its own. A window that converges
     at its first iteration costs one round trip. Committed windows are handed to :meth:`defer` and published
-    (in batches of PUBLISH_BATCH_STEPS steps) while the bridge computes."""
+    (in batches of PUBLISH_BATCH_STEPS steps, or after PUBLISH_BATCH_AGE_S) while the bridge computes."""
 
     def __init__(self, node: VehicleNode):
         self.node = node
@@ -52,15 +54,19 @@ class RosBridgeEndpoint:
         self.look_ahead = None
         self.committed: list[tuple] = []
         self.committed_steps = 0
+        self.committed_since = 0.0
 
     def defer(self, committed: tuple) -> None:
         """Keep a committed window (window, start, stop, response, deflection, rate) for the streams."""
         window, start, stop = committed[:3]
+        if not self.committed:
+            self.committed_since = time.monotonic()
         self.committed.append(committed)
         self.committed_steps += stop - start + (window == 0)
 
     def run_deferred(self, force: bool = False) -> None:
-        if self.committed and (force or self.committed_steps >= PUBLISH_BATCH_STEPS):
+        due = self.committed_steps >= PUBLISH_BATCH_STEPS or time.monotonic() - self.committed_since > PUBLISH_BATCH_AGE_S
+        if self.committed and (force or due):
             started = time.monotonic()
             self.node.publish_streams(self.committed)
             self.node.stream_publish_s += time.monotonic() - started
