@@ -1,10 +1,12 @@
 """bridge_node: the bridge half of Figure 4 as a ROS 2 node, the clock master and the virtual sensors.
 
 It owns the deck's modal model (``bridge_sim``). After the vehicle node's hello (same scenario hash) it answers
-every lockstep request (tyre loads and positions for a window) with the deflection and its rate under each tyre;
-on ``commit`` it advances its modal state and publishes the window's committed samples: ``/clock`` and, per
-sensor point, displacement (Vector3Stamped), velocity (TwistStamped) and acceleration (Imu), decimated to
-``sensors.sample_rate_hz``. Only committed data is ever published.
+every lockstep request (tyre loads and positions for a window) with the deflection and its rate under each tyre,
+followed by the look-ahead of the next window (:mod:`vbi.ros.lockstep`); when a window is committed (by the
+request for the next window's iteration 1, or by an explicit commit for the last one) it advances its modal
+state and publishes the committed samples, in batches: ``/clock`` and, per sensor point, displacement
+(Vector3Stamped), velocity (TwistStamped) and acceleration (Imu), decimated to ``sensors.sample_rate_hz``. Only
+committed data is ever published.
 """
 
 from __future__ import annotations

@@ -2,8 +2,8 @@
 
 It owns the vehicle and the road (``vehicle_sim``) and runs the same windowed coupler as ``vbi simulate``
 (:class:`vbi.coupling.WindowedCoupler`), with a bridge endpoint that sends each window's tyre loads to the
-bridge node and waits for the deflections. After every commit it publishes the vehicle's own streams: body and
-axle accelerations (Imu) and tyre loads (JointState), decimated to ``sensors.sample_rate_hz``.
+bridge node and waits for the deflections. It publishes the committed samples of the vehicle's own streams, in
+batches: body and axle accelerations (Imu) and tyre loads (JointState), decimated to ``sensors.sample_rate_hz``.
 """
 
 from __future__ import annotations
