@@ -247,8 +247,8 @@ class BridgeSystem:
         self._crossing: tuple[np.ndarray, TyreShapes] | None = None
 
     def crossing_shapes(self, tyre_x_m: np.ndarray) -> TyreShapes:
-        """The shapes under the tyres over a whole crossing (batch, samples, tyres); the last crossing's are
-        reused when the positions repeat (every road profile at one speed)."""
+        """The shapes under the tyres at positions (batch, samples, tyres); the last answer is reused while the
+        positions repeat (every road profile at one speed, every iteration of a window off the crossing plan)."""
         last = self._crossing
         if last is not None and last[0].shape == tyre_x_m.shape and np.array_equal(last[0], tyre_x_m):
             return last[1]
@@ -304,7 +304,6 @@ class BridgeHalf:
         self._crossing_x = None if tyre_x_m is None else np.asarray(tyre_x_m, dtype=float)
         self._crossing_shapes = None if tyre_x_m is None else system.crossing_shapes(self._crossing_x)
         self._crossing_dense: tuple[np.ndarray, np.ndarray] | None = None
-        self._last: tuple[np.ndarray, TyreShapes] | None = None
 
     @property
     def mode_count(self) -> int:
@@ -320,16 +319,10 @@ class BridgeHalf:
 
     def tyre_shapes(self, tyre_x_m: np.ndarray, start: int | None) -> TyreShapes:
         """The shapes under the tyres for a window starting at sample ``start`` of the crossing: sliced from the
-        crossing's table when the positions match it, else the last window's when they repeat, else evaluated."""
-        samples = tyre_x_m.shape[1]
+        crossing's table when the positions match it, else evaluated (and reused while the positions repeat)."""
         if self._on_crossing(tyre_x_m, start):
-            return self._crossing_shapes.window(start, start + samples)
-        last = self._last
-        if last is not None and last[0].shape == tyre_x_m.shape and np.array_equal(last[0], tyre_x_m):
-            return last[1]
-        shapes = self.system.path_shapes.along_tyres(tyre_x_m)
-        self._last = (np.array(tyre_x_m, copy=True), shapes)
-        return shapes
+            return self._crossing_shapes.window(start, start + tyre_x_m.shape[1])
+        return self.system.crossing_shapes(tyre_x_m)
 
     def solve(self, tyre_x_m: np.ndarray, tyre_speed_m_s: np.ndarray, tyre_loads_n: np.ndarray,
               start: int | None = None, initial_state: np.ndarray | None = None) -> BridgeWindow:

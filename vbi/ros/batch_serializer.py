@@ -16,6 +16,7 @@ import contextlib
 import copy
 import os
 import sys
+import time
 from dataclasses import dataclass
 from functools import reduce
 
@@ -121,3 +122,46 @@ class BatchSerializer:
             records[:, offset : offset + 8] = np.ascontiguousarray(column).view(np.uint8).reshape(-1, 8)
         flat = records.tobytes()
         return [flat[start : start + size] for start in range(0, len(flat), size)]
+
+
+#: Committed steps gathered before a node publishes its streams, and the longest (wall clock) a committed sample
+#: waits when the steps come slowly.
+PUBLISH_BATCH_STEPS = 50
+PUBLISH_BATCH_AGE_S = 0.1
+
+
+class CommittedBatch:
+    """Committed windows waiting to be published: due once they hold PUBLISH_BATCH_STEPS steps or the oldest has
+    waited PUBLISH_BATCH_AGE_S, so that short windows do not each pay the per-call cost of publishing."""
+
+    def __init__(self):
+        self.items: list = []
+        self.steps = 0
+        self.since = 0.0
+
+    def add(self, item, steps: int) -> None:
+        if not self.items:
+            self.since = time.monotonic()
+        self.items.append(item)
+        self.steps += steps
+
+    def due(self) -> bool:
+        return bool(self.items) and (
+            self.steps >= PUBLISH_BATCH_STEPS or time.monotonic() - self.since > PUBLISH_BATCH_AGE_S
+        )
+
+    def take(self) -> list:
+        items, self.items, self.steps = self.items, [], 0
+        return items
+
+
+def publish_samples(streams: list[tuple], published: dict[str, int], before_sample=None) -> None:
+    """Publish serialised streams (publisher, topic, messages) sample by sample across the streams, count them per
+    topic in ``published``; ``before_sample(index)`` runs before each sample (pacing)."""
+    for sample in range(len(streams[0][2]) if streams else 0):
+        if before_sample is not None:
+            before_sample(sample)
+        for publisher, _, messages in streams:
+            publisher.publish(messages[sample])
+    for _, topic, messages in streams:
+        published[topic] = published.get(topic, 0) + len(messages)

@@ -23,7 +23,7 @@ from std_msgs.msg import String
 from bridge_sim.modal import bridge_modal_model
 from bridge_sim.response import BridgeHalf, BridgeSystem, point_response, static_deflection_envelope
 from vbi.coupling import window_bounds
-from vbi.ros.batch_serializer import BatchSerializer
+from vbi.ros.batch_serializer import BatchSerializer, CommittedBatch, publish_samples
 from vbi.ros.common import (
     NodeFailure,
     NodeInterrupted,
@@ -41,11 +41,6 @@ from vbi_common.crossing import check_time_step, contact_step_count, plan_crossi
 from vbi_common.scenario import load_scenario
 from vehicle_sim.vehicle import GRAVITY_M_S2
 
-
-#: Committed steps gathered before the sensor streams are published (unless paced to the wall clock), and the
-#: longest a committed sample waits (wall clock) when the steps come slowly.
-PUBLISH_BATCH_STEPS = 50
-PUBLISH_BATCH_AGE_S = 0.1
 
 #: Message type and varying field of each sensor quantity (vertical, z up).
 SENSOR_MESSAGES = {"displacement": (Vector3Stamped, "vector.z"), "velocity": (TwistStamped, "twist.linear.z"),
@@ -99,7 +94,6 @@ class BridgeNode(VbiNode):
                 )
         self.sensor_pubs = [publisher for publisher, _, _ in self.sensor_streams.values()]
         self.published: dict[str, int] = {}
-        self.dropped: dict[str, int] = {}
         self.active = None
         self.state = "waiting"
         self.done = False
@@ -109,9 +103,6 @@ class BridgeNode(VbiNode):
     # --- handshake -------------------------------------------------------------------------------------
     def _announce(self, **extra) -> None:
         self.status_pub.publish(status_message(node="bridge", state=self.state, scenario_hash=self.scenario_hash, **extra))
-
-    def _drop(self, reason: str) -> None:
-        self.dropped[reason] = self.dropped.get(reason, 0) + 1
 
     def on_status(self, message: String) -> None:
         status = decode_status(message)
@@ -123,10 +114,10 @@ class BridgeNode(VbiNode):
         if status.get("state") != "hello":
             return
         if self.expected_run_id and status.get("run_id") != self.expected_run_id:
-            return self._drop("other_run")
+            return self.drop("other_run")
         if self.active is not None:
             if status.get("run_id") != self.active["run_id"]:
-                self._drop("other_run")
+                self.drop("other_run")
             return
         if status.get("scenario_hash") != self.scenario_hash:
             self.state = "rejected"
@@ -162,9 +153,7 @@ class BridgeNode(VbiNode):
             "pending": None,
             "look_ahead": None,
             "next_window": 0,
-            "committed": [],
-            "committed_steps": 0,
-            "committed_since": 0.0,
+            "committed": CommittedBatch(),
             "static": static,
             "max_down": np.full(len(self.points), -np.inf),
             "noise": self._noise(published_samples),
@@ -199,16 +188,16 @@ class BridgeNode(VbiNode):
         key = LockstepKey.decode(message.header.frame_id)
         run = self.active
         if key is None:
-            return self._drop("bad_key")
+            return self.drop("bad_key")
         if run is None or key.run_id != run["run_id"]:
-            return self._drop("other_run")
+            return self.drop("other_run")
         self.last_message = time.monotonic()
         if key.step == "commit":
             return self._explicit_commit(message, key)
         if key.step == "finish":
             return self._finish()
         if key.iteration is None:
-            return self._drop("unexpected_window_or_iteration")
+            return self.drop("unexpected_window_or_iteration")
         answered = run["answered"]
         if answered is None:
             accepted, commits = (key.window, key.iteration) == (0, 0), False
@@ -218,11 +207,11 @@ class BridgeNode(VbiNode):
             following = key.window == window + 1 and key.iteration == 1 and run["look_ahead"] is not None
             accepted, commits = another or following, following and run["next_window"] == window
         if not accepted:
-            return self._drop("unexpected_window_or_iteration")
+            return self.drop("unexpected_window_or_iteration")
         start, stop = run["windows"][key.window]
         data, reason = decode_window(message, stop - start + 1, run["tyres"])
         if data is None:
-            return self._drop(reason)
+            return self.drop(reason)
         if commits:
             self._commit(answered[0])
         result, look_ahead, answered_loads = self._solve_with_look_ahead(key.window, start, stop, data)
@@ -254,11 +243,8 @@ class BridgeNode(VbiNode):
         """Accept the last answer of ``window``: advance the modal state, queue its samples for the streams."""
         run = self.active
         run["half"].commit(run["pending"])
-        if not run["committed"]:
-            run["committed_since"] = time.monotonic()
-        run["committed"].append((window, run["pending"]))
         start, stop = run["windows"][window]
-        run["committed_steps"] += stop - start + (window == 0)
+        run["committed"].add((window, run["pending"]), stop - start + (window == 0))
         run["next_window"] = window + 1
         if run["look_ahead"] is not None:
             run["pending"] = run["look_ahead"]  # iteration 0 of the next window, already answered
@@ -268,31 +254,27 @@ class BridgeNode(VbiNode):
         _, bounds = decode_commit(message)
         answered = run["answered"]
         if answered is None or key.window != answered[0] or run["next_window"] != key.window:
-            return self._drop("unexpected_window_or_iteration")
+            return self.drop("unexpected_window_or_iteration")
         if bounds != run["windows"][key.window]:
-            return self._drop("wrong_size")
+            return self.drop("wrong_size")
         self._commit(key.window)
         self._publish_committed(force=run["next_window"] == len(run["windows"]))
 
     def _publish_committed(self, force: bool = False) -> None:
-        """Publish the committed windows not yet published, once they hold PUBLISH_BATCH_STEPS steps or the oldest
-        has waited PUBLISH_BATCH_AGE_S (or when ``force``d, or paced to the wall clock). Called after each answer,
-        so that the streams are written while the vehicle computes, and in batches, so that short windows do not
-        pay the per-call cost each; the main loop calls it too, for the age limit."""
-        run = self.active
-        committed = run["committed"]
-        due = run["committed_steps"] >= PUBLISH_BATCH_STEPS or time.monotonic() - run["committed_since"] > PUBLISH_BATCH_AGE_S
-        if not committed or not (force or due or self.real_time_factor > 0):
+        """Publish the committed windows not yet published once the batch is due (:class:`CommittedBatch`), or when
+        ``force``d, or paced to the wall clock. Called after each answer, so that the streams are written while the
+        vehicle computes, and from the main loop, for the batch's age limit."""
+        batch = self.active["committed"]
+        if not batch.items or not (force or batch.due() or self.real_time_factor > 0):
             return
-        run["committed_steps"] = 0
+        run = self.active
         samples, states, forces = [], [], []
-        for window, result in committed:
+        for window, result in batch.take():
             start, stop = run["windows"][window]
             first = 0 if window == 0 else 1
             samples.append(np.arange(start + first, stop + 1))
             states.append(result.modal_states[0, first:])
             forces.append(result.modal_forces[0, first:])
-        committed.clear()
         self._publish_samples(np.concatenate(samples), np.concatenate(states), np.concatenate(forces))
 
     def _publish_samples(self, samples: np.ndarray, modal_states: np.ndarray, modal_forces: np.ndarray) -> None:
@@ -325,12 +307,7 @@ class BridgeNode(VbiNode):
                 publisher, topic, serializer = self.sensor_streams[(point.id, quantity)]
                 streams.append((publisher, topic, serializer.serialize(times, values)))
         streams.append((self.clock_pub, self.conventions.clock.topic, self.clock_serializer.serialize(times, [])))
-        for sample, time_ns in enumerate(times):
-            self._pace(int(time_ns))
-            for publisher, _, messages in streams:
-                publisher.publish(messages[sample])
-        for _, topic, messages in streams:
-            self.published[topic] = self.published.get(topic, 0) + len(messages)
+        publish_samples(streams, self.published, lambda sample: self._pace(int(times[sample])))
 
     def _count(self, topic: str) -> None:
         self.published[topic] = self.published.get(topic, 0) + 1
@@ -350,7 +327,7 @@ class BridgeNode(VbiNode):
     def _finish(self) -> None:
         run = self.active
         if run["next_window"] != len(run["windows"]):
-            return self._drop("unexpected_window_or_iteration")
+            return self.drop("unexpected_window_or_iteration")
         self.state = "finished"
         self._announce(run_id=run["run_id"], published=self.published, dropped=self.dropped)
         if not self.flush_publishers(self.step_timeout_s):

@@ -169,6 +169,11 @@ class VbiNode(Node):
         super().__init__(name)
         self.spin_executor = make_executor()
         self.spin_executor.add_node(self)
+        self.dropped: dict[str, int] = {}
+
+    def drop(self, reason: str) -> None:
+        """Count a lockstep message that was not used (another run, unexpected window or iteration, bad arrays)."""
+        self.dropped[reason] = self.dropped.get(reason, 0) + 1
 
     def spin_until(self, condition, timeout_s: float, waiting_for: str) -> None:
         """spin_once until condition() holds; NodeFailure naming what it waited for after timeout_s."""

@@ -17,7 +17,7 @@ from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import String
 
 from vbi.coupling import WindowedCoupler
-from vbi.ros.batch_serializer import BatchSerializer
+from vbi.ros.batch_serializer import BatchSerializer, CommittedBatch, publish_samples
 from vbi.ros.common import NodeFailure, VbiNode, declare, resolve_config_path, ros_qos, run_node, write_summary
 from vbi.ros.lockstep import commit_message, decode_status, decode_window, status_message, window_message
 from vbi_common.conventions import LockstepKey, load_conventions
@@ -28,11 +28,6 @@ from vehicle_sim.crossing import prepare_crossings
 from vehicle_sim.integrators import METHODS, VehicleIntegrator
 from vehicle_sim.models import vehicle_from_config
 from vehicle_sim.vehicle import GRAVITY_M_S2
-
-#: Committed steps gathered before the vehicle's streams are published, and the longest (wall clock) a committed
-#: sample waits when the steps come slowly.
-PUBLISH_BATCH_STEPS = 50
-PUBLISH_BATCH_AGE_S = 0.1
 
 #: The vehicle's Imu streams: (translation DOF, roll DOF, pitch DOF) by stream name.
 STREAM_DOFS = {"body": ("z", "phi", "theta"), "front_axle": ("z1", "phi1", None), "rear_axle": ("z2", "phi2", None)}
@@ -45,32 +40,25 @@ class RosBridgeEndpoint:
     were committed. The request for iteration 1 of the next window (computed from that look-ahead) is therefore
     the commit of this one; only the last window is committed by a message of its own. A window that converges
     at its first iteration costs one round trip. Committed windows are handed to :meth:`defer` and published
-    (in batches of PUBLISH_BATCH_STEPS steps, or after PUBLISH_BATCH_AGE_S) while the bridge computes."""
+    (in batches, :class:`~vbi.ros.batch_serializer.CommittedBatch`) while the bridge computes."""
 
     def __init__(self, node: VehicleNode):
         self.node = node
         self.awaited: LockstepKey | None = None
         self.answer = None
         self.look_ahead = None
-        self.committed: list[tuple] = []
-        self.committed_steps = 0
-        self.committed_since = 0.0
+        self.committed = CommittedBatch()
 
     def defer(self, committed: tuple) -> None:
         """Keep a committed window (window, start, stop, response, deflection, rate) for the streams."""
         window, start, stop = committed[:3]
-        if not self.committed:
-            self.committed_since = time.monotonic()
-        self.committed.append(committed)
-        self.committed_steps += stop - start + (window == 0)
+        self.committed.add(committed, stop - start + (window == 0))
 
     def run_deferred(self, force: bool = False) -> None:
-        due = self.committed_steps >= PUBLISH_BATCH_STEPS or time.monotonic() - self.committed_since > PUBLISH_BATCH_AGE_S
-        if self.committed and (force or due):
+        if self.committed.items and (force or self.committed.due()):
             started = time.monotonic()
-            self.node.publish_streams(self.committed)
+            self.node.publish_streams(self.committed.take())
             self.node.stream_publish_s += time.monotonic() - started
-            self.committed, self.committed_steps = [], 0
 
     def solve(self, window, iteration, start, tyre_x_m, tyre_loads_n):
         node = self.node
@@ -199,13 +187,9 @@ class VehicleNode(VbiNode):
                                        self.scenario.bridge.length_m)
         self.bridge_state: dict | None = None
         self.published: dict[str, int] = {}
-        self.dropped: dict[str, int] = {}
         self.stream_publish_s = 0.0
         self.history = None
         self.state = "hello"
-
-    def drop(self, reason: str) -> None:
-        self.dropped[reason] = self.dropped.get(reason, 0) + 1
 
     def on_status(self, message: String) -> None:
         status = decode_status(message)
@@ -324,11 +308,7 @@ class VehicleNode(VbiNode):
             streams.append((publisher, topic, serializer.serialize(times, values)))
         publisher, topic, serializer = self.loads_pub
         streams.append((publisher, topic, serializer.serialize(times, np.hstack([contact, contact_rate, loads]))))
-        for sample in range(samples.size):
-            for publisher, _, messages in streams:
-                publisher.publish(messages[sample])
-        for _, topic, messages in streams:
-            self.published[topic] = self.published.get(topic, 0) + len(messages)
+        publish_samples(streams, self.published)
 
 
 def main(args=None) -> int:
