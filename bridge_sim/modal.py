@@ -67,6 +67,11 @@ class _ModalBase:
     def _on_deck(self, x_m: np.ndarray) -> np.ndarray:
         return (x_m >= 0.0) & (x_m <= self.length_m)
 
+    def x_basis(self, x_m, x_order: int = 0) -> np.ndarray:
+        """d^p phi_i / dx^p of the longitudinal functions (multi-span beam, eq 12) at x; shape (points, I)."""
+        x_m = np.asarray(x_m, float).ravel()
+        return self.x_functions.evaluate(x_m / self.length_m, x_order) / self.length_m**x_order
+
 
 @dataclass(frozen=True)
 class PlateModalModel(_ModalBase):
@@ -84,6 +89,12 @@ class PlateModalModel(_ModalBase):
         basis = (phi[:, :, None] * psi[:, None, :]).reshape(x_m.size, -1)
         return (basis @ self.coefficients) * self._on_deck(x_m)[:, None]
 
+    def path_coefficients(self, y_m: float) -> np.ndarray:
+        """C (I, modes) with Phi_k(x, y) = sum_i phi_i(x) C_ik along the line y (eq 12 summed over j)."""
+        psi = self.y_functions.evaluate([y_m / self.width_m])[0]
+        count_x = self.x_functions.count
+        return np.einsum("ijk,j->ik", self.coefficients.reshape(count_x, psi.size, -1), psi)
+
 
 @dataclass(frozen=True)
 class ContinuousBeamModalModel(_ModalBase):
@@ -98,8 +109,15 @@ class ContinuousBeamModalModel(_ModalBase):
         if y_order > 0:
             return np.zeros((x_m.size, self.mode_count))
         phi = self.x_functions.evaluate(x_m / self.length_m, x_order) / self.length_m**x_order
-        scale = 1.0 / np.sqrt(self.mass_per_length_kg_m * self.length_m)
-        return phi * scale * self._on_deck(x_m)[:, None]
+        return phi * self._scale * self._on_deck(x_m)[:, None]
+
+    @property
+    def _scale(self) -> float:
+        return 1.0 / np.sqrt(self.mass_per_length_kg_m * self.length_m)
+
+    def path_coefficients(self, y_m: float) -> np.ndarray:
+        """C (I, modes) with Phi_k(x) = sum_i phi_i(x) C_ik: the normalised beam functions themselves."""
+        return np.eye(self.mode_count) * self._scale
 
 
 def plate_modal_model(bridge: Bridge, terms: tuple[int, int] | None = None) -> PlateModalModel:

@@ -13,7 +13,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg
 import scipy.signal
+import scipy.sparse
 
 from vbi_common.lti import apply_matrix
 
@@ -109,9 +111,12 @@ class TyreShapes:
 
 
 class TyrePathShapes:
-    """Phi_k(x, y_l) and dPhi_k/dx along the tyre paths y = y_l, tabulated once on a fine x grid with their
-    x-derivatives and read back by cubic Hermite interpolation (error ~ h^4 max|d4 Phi/dx4| / 384, below
-    1e-9 of the shapes' scale at the default 0.01 m); zero off the deck."""
+    """Phi_k(x, y_l) and dPhi_k/dx along the tyre paths y = y_l. Along a line y = y_l the modes are fixed
+    combinations of the longitudinal functions, Phi_k(x, y_l) = sum_i phi_i(x) C_ik(y_l) (eq 12 summed over j),
+    so only the I functions phi_i are interpolated, once per axle (its two tyres share x), on a fine x grid by
+    cubic Hermite interpolation from their tabulated values and derivatives (error ~ h^4 max|d4 phi/dx4| / 384,
+    below 1e-9 of the shapes' scale at the default 0.01 m), then combined per tyre by one product; zero off
+    the deck."""
 
     def __init__(self, model, tyre_y_m: np.ndarray, spacing_m: float = 0.01):
         self.length_m = model.length_m
@@ -119,46 +124,51 @@ class TyrePathShapes:
         self.spacing_m = model.length_m / intervals
         grid = np.linspace(0.0, model.length_m, intervals + 1)
         self.tyre_y_m = np.asarray(tyre_y_m, dtype=float)
-        paths, self._tyre_path = np.unique(self.tyre_y_m, return_inverse=True)
-        # (paths, [value; slope; curvature] x modes, grid): each series contiguous, gathered in one call per side.
-        self.tables = np.array([
-            np.concatenate([model.shapes(grid, np.full_like(grid, y), x_order=order).T for order in range(3)])
-            for y in paths
-        ])
+        value, slope, curvature = (model.x_basis(grid, order) for order in range(3))
+        # Rows: grid points' [phi, phi'] then their [phi', phi'']; a position's four Hermite weights pick the
+        # rows of the grid points around it, so interpolating phi and phi' is one sparse product.
+        self.table = np.block([[value, slope], [slope, curvature]])
+        self.function_count = value.shape[1]
+        # Per tyre, [Phi; dPhi/dx] (2M rows) = blockdiag(C^T, C^T) [phi, phi']^T.
+        self.path_coefficients = [scipy.linalg.block_diag(*[model.path_coefficients(y).T] * 2) for y in self.tyre_y_m]
         self.mode_count = model.mode_count
+
+    def _basis_along(self, position: np.ndarray, on_deck: np.ndarray) -> np.ndarray:
+        """[phi_i, phi_i'] at positions (batch, n), zero off the deck: (batch n, 2I)."""
+        h, points = self.spacing_m, self.table.shape[0] // 2
+        scaled = (np.clip(position, 0.0, self.length_m) / h).ravel()
+        index = np.minimum(scaled.astype(np.intp), points - 2)
+        t = scaled - index
+        t2 = t * t
+        t3 = t2 * t
+        weights = np.stack([2.0 * t3 - 3.0 * t2 + 1.0, (t3 - 2.0 * t2 + t) * h, 3.0 * t2 - 2.0 * t3, (t3 - t2) * h], axis=1)
+        weights *= on_deck.reshape(-1, 1)
+        columns = np.stack([index, index + points, index + 1, index + 1 + points], axis=1)
+        count = index.size
+        hermite = scipy.sparse.csr_matrix((weights.ravel(), columns.ravel(), np.arange(0, 4 * count + 1, 4)),
+                                          shape=(count, 2 * points))
+        return hermite @ self.table
 
     def along_tyres(self, tyre_x_m: np.ndarray) -> TyreShapes:
         """Shapes under every tyre at positions (batch, samples, tyres)."""
         x = np.asarray(tyre_x_m, dtype=float)
         batch, samples, tyres = x.shape
-        h, last, modes = self.spacing_m, self.tables.shape[-1] - 2, self.mode_count
-        ranges, values, slopes = [], [], []
+        ranges, values, slopes, interpolated = [], [], [], []
         for tyre in range(tyres):
             position = x[:, :, tyre]
             on_deck = (position >= 0.0) & (position <= self.length_m)
             columns = np.flatnonzero(on_deck.any(axis=0))
             first, stop = (int(columns[0]), int(columns[-1]) + 1) if columns.size else (0, 0)
-            scaled = np.clip(position[:, first:stop], 0.0, self.length_m) / h
-            index = np.minimum(scaled.astype(np.intp), last)
-            t = scaled - index
-            t2 = t * t
-            t3 = t2 * t
-            w0, w2 = 2.0 * t3 - 3.0 * t2 + 1.0, 3.0 * t2 - 2.0 * t3
-            w1, w3 = (t3 - 2.0 * t2 + t) * h, (t3 - t2) * h
-            table = self.tables[self._tyre_path[tyre]]
-            count = index.size
-            left = np.take(table, index.ravel(), axis=1)  # (3M, batch n), rows contiguous
-            right = np.take(table, index.ravel() + 1, axis=1)
-            w0, w1, w2, w3 = (weight.reshape(1, count) for weight in (w0, w1, w2, w3))
-            f, df, ddf = slice(0, modes), slice(modes, 2 * modes), slice(2 * modes, 3 * modes)
-            value = (w0 * left[f] + w1 * left[df] + w2 * right[f] + w3 * right[df]).reshape(modes, batch, -1)
-            slope = (w0 * left[df] + w1 * left[ddf] + w2 * right[df] + w3 * right[ddf]).reshape(modes, batch, -1)
-            if not on_deck[:, first:stop].all():
-                value *= on_deck[:, first:stop]
-                slope *= on_deck[:, first:stop]
+            position = position[:, first:stop]
+            shared = next((basis for (bounds, other), basis in interpolated
+                           if bounds == (first, stop) and np.array_equal(other, position)), None)
+            if shared is None:
+                shared = self._basis_along(position, on_deck[:, first:stop])
+                interpolated.append((((first, stop), position), shared))
+            combined = (self.path_coefficients[tyre] @ shared.T).reshape(2, self.mode_count, batch, stop - first)
             ranges.append((first, stop))
-            values.append(np.ascontiguousarray(value.transpose(1, 0, 2)))
-            slopes.append(np.ascontiguousarray(slope.transpose(1, 0, 2)))
+            values.append(np.ascontiguousarray(combined[0].transpose(1, 0, 2)))
+            slopes.append(np.ascontiguousarray(combined[1].transpose(1, 0, 2)))
         return TyreShapes(samples, tuple(ranges), tuple(values), tuple(slopes))
 
 
@@ -177,6 +187,11 @@ class ModalOscillators:
     T = 2 Re(eta) and T' = 2 Re(lambda eta). Over a step h with F linear:
     eta_{k+1} = e^{lambda h} eta_k + c [F_k ((e^{lambda h} - 1) / lambda - h R) + F_{k+1} h R],
     R = (e^{lambda h} - 1 - lambda h) / (lambda h)^2 — the convolution of eq 8 with eq 7, exact to the step.
+
+    Long windows run the same recurrence in real arithmetic: with a = e^{lambda h}, 2 eta = N(q) y where
+    y is F through the real all-pole filter 1 / ((1 - a q^-1)(1 - conj(a) q^-1)) (one ``lfilter`` per mode)
+    and N(q) a three-tap numerator, so T = Re N(q) y and T' = Re lambda N(q) y are short FIR sums over all
+    modes at once; the two samples of y before the window are chosen to reproduce the initial state.
     """
 
     def __init__(self, model, time_step_s: float):
@@ -195,6 +210,14 @@ class ModalOscillators:
         self._conjugate = np.conj(self.eigenvalues)
         self._modal_scale = 2.0 / (self._conjugate - self.eigenvalues)
         self.mode_count = omega.size
+        start_gain, end_gain, transition = self.start_gain[:, 0], self.end_gain[:, 0], self.transition
+        # 2 eta = N(q) y, N = G_e + (G_s - G_e conj(a)) q^-1 - G_s conj(a) q^-2, y = F / D(q) (all-pole, real).
+        numerator = np.stack([end_gain, start_gain - end_gain * np.conj(transition),
+                              -start_gain * np.conj(transition)])
+        self._pole_filters = [np.array([1.0, -2.0 * a.real, abs(a) ** 2]) for a in transition]
+        self._displacement_taps = numerator.real[:, :, None]
+        self._velocity_taps = (self.eigenvalues * numerator).real[:, :, None]
+        self._history_gain = end_gain * transition + start_gain
 
     def to_modal(self, state: np.ndarray) -> np.ndarray:
         """2 eta from [T, T'] (..., 2M)."""
@@ -204,27 +227,37 @@ class ModalOscillators:
     def propagate(self, initial_state: np.ndarray, forces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """T and T' (batch, modes, samples) from initial_state [T, T'] (batch, 2M) and forces (batch, modes,
         samples)."""
+        if forces.shape[2] <= _DIRECT_STEPS:
+            return self._recurrence(initial_state, forces)
         batch, count, steps = forces.shape
-        start, end = forces[:, :, :-1], forces[:, :, 1:]
+        # y_{-2}, y_{-1} such that (N y)_0 = 2 eta_0, given y_0 = F_0 + 2 Re(a) y_{-1} - |a|^2 y_{-2}.
+        history = (self.to_modal(initial_state) - self.end_gain[:, 0] * forces[:, :, 0]) / self._history_gain
+        before_last = history.imag / self.transition.imag
+        last = history.real + self.transition.real * before_last
+        filtered = np.empty((batch, count, steps + 2))
+        filtered[:, :, 0], filtered[:, :, 1] = before_last, last
+        for index, pole_filter in enumerate(self._pole_filters):
+            initial = np.stack([-pole_filter[1] * last[:, index] - pole_filter[2] * before_last[:, index],
+                                -pole_filter[2] * last[:, index]], axis=1)
+            filtered[:, index, 2:], _ = scipy.signal.lfilter([1.0], pole_filter, forces[:, index], axis=-1, zi=initial)
+        current, previous, earlier = filtered[:, :, 2:], filtered[:, :, 1:-1], filtered[:, :, :-2]
+        outputs = []
+        for taps in (self._displacement_taps, self._velocity_taps):
+            output = taps[0] * current
+            output += taps[1] * previous
+            output += taps[2] * earlier
+            outputs.append(output)
+        return outputs[0], outputs[1]
+
+    def _recurrence(self, initial_state: np.ndarray, forces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The complex recurrence step by step: fewer array operations for short windows."""
+        batch, count, steps = forces.shape
         modal = np.empty((batch, count, steps), dtype=complex)
         modal[:, :, 0] = self.to_modal(initial_state)
-        if steps <= _DIRECT_STEPS:
-            forcing = self.start_gain * start + self.end_gain * end
-            transition = self.transition
-            for k in range(steps - 1):
-                modal[:, :, k + 1] = transition * modal[:, :, k] + forcing[:, :, k]
-        else:
-            forcing = np.empty((batch, count, steps - 1), dtype=complex)
-            parts = forcing.view(float).reshape(batch, count, steps - 1, 2)
-            for part, start_gain, end_gain in ((0, self.start_gain.real, self.end_gain.real),
-                                               (1, self.start_gain.imag, self.end_gain.imag)):
-                np.multiply(start_gain, start, out=parts[..., part])  # real arithmetic: complex * real costs 3x more
-                parts[..., part] += end_gain * end
-            for index, transition in enumerate(self.transition):
-                modal[:, index, 1:], _ = scipy.signal.lfilter(
-                    [1.0], [1.0, -transition], forcing[:, index], axis=-1,
-                    zi=(transition * modal[:, index, 0])[:, None],
-                )
+        forcing = self.start_gain * forces[:, :, :-1] + self.end_gain * forces[:, :, 1:]
+        transition = self.transition
+        for k in range(steps - 1):
+            modal[:, :, k + 1] = transition * modal[:, :, k] + forcing[:, :, k]
         displacement = np.ascontiguousarray(modal.real)
         velocity = self.eigenvalues.real[:, None] * displacement - self.eigenvalues.imag[:, None] * modal.imag
         return displacement, velocity
@@ -259,14 +292,23 @@ class BridgeSystem:
 
 def modal_forces(shapes: TyreShapes, loads: np.ndarray) -> np.ndarray:
     """F_k = sum_l Phi_k(x_l) P_l (eq 6 for point loads) as (batch, modes, samples) from loads (batch, samples,
-    tyres), summed tyre by tyre in a fixed order (no BLAS or einsum, whose vector paths depend on memory
-    alignment), so that every process agrees bit for bit."""
+    tyres), summed tyre by tyre in a fixed order (no BLAS, whose vector paths depend on memory alignment), so
+    that every process agrees bit for bit."""
     batch, modes = shapes.values[0].shape[:2]
     forces = np.zeros((batch, modes, shapes.sample_count))
     for tyre, ((first, stop), values) in enumerate(zip(shapes.ranges, shapes.values)):
         if stop > first:
             forces[:, :, first:stop] += values * loads[:, None, first:stop, tyre]
     return forces
+
+
+def _sum_over_modes(shapes: np.ndarray, coordinates: np.ndarray) -> np.ndarray:
+    """sum_k shapes[:, k] * coordinates[:, k] over (batch, modes, n) -> (batch, n), with the modes added in
+    order for every sample (einsum's elementwise loop; for a single sample einsum would reduce over the modes in
+    its own order, so that case takes the product and sum), so that every process agrees bit for bit."""
+    if shapes.shape[2] == 1:
+        return (shapes * coordinates).sum(axis=1)
+    return np.einsum("bmn,bmn->bn", shapes, coordinates)
 
 
 def under_tyres(shapes: TyreShapes, displacement: np.ndarray, velocity: np.ndarray,
@@ -283,10 +325,10 @@ def under_tyres(shapes: TyreShapes, displacement: np.ndarray, velocity: np.ndarr
             continue
         position = displacement[:, :, first:stop]
         tyre_speed = speed.reshape(-1, 1) if speed.ndim <= 1 else speed[:, first:stop, tyre]
-        deflection[:, first:stop, tyre] = (values * position).sum(axis=1)
-        convective = (slopes * position).sum(axis=1)
+        deflection[:, first:stop, tyre] = _sum_over_modes(values, position)
+        convective = _sum_over_modes(slopes, position)
         convective *= tyre_speed
-        rate[:, first:stop, tyre] = (values * velocity[:, :, first:stop]).sum(axis=1) + convective
+        rate[:, first:stop, tyre] = _sum_over_modes(values, velocity[:, :, first:stop]) + convective
     return deflection, rate
 
 

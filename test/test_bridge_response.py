@@ -15,11 +15,13 @@ def test_modal_oscillators_equal_the_matrix_exponential(paper_scenario):
     generator = np.random.default_rng(3)
     forces = generator.standard_normal((2, 400, model.mode_count))
     initial = 1e-3 * generator.standard_normal((2, 2 * model.mode_count))
-    for samples in (30, 400):  # the direct recurrence and the lfilter path
+    # The long path's real all-pole filter carries the pole pair in 2 Re(a) and |a|^2, which rounding perturbs
+    # by ~eps / (omega_1 h)^2 ~ 4e-13 relative at h = 1e-3; the direct recurrence is exact to ~1e-15.
+    for samples, tolerance in ((30, 1e-13), (400, 2e-12)):  # the direct recurrence and the lfilter path
         displacement, velocity = oscillators.propagate(initial, forces[:, :samples].transpose(0, 2, 1))
         states = np.concatenate([displacement, velocity], axis=1).transpose(0, 2, 1)
         expected = reference.propagate(initial, forces[:, :samples])
-        assert np.abs(states - expected).max() <= 1e-12 * np.abs(expected).max()
+        assert np.abs(states - expected).max() <= tolerance * np.abs(expected).max()
 
 
 def test_path_shapes_match_direct_evaluation(paper_scenario):

@@ -82,16 +82,28 @@ class DiscreteLTI:
 
     def propagate(self, initial_state: np.ndarray, inputs: np.ndarray) -> np.ndarray:
         """States at every input sample (batch, steps, n), starting from initial_state (batch, n) at sample 0."""
+        coordinates, to_states = self.propagate_coordinates(initial_state, inputs)
+        return coordinates if to_states is None else apply_matrix(coordinates, to_states)
+
+    @property
+    def modal_output(self) -> np.ndarray | None:
+        """The map from modal coordinates (Re and Im interleaved) to states, if the modal form exists."""
+        return None if self._modal is None else self._modal[1]
+
+    def propagate_coordinates(self, initial_state: np.ndarray, inputs: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """Coordinates c (batch, steps, r) and the map with states = c @ to_states^T: the modal coordinates
+        for long runs (map :attr:`modal_output`), the states themselves for short ones (map None)."""
         batch, steps = inputs.shape[0], inputs.shape[1]
         if self.state_size == 0:
-            return np.zeros((batch, steps, 0))
+            return np.zeros((batch, steps, 0)), None
         if steps <= _DIRECT_RECURRENCE_MAX_STEPS or self._modal is None:
-            return self._recurrence(initial_state, self.forcing(inputs))
-        chunk = max(1, _CHUNK_ELEMENTS // (steps * self.state_size))
-        states = np.empty((batch, steps, self.state_size))
+            return self._recurrence(initial_state, self.forcing(inputs)), None
+        to_states = self._modal[1]
+        chunk = max(1, _CHUNK_ELEMENTS // (steps * to_states.shape[1]))
+        coordinates = np.empty((batch, steps, to_states.shape[1]))
         for i in range(0, batch, chunk):
-            states[i : i + chunk] = self._modal_filter(initial_state[i : i + chunk], inputs[i : i + chunk])
-        return states
+            coordinates[i : i + chunk] = self._modal_filter(initial_state[i : i + chunk], inputs[i : i + chunk])
+        return coordinates, to_states
 
     def _recurrence(self, state: np.ndarray, forcing: np.ndarray) -> np.ndarray:
         batch, steps = forcing.shape[0], forcing.shape[1] + 1
@@ -109,12 +121,13 @@ class DiscreteLTI:
         batch, steps = inputs.shape[0], inputs.shape[1]
         gains = apply_matrix(inputs, forcing_gains)  # G0 w_k and G1 w_k of every sample, in modal coordinates
         modal_forcing = (gains[:, :-1, : 2 * count] + gains[:, 1:, 2 * count :]).view(complex)
+        modal_forcing = np.ascontiguousarray(modal_forcing.transpose(0, 2, 1))  # each mode's series contiguous
         modal_initial = apply_matrix(state, inverse).view(complex)
-        modal = np.empty((batch, steps, count), dtype=complex)
-        modal[:, 0] = modal_initial
+        modal = np.empty((batch, count, steps), dtype=complex)
+        modal[:, :, 0] = modal_initial
         for index, eigenvalue in enumerate(eigenvalues):
-            modal[:, 1:, index], _ = scipy.signal.lfilter(
-                [1.0], [1.0, -eigenvalue], modal_forcing[:, :, index], axis=1,
+            modal[:, index, 1:], _ = scipy.signal.lfilter(
+                [1.0], [1.0, -eigenvalue], modal_forcing[:, index], axis=-1,
                 zi=(eigenvalue * modal_initial[:, index])[:, None],
             )
-        return apply_matrix(modal.view(float), output)
+        return np.ascontiguousarray(modal.transpose(0, 2, 1)).view(float)

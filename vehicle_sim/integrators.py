@@ -12,7 +12,7 @@ Both return states at every sample and the tyre loads P_l on the bridge (positiv
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -22,18 +22,33 @@ from vehicle_sim.vehicle import LinearVehicle
 METHODS = ("exact", "rk4")
 
 
-@dataclass(frozen=True)
 class VehicleResponse:
     """States x_k = [q, q'] (batch, steps, 2n), tyre loads on the bridge P (batch, steps, Nt) and DOF
-    accelerations q'' (batch, steps, n), at the input samples."""
+    accelerations q'' (batch, steps, n), at the input samples.
 
-    states: np.ndarray
-    tyre_loads_n: np.ndarray
-    accelerations: np.ndarray
+    The loads come first (the iteration of Figure 4 needs nothing else); states and accelerations are formed
+    from the propagation's coordinates when first asked for, i.e. once per committed window."""
+
+    def __init__(self, integrator: "VehicleIntegrator", coordinates: np.ndarray, to_states: np.ndarray | None,
+                 inputs: np.ndarray, tyre_loads_n: np.ndarray):
+        self._integrator = integrator
+        self._coordinates = coordinates
+        self._to_states = to_states
+        self._inputs = inputs
+        self.tyre_loads_n = tyre_loads_n
+
+    @cached_property
+    def states(self) -> np.ndarray:
+        return self._coordinates if self._to_states is None else apply_matrix(self._coordinates, self._to_states)
+
+    @cached_property
+    def accelerations(self) -> np.ndarray:
+        return apply_matrix(np.concatenate([self.states, self._inputs], axis=2), self._integrator.acceleration_map)
 
     @property
     def final_state(self) -> np.ndarray:
-        return self.states[:, -1, :]
+        last = self._coordinates[:, -1, :]
+        return last if self._to_states is None else last @ self._to_states.T
 
 
 def _as_batch(array: np.ndarray) -> np.ndarray:
@@ -59,9 +74,13 @@ class VehicleIntegrator:
         self.a, self.b = vehicle.state_matrices()
         self.c, self.d = vehicle.contact_force_matrices()
         n = vehicle.dof_count
-        # [P_dynamic; q''] = [[C, D], [A_q, B_q]] [x; w]: tyre loads and accelerations in one product.
-        self._outputs = np.block([[self.c, self.d], [self.a[n:], self.b[n:]]])
+        # q'' = [A_q, B_q] [x; w] (the acceleration rows of the state equations).
+        self.acceleration_map = np.hstack([self.a[n:], self.b[n:]])
         self._discrete = DiscreteLTI(self.a, self.b, time_step_s) if method == "exact" else None
+        # [C, D] maps [x; w] to the dynamic tyre loads; [C V, D] maps [modal coordinates; w] (x = V c).
+        self._state_loads = np.hstack([self.c, self.d])
+        modal_output = None if self._discrete is None else self._discrete.modal_output
+        self._modal_loads = None if modal_output is None else np.hstack([self.c @ modal_output, self.d])
 
     def initial_state(self, batch: int = 1) -> np.ndarray:
         """Static equilibrium on a level road: zero state (q is measured from it)."""
@@ -82,19 +101,21 @@ class VehicleIntegrator:
             self.initial_state(batch) if initial_state is None else np.asarray(initial_state, float).reshape(batch, -1)
         )
         if self.vehicle.state_size == 0:
-            states = np.zeros(inputs.shape[:2] + (0,))
+            coordinates, to_states = np.zeros(inputs.shape[:2] + (0,)), None
         elif self.method == "rk4":
-            states = self._rk4(state, inputs)
+            coordinates, to_states = self._rk4(state, inputs), None
         else:
-            states = self._discrete.propagate(state, inputs)
-        return self.response(states, inputs)
+            coordinates, to_states = self._discrete.propagate_coordinates(state, inputs)
+        return self.response(coordinates, to_states, inputs)
 
-    def response(self, states: np.ndarray, inputs: np.ndarray) -> VehicleResponse:
-        """Tyre loads P = -(N_static + C x + D w) and accelerations for states and inputs w = [u, u']."""
-        outputs = apply_matrix(np.concatenate([states, inputs], axis=2), self._outputs)
-        tyres = self.vehicle.tyre_count
-        loads = -(self.vehicle.static_tyre_loads_n + outputs[..., :tyres])
-        return VehicleResponse(states, loads, outputs[..., tyres:])
+    def response(self, coordinates: np.ndarray, to_states: np.ndarray | None, inputs: np.ndarray) -> VehicleResponse:
+        """Tyre loads P = -(N_static + C x + D w) for inputs w = [u, u'] and states x = coordinates @ to_states^T
+        (x = coordinates if to_states is None), in one product from the coordinates."""
+        load_map = self._state_loads if to_states is None else self._modal_loads
+        loads = apply_matrix(np.concatenate([coordinates, inputs], axis=2), load_map)
+        loads += self.vehicle.static_tyre_loads_n
+        np.negative(loads, out=loads)
+        return VehicleResponse(self, coordinates, to_states, inputs, loads)
 
     def _rk4(self, state: np.ndarray, inputs: np.ndarray) -> np.ndarray:
         dt = self.time_step_s
