@@ -29,6 +29,34 @@ def apply_matrix(array: np.ndarray, matrix: np.ndarray) -> np.ndarray:
     return (flat @ matrix.T).reshape(array.shape[:-1] + (matrix.shape[0],))
 
 
+class Trajectory:
+    """The states of a propagation at every sample, as computed: the states themselves (short runs), or the
+    complex modal coordinates z (batch, modes, steps) with x = Re(V z) (long runs). States, or outputs y = M x,
+    are formed from z on demand, so a caller that needs only a few outputs never forms the states."""
+
+    def __init__(self, states: np.ndarray | None = None, modal: np.ndarray | None = None,
+                 output: np.ndarray | None = None):
+        self._states, self._modal, self._output = states, modal, output
+
+    def states(self) -> np.ndarray:
+        """x (batch, steps, n)."""
+        if self._states is None:
+            self._states = np.ascontiguousarray(np.matmul(self._output, self._modal).real.transpose(0, 2, 1))
+        return self._states
+
+    def outputs(self, matrix: np.ndarray) -> np.ndarray:
+        """x @ matrix^T (batch, steps, p)."""
+        if self._states is not None:
+            return apply_matrix(self._states, matrix)
+        return np.matmul(matrix @ self._output, self._modal).real.transpose(0, 2, 1)
+
+    def final_state(self) -> np.ndarray:
+        """x at the last sample (batch, n)."""
+        if self._states is not None:
+            return self._states[:, -1]
+        return (self._modal[:, :, -1] @ self._output.T).real
+
+
 class DiscreteLTI:
     """First-order-hold discretisation of (A, B) at a fixed step, reused for every propagation."""
 
@@ -49,6 +77,8 @@ class DiscreteLTI:
         self._modal = self._modal_form()
 
     def _modal_form(self):
+        """Eigenvalues a_i of the transition (one of each conjugate pair), the output map V (states = Re V z),
+        the projection of a state on z, and the real gains [Re G0; Im G0; Re G1; Im G1] of w_k and w_{k+1}."""
         if self.transition.size == 0:
             return None
         eigenvalues, vectors = np.linalg.eig(self.transition)
@@ -62,13 +92,8 @@ class DiscreteLTI:
         inverse = np.linalg.inv(vectors)[keep]
         start_gain = inverse @ (self.input_gain - self.ramp_gain)
         end_gain = inverse @ self.ramp_gain
-        # Real forms with Re and Im interleaved, so that a product's float columns are the complex array itself:
-        # rows (Re g_0, Im g_0, Re g_1, ...), and x = Re(V y) = sum_i Re V_i Re y_i - Im V_i Im y_i.
-        interleave = lambda matrix: np.stack([matrix.real, matrix.imag], axis=1).reshape(-1, matrix.shape[1])  # noqa: E731
-        output = vectors[:, keep] * weights
-        output = np.stack([output.real, -output.imag], axis=2).reshape(output.shape[0], -1)
-        forcing = np.vstack([interleave(start_gain), interleave(end_gain)])
-        return eigenvalues[keep], output, interleave(inverse), forcing
+        gains = np.vstack([start_gain.real, start_gain.imag, end_gain.real, end_gain.imag])
+        return eigenvalues[keep], vectors[:, keep] * weights, inverse, gains
 
     @property
     def state_size(self) -> int:
@@ -82,28 +107,22 @@ class DiscreteLTI:
 
     def propagate(self, initial_state: np.ndarray, inputs: np.ndarray) -> np.ndarray:
         """States at every input sample (batch, steps, n), starting from initial_state (batch, n) at sample 0."""
-        coordinates, to_states = self.propagate_coordinates(initial_state, inputs)
-        return coordinates if to_states is None else apply_matrix(coordinates, to_states)
+        return self.trajectory(initial_state, inputs).states()
 
-    @property
-    def modal_output(self) -> np.ndarray | None:
-        """The map from modal coordinates (Re and Im interleaved) to states, if the modal form exists."""
-        return None if self._modal is None else self._modal[1]
-
-    def propagate_coordinates(self, initial_state: np.ndarray, inputs: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
-        """Coordinates c (batch, steps, r) and the map with states = c @ to_states^T: the modal coordinates
-        for long runs (map :attr:`modal_output`), the states themselves for short ones (map None)."""
+    def trajectory(self, initial_state: np.ndarray, inputs: np.ndarray) -> Trajectory:
+        """The propagation from initial_state (batch, n) at sample 0 under inputs (batch, steps, m): mode by
+        mode with ``lfilter`` for long runs, by the direct recurrence for short ones."""
         batch, steps = inputs.shape[0], inputs.shape[1]
         if self.state_size == 0:
-            return np.zeros((batch, steps, 0)), None
+            return Trajectory(states=np.zeros((batch, steps, 0)))
         if steps <= _DIRECT_RECURRENCE_MAX_STEPS or self._modal is None:
-            return self._recurrence(initial_state, self.forcing(inputs)), None
-        to_states = self._modal[1]
-        chunk = max(1, _CHUNK_ELEMENTS // (steps * to_states.shape[1]))
-        coordinates = np.empty((batch, steps, to_states.shape[1]))
+            return Trajectory(states=self._recurrence(initial_state, self.forcing(inputs)))
+        eigenvalues, output = self._modal[:2]
+        chunk = max(1, _CHUNK_ELEMENTS // (steps * eigenvalues.size))
+        modal = np.empty((batch, eigenvalues.size, steps), dtype=complex)
         for i in range(0, batch, chunk):
-            coordinates[i : i + chunk] = self._modal_filter(initial_state[i : i + chunk], inputs[i : i + chunk])
-        return coordinates, to_states
+            modal[i : i + chunk] = self._modal_filter(initial_state[i : i + chunk], inputs[i : i + chunk])
+        return Trajectory(modal=modal, output=output)
 
     def _recurrence(self, state: np.ndarray, forcing: np.ndarray) -> np.ndarray:
         batch, steps = forcing.shape[0], forcing.shape[1] + 1
@@ -116,18 +135,18 @@ class DiscreteLTI:
         return states
 
     def _modal_filter(self, state: np.ndarray, inputs: np.ndarray) -> np.ndarray:
-        eigenvalues, output, inverse, forcing_gains = self._modal
+        """z (batch, modes, steps): z_{k+1} = a z_k + G0 w_k + G1 w_{k+1}, each mode's series contiguous."""
+        eigenvalues, _, inverse, gains = self._modal
         count = eigenvalues.size
         batch, steps = inputs.shape[0], inputs.shape[1]
-        gains = apply_matrix(inputs, forcing_gains)  # G0 w_k and G1 w_k of every sample, in modal coordinates
-        modal_forcing = (gains[:, :-1, : 2 * count] + gains[:, 1:, 2 * count :]).view(complex)
-        modal_forcing = np.ascontiguousarray(modal_forcing.transpose(0, 2, 1))  # each mode's series contiguous
-        modal_initial = apply_matrix(state, inverse).view(complex)
+        parts = np.matmul(gains, inputs.transpose(0, 2, 1))  # (batch, 4 modes, steps)
+        forcing = np.empty((batch, count, steps - 1), dtype=complex)
+        np.add(parts[:, :count, :-1], parts[:, 2 * count : 3 * count, 1:], out=forcing.real)
+        np.add(parts[:, count : 2 * count, :-1], parts[:, 3 * count :, 1:], out=forcing.imag)
         modal = np.empty((batch, count, steps), dtype=complex)
-        modal[:, :, 0] = modal_initial
+        modal[:, :, 0] = state @ inverse.T
         for index, eigenvalue in enumerate(eigenvalues):
             modal[:, index, 1:], _ = scipy.signal.lfilter(
-                [1.0], [1.0, -eigenvalue], modal_forcing[:, index], axis=-1,
-                zi=(eigenvalue * modal_initial[:, index])[:, None],
+                [1.0], [1.0, -eigenvalue], forcing[:, index], axis=-1, zi=eigenvalue * modal[:, index, :1],
             )
-        return np.ascontiguousarray(modal.transpose(0, 2, 1)).view(float)
+        return modal

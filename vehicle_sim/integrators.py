@@ -16,7 +16,7 @@ from functools import cached_property
 
 import numpy as np
 
-from vbi_common.lti import DiscreteLTI, apply_matrix
+from vbi_common.lti import DiscreteLTI, Trajectory, apply_matrix
 from vehicle_sim.vehicle import LinearVehicle
 
 METHODS = ("exact", "rk4")
@@ -27,19 +27,18 @@ class VehicleResponse:
     accelerations q'' (batch, steps, n), at the input samples.
 
     The loads come first (the iteration of Figure 4 needs nothing else); states and accelerations are formed
-    from the propagation's coordinates when first asked for, i.e. once per committed window."""
+    from the propagation when first asked for, i.e. once per committed window."""
 
-    def __init__(self, integrator: "VehicleIntegrator", coordinates: np.ndarray, to_states: np.ndarray | None,
-                 inputs: np.ndarray, tyre_loads_n: np.ndarray):
+    def __init__(self, integrator: "VehicleIntegrator", trajectory: Trajectory, inputs: np.ndarray,
+                 tyre_loads_n: np.ndarray):
         self._integrator = integrator
-        self._coordinates = coordinates
-        self._to_states = to_states
+        self._trajectory = trajectory
         self._inputs = inputs
         self.tyre_loads_n = tyre_loads_n
 
     @cached_property
     def states(self) -> np.ndarray:
-        return self._coordinates if self._to_states is None else apply_matrix(self._coordinates, self._to_states)
+        return self._trajectory.states()
 
     @cached_property
     def accelerations(self) -> np.ndarray:
@@ -47,8 +46,7 @@ class VehicleResponse:
 
     @property
     def final_state(self) -> np.ndarray:
-        last = self._coordinates[:, -1, :]
-        return last if self._to_states is None else last @ self._to_states.T
+        return self._trajectory.final_state()
 
 
 def _as_batch(array: np.ndarray) -> np.ndarray:
@@ -77,10 +75,6 @@ class VehicleIntegrator:
         # q'' = [A_q, B_q] [x; w] (the acceleration rows of the state equations).
         self.acceleration_map = np.hstack([self.a[n:], self.b[n:]])
         self._discrete = DiscreteLTI(self.a, self.b, time_step_s) if method == "exact" else None
-        # [C, D] maps [x; w] to the dynamic tyre loads; [C V, D] maps [modal coordinates; w] (x = V c).
-        self._state_loads = np.hstack([self.c, self.d])
-        modal_output = None if self._discrete is None else self._discrete.modal_output
-        self._modal_loads = None if modal_output is None else np.hstack([self.c @ modal_output, self.d])
 
     def initial_state(self, batch: int = 1) -> np.ndarray:
         """Static equilibrium on a level road: zero state (q is measured from it)."""
@@ -100,22 +94,20 @@ class VehicleIntegrator:
         state = (
             self.initial_state(batch) if initial_state is None else np.asarray(initial_state, float).reshape(batch, -1)
         )
-        if self.vehicle.state_size == 0:
-            coordinates, to_states = np.zeros(inputs.shape[:2] + (0,)), None
-        elif self.method == "rk4":
-            coordinates, to_states = self._rk4(state, inputs), None
+        if self.method == "rk4" and self.vehicle.state_size:
+            trajectory = Trajectory(states=self._rk4(state, inputs))
+        elif self.vehicle.state_size:
+            trajectory = self._discrete.trajectory(state, inputs)
         else:
-            coordinates, to_states = self._discrete.propagate_coordinates(state, inputs)
-        return self.response(coordinates, to_states, inputs)
+            trajectory = Trajectory(states=np.zeros(inputs.shape[:2] + (0,)))
+        return self.response(trajectory, inputs)
 
-    def response(self, coordinates: np.ndarray, to_states: np.ndarray | None, inputs: np.ndarray) -> VehicleResponse:
-        """Tyre loads P = -(N_static + C x + D w) for inputs w = [u, u'] and states x = coordinates @ to_states^T
-        (x = coordinates if to_states is None), in one product from the coordinates."""
-        load_map = self._state_loads if to_states is None else self._modal_loads
-        loads = apply_matrix(np.concatenate([coordinates, inputs], axis=2), load_map)
+    def response(self, trajectory: Trajectory, inputs: np.ndarray) -> VehicleResponse:
+        """Tyre loads P = -(N_static + C x + D w) for the trajectory x and inputs w = [u, u']."""
+        loads = trajectory.outputs(self.c) + apply_matrix(inputs, self.d)
         loads += self.vehicle.static_tyre_loads_n
         np.negative(loads, out=loads)
-        return VehicleResponse(self, coordinates, to_states, inputs, loads)
+        return VehicleResponse(self, trajectory, inputs, loads)
 
     def _rk4(self, state: np.ndarray, inputs: np.ndarray) -> np.ndarray:
         dt = self.time_step_s
