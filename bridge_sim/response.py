@@ -214,7 +214,8 @@ class ModalOscillators:
         # 2 eta = N(q) y, N = G_e + (G_s - G_e conj(a)) q^-1 - G_s conj(a) q^-2, y = F / D(q) (all-pole, real).
         numerator = np.stack([end_gain, start_gain - end_gain * np.conj(transition),
                               -start_gain * np.conj(transition)])
-        self._pole_filters = [np.array([1.0, -2.0 * a.real, abs(a) ** 2]) for a in transition]
+        self._pole_sum, self._pole_product = 2.0 * transition.real, np.abs(transition) ** 2
+        self._pole_filters = [np.array([1.0, -total, product]) for total, product in zip(self._pole_sum, self._pole_product)]
         self._displacement_taps = numerator.real[:, :, None]
         self._velocity_taps = (self.eigenvalues * numerator).real[:, :, None]
         self._history_gain = end_gain * transition + start_gain
@@ -236,16 +237,19 @@ class ModalOscillators:
         last = history.real + self.transition.real * before_last
         filtered = np.empty((batch, count, steps + 2))
         filtered[:, :, 0], filtered[:, :, 1] = before_last, last
+        # lfilter's state (transposed direct form II) after the outputs y_{-2}, y_{-1}.
+        initial = np.stack([self._pole_sum * last - self._pole_product * before_last, -self._pole_product * last],
+                           axis=-1)
         for index, pole_filter in enumerate(self._pole_filters):
-            initial = np.stack([-pole_filter[1] * last[:, index] - pole_filter[2] * before_last[:, index],
-                                -pole_filter[2] * last[:, index]], axis=1)
-            filtered[:, index, 2:], _ = scipy.signal.lfilter([1.0], pole_filter, forces[:, index], axis=-1, zi=initial)
+            filtered[:, index, 2:], _ = scipy.signal.lfilter([1.0], pole_filter, forces[:, index], axis=-1,
+                                                             zi=initial[:, index])
         current, previous, earlier = filtered[:, :, 2:], filtered[:, :, 1:-1], filtered[:, :, :-2]
+        scratch = np.empty_like(current)
         outputs = []
         for taps in (self._displacement_taps, self._velocity_taps):
-            output = taps[0] * current
-            output += taps[1] * previous
-            output += taps[2] * earlier
+            output = np.multiply(taps[0], current)
+            output += np.multiply(taps[1], previous, out=scratch)
+            output += np.multiply(taps[2], earlier, out=scratch)
             outputs.append(output)
         return outputs[0], outputs[1]
 
@@ -296,9 +300,11 @@ def modal_forces(shapes: TyreShapes, loads: np.ndarray) -> np.ndarray:
     that every process agrees bit for bit."""
     batch, modes = shapes.values[0].shape[:2]
     forces = np.zeros((batch, modes, shapes.sample_count))
+    scratch = np.empty((batch, modes, max(stop - first for first, stop in shapes.ranges)))
     for tyre, ((first, stop), values) in enumerate(zip(shapes.ranges, shapes.values)):
         if stop > first:
-            forces[:, :, first:stop] += values * loads[:, None, first:stop, tyre]
+            product = np.multiply(values, loads[:, None, first:stop, tyre], out=scratch[:, :, : stop - first])
+            forces[:, :, first:stop] += product
     return forces
 
 
