@@ -35,7 +35,14 @@ from vbi.ros.common import (
     stop_requested,
     write_summary,
 )
-from vbi.ros.lockstep import decode_commit, decode_status, decode_window, status_message, window_message
+from vbi.ros.lockstep import (
+    RawJointState,
+    decode_commit,
+    decode_status,
+    decode_window,
+    encode_window,
+    status_message,
+)
 from vbi_common.conventions import SENSOR_QUANTITIES, LockstepKey, load_conventions
 from vbi_common.crossing import check_time_step, contact_step_count, plan_crossing
 from vbi_common.scenario import load_scenario
@@ -74,7 +81,7 @@ class BridgeNode(VbiNode):
         qos = lambda spec: ros_qos(self.conventions.qos(spec))  # noqa: E731
         self.response_pub = self.create_publisher(JointState, lockstep.response.topic, qos(lockstep.response))
         self.status_pub = self.create_publisher(String, lockstep.status.topic, qos(lockstep.status))
-        self.create_subscription(JointState, lockstep.request.topic, self.on_request, qos(lockstep.request))
+        self.create_subscription(JointState, lockstep.request.topic, self.on_request, qos(lockstep.request), raw=True)
         self.create_subscription(String, lockstep.status.topic, self.on_status, qos(lockstep.status))
         self.clock_pub = self.create_publisher(Clock, self.conventions.clock.topic, qos(self.conventions.clock))
         self.clock_serializer = BatchSerializer.for_template(Clock(), [], stamp="clock")
@@ -151,7 +158,7 @@ class BridgeNode(VbiNode):
             "expected_x": expected_x,
             "answered": None,
             "pending": None,
-            "look_ahead": None,
+            "look_ahead": False,
             "next_window": 0,
             "committed": CommittedBatch(),
             "static": static,
@@ -184,8 +191,11 @@ class BridgeNode(VbiNode):
         return series
 
     # --- lockstep --------------------------------------------------------------------------------------
-    def on_request(self, message: JointState) -> None:
-        key = LockstepKey.decode(message.header.frame_id)
+    def on_request(self, raw: bytes) -> None:
+        message = RawJointState.parse(raw)
+        if message is None:
+            return self.drop("malformed")
+        key = LockstepKey.decode(message.frame_id)
         run = self.active
         if key is None:
             return self.drop("bad_key")
@@ -204,7 +214,7 @@ class BridgeNode(VbiNode):
         else:
             window, iteration = answered
             another = key.window == window and key.iteration == iteration + 1 and run["next_window"] == window
-            following = key.window == window + 1 and key.iteration == 1 and run["look_ahead"] is not None
+            following = key.window == window + 1 and key.iteration == 1 and run["look_ahead"]
             accepted, commits = another or following, following and run["next_window"] == window
         if not accepted:
             return self.drop("unexpected_window_or_iteration")
@@ -214,30 +224,40 @@ class BridgeNode(VbiNode):
             return self.drop(reason)
         if commits:
             self._commit(answered[0])
-        result, look_ahead, answered_loads = self._solve_with_look_ahead(key.window, start, stop, data)
-        self.response_pub.publish(window_message(key, start * run["dt_ns"], run["tyre_names"], result.deflection_m[0],
-                                                 result.deflection_rate_m_s[0], answered_loads))
+        result, deflection, rate, answered_loads = self._solve_with_look_ahead(key.window, start, stop, data)
+        self.response_pub.publish(encode_window(key, start * run["dt_ns"], run["tyre_names"], deflection, rate,
+                                                 answered_loads))
         run["answered"], run["pending"] = (key.window, key.iteration), result.window(0, stop - start + 1)
-        run["look_ahead"] = None if look_ahead is None else result.window(stop - start, None)
+        run["look_ahead"] = key.window + 1 < len(run["windows"])
         self._publish_committed()
 
     def _solve_with_look_ahead(self, window: int, start: int, stop: int, data):
         """The window's answer and, unless it is the last window, the look-ahead: iteration 0 of the next window
         as if this answer were committed, i.e. with the loads held at this window's last sample (what the vehicle
         would send) and the crossing plan's tyre positions. Both in one solve over the two windows (the hold
-        makes the load piecewise linear across them). It travels with the answer, so a window that converges at
-        its first iteration costs one round trip. Returns the solution, the look-ahead flag, the loads answered."""
+        makes the load piecewise linear across them); when no tyre touches the deck in the next window (the
+        free-vibration tail) the look-ahead's deflections under the tyres are zero and only this window is
+        solved. It travels with the answer, so a window that converges at its first iteration costs one round
+        trip; it is never committed (a window commits an iteration >= 1). Returns the solution and the answer's
+        deflection, rate and loads rows (this window's samples, then the look-ahead's after the shared one)."""
         run = self.active
         loads, speeds, tyre_x = data.effort, data.velocity, data.position
-        following = window + 1 < len(run["windows"])
-        if following:
-            end = run["windows"][window + 1][1]
-            extra = end - stop
-            loads = np.concatenate([loads, np.repeat(loads[-1:], extra, axis=0)])
-            speeds = np.concatenate([speeds, np.full((extra, run["tyres"]), run["speed_m_s"])])
-            tyre_x = np.concatenate([tyre_x, run["expected_x"][0, stop + 1 : end + 1]])
+        if window + 1 == len(run["windows"]):
+            result = run["half"].solve(tyre_x[None], speeds[None], loads[None], start)
+            return result, result.deflection_m[0], result.deflection_rate_m_s[0], loads
+        end = run["windows"][window + 1][1]
+        extra = end - stop
+        loads = np.concatenate([loads, np.repeat(loads[-1:], extra, axis=0)])
+        look_ahead_x = run["expected_x"][0, stop + 1 : end + 1]
+        if not np.any((look_ahead_x >= 0.0) & (look_ahead_x <= self.model.length_m)):
+            result = run["half"].solve(tyre_x[None], speeds[None], data.effort[None], start)
+            idle = np.zeros((extra, run["tyres"]))
+            return (result, np.concatenate([result.deflection_m[0], idle]),
+                    np.concatenate([result.deflection_rate_m_s[0], idle]), loads)
+        speeds = np.concatenate([speeds, np.full((extra, run["tyres"]), run["speed_m_s"])])
+        tyre_x = np.concatenate([tyre_x, look_ahead_x])
         result = run["half"].solve(tyre_x[None], speeds[None], loads[None], start)
-        return result, following or None, loads
+        return result, result.deflection_m[0], result.deflection_rate_m_s[0], loads
 
     def _commit(self, window: int) -> None:
         """Accept the last answer of ``window``: advance the modal state, queue its samples for the streams."""
@@ -246,10 +266,9 @@ class BridgeNode(VbiNode):
         start, stop = run["windows"][window]
         run["committed"].add((window, run["pending"]), stop - start + (window == 0))
         run["next_window"] = window + 1
-        if run["look_ahead"] is not None:
-            run["pending"] = run["look_ahead"]  # iteration 0 of the next window, already answered
+        run["pending"] = None  # the next window's iteration 0 was answered with this one (the look-ahead)
 
-    def _explicit_commit(self, message: JointState, key: LockstepKey) -> None:
+    def _explicit_commit(self, message: RawJointState, key: LockstepKey) -> None:
         run = self.active
         _, bounds = decode_commit(message)
         answered = run["answered"]

@@ -9,45 +9,134 @@ sample-major into the arrays; ``header.stamp`` is the simulation time of the win
 * response, iteration i: position = deck deflection under the tyre [m, up], velocity = its rate as the tyre
   sees it [m/s], effort = the loads it answers [N]; unless w is the last window the arrays run on over window
   w + 1 (whose first sample is w's last) with the loads held at their value at w's last sample: the
-  look-ahead, iteration 0 of window w + 1 as if this answer were committed;
+  look-ahead, iteration 0 of window w + 1 as if this answer were committed (zero deflections where no tyre is on
+  the deck);
 * request ``commit`` (the last window only): name = (start_sample, stop_sample), position = (start, stop),
   velocity = effort = 0.
 
 The handshake and run state travel as JSON in ``std_msgs/String`` on the status topic.
+
+Window messages are written and read as their CDR bytes (``Publisher.publish(bytes)``, raw subscriptions):
+encoding puts the arrays straight into the serialised message and decoding reads them in place, instead of
+converting a Python message with thousands of floats in each direction (a W = 1 round trip costs ~250 us
+instead of ~450 us here). The layout is plain CDR (XCDR1) of ``sensor_msgs/JointState``, checked byte for byte
+against rclpy's serializer in the tests; a node may still receive messages from any publisher of the type.
 """
 
 from __future__ import annotations
 
-import array
 import json
+import struct
 from dataclasses import dataclass
 
 import numpy as np
-from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from vbi.ros.common import NANOSECONDS
 from vbi_common.conventions import LockstepKey
 
 
-def _float_array(values: np.ndarray) -> array.array:
-    data = array.array("d")
-    data.frombytes(np.ascontiguousarray(values, dtype=float).tobytes())
-    return data
+_LITTLE_ENDIAN_CDR = b"\x00\x01\x00\x00"
 
 
-def window_message(key: LockstepKey, time_ns: int, tyre_names: list[str], position, velocity, effort) -> JointState:
-    message = JointState(name=tyre_names)
-    message.header.stamp.sec, message.header.stamp.nanosec = divmod(int(time_ns), NANOSECONDS)
-    message.header.frame_id = key.encode()
-    message.position = _float_array(position)
-    message.velocity = _float_array(velocity)
-    message.effort = _float_array(effort)
-    return message
+def _aligned(offset: int, size: int) -> int:
+    """The next offset aligned to ``size``, counted from the end of the 4-byte encapsulation header."""
+    return offset + (-(offset - 4)) % size
 
 
-def commit_message(key: LockstepKey, time_ns: int, start: int, stop: int) -> JointState:
-    return window_message(key, time_ns, ["start_sample", "stop_sample"], [start, stop], [0.0, 0.0], [0.0, 0.0])
+def _string_size(offset: int, text: bytes) -> int:
+    return _aligned(offset, 4) + 4 + len(text) + 1
+
+
+def encode_window(key: LockstepKey, time_ns: int, tyre_names: list[str], position, velocity, effort) -> bytes:
+    """The serialised JointState of a window message: header, names, and three float64 arrays."""
+    strings = [key.encode().encode()] + [name.encode() for name in tyre_names]
+    arrays = [np.ascontiguousarray(values, dtype="<f8").ravel() for values in (position, velocity, effort)]
+    layout, offset = [], 12  # after the encapsulation header and the stamp
+    for index, text in enumerate(strings):
+        if index == 1:  # the names' count precedes them
+            offset = _aligned(offset, 4)
+            layout.append(("count", offset, len(tyre_names)))
+            offset += 4
+        offset = _aligned(offset, 4)
+        layout.append(("string", offset, text))
+        offset += 4 + len(text) + 1
+    for values in arrays:
+        offset = _aligned(offset, 4)
+        layout.append(("count", offset, values.size))
+        offset += 4
+        if values.size:
+            offset = _aligned(offset, 8)
+            layout.append(("floats", offset, values))
+            offset += 8 * values.size
+    buffer = bytearray(offset)
+    buffer[:4] = _LITTLE_ENDIAN_CDR
+    struct.pack_into("<iI", buffer, 4, *divmod(int(time_ns), NANOSECONDS))
+    for kind, position_in_buffer, value in layout:
+        if kind == "count":
+            struct.pack_into("<I", buffer, position_in_buffer, value)
+        elif kind == "string":
+            struct.pack_into("<I", buffer, position_in_buffer, len(value) + 1)
+            buffer[position_in_buffer + 4 : position_in_buffer + 4 + len(value)] = value
+        else:
+            np.frombuffer(buffer, dtype="<f8", count=value.size, offset=position_in_buffer)[:] = value
+    return bytes(buffer)
+
+
+def commit_message(key: LockstepKey, time_ns: int, start: int, stop: int) -> bytes:
+    return encode_window(key, time_ns, ["start_sample", "stop_sample"], [start, stop], [0.0, 0.0], [0.0, 0.0])
+
+
+@dataclass(frozen=True)
+class RawJointState:
+    """A serialised JointState read in place: key (frame id), stamp, names and the three arrays (views)."""
+
+    frame_id: str
+    time_ns: int
+    names: list[str]
+    position: np.ndarray
+    velocity: np.ndarray
+    effort: np.ndarray
+
+    @classmethod
+    def parse(cls, raw: bytes) -> "RawJointState | None":
+        """None if the bytes are not a well-formed CDR JointState."""
+        if len(raw) < 16 or raw[0] != 0 or raw[1] not in (0, 1):
+            return None
+        order = "<" if raw[1] == 1 else ">"
+        try:
+            sec, nanosec = struct.unpack_from(order + "iI", raw, 4)
+            offset = 12
+
+            def text() -> str:
+                nonlocal offset
+                offset = _aligned(offset, 4)
+                (size,) = struct.unpack_from(order + "I", raw, offset)
+                if size < 1 or offset + 4 + size > len(raw):
+                    raise ValueError("string out of range")
+                value = raw[offset + 4 : offset + 3 + size].decode()
+                offset += 4 + size
+                return value
+
+            frame_id = text()
+            offset = _aligned(offset, 4)
+            (count,) = struct.unpack_from(order + "I", raw, offset)
+            offset += 4
+            if count > len(raw):
+                raise ValueError("too many names")
+            names = [text() for _ in range(count)]
+            arrays = []
+            for _ in range(3):
+                offset = _aligned(offset, 4)
+                (size,) = struct.unpack_from(order + "I", raw, offset)
+                offset = _aligned(offset + 4, 8) if size else offset + 4
+                if offset + 8 * size > len(raw):
+                    raise ValueError("array out of range")
+                arrays.append(np.frombuffer(raw, dtype=order + "f8", count=size, offset=offset))
+                offset += 8 * size
+        except (struct.error, ValueError, UnicodeDecodeError):
+            return None
+        return cls(frame_id, sec * NANOSECONDS + nanosec, names, *arrays)
 
 
 @dataclass(frozen=True)
@@ -66,27 +155,25 @@ class WindowData:
                           self.effort[first:stop])
 
 
-def decode_window(message: JointState, samples: int, tyres: int) -> tuple[WindowData | None, str]:
+def decode_window(message: RawJointState, samples: int, tyres: int) -> tuple[WindowData | None, str]:
     """The window's arrays, or None and the reason to drop it (bad key, wrong sizes, non-finite values)."""
-    key = LockstepKey.decode(message.header.frame_id)
+    key = LockstepKey.decode(message.frame_id)
     if key is None:
         return None, "bad_key"
     expected = samples * tyres
-    if len(message.name) != tyres or any(
-        len(values) != expected for values in (message.position, message.velocity, message.effort)
+    if len(message.names) != tyres or any(
+        values.size != expected for values in (message.position, message.velocity, message.effort)
     ):
         return None, "wrong_size"
-    arrays = [np.frombuffer(values, dtype=float).reshape(samples, tyres) for values in
-              (message.position, message.velocity, message.effort)]  # read-only views of the message's buffers
+    arrays = [values.reshape(samples, tyres) for values in (message.position, message.velocity, message.effort)]
     if not all(np.isfinite(values).all() for values in arrays):
         return None, "not_finite"
-    time_ns = message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec
-    return WindowData(key, time_ns, *arrays), ""
+    return WindowData(key, message.time_ns, *arrays), ""
 
 
-def decode_commit(message: JointState) -> tuple[LockstepKey | None, tuple[int, int] | None]:
-    key = LockstepKey.decode(message.header.frame_id)
-    if key is None or key.step != "commit" or len(message.position) != 2:
+def decode_commit(message: RawJointState) -> tuple[LockstepKey | None, tuple[int, int] | None]:
+    key = LockstepKey.decode(message.frame_id)
+    if key is None or key.step != "commit" or message.position.size != 2:
         return None, None
     start, stop = message.position
     if not (np.isfinite(start) and np.isfinite(stop)):

@@ -19,7 +19,14 @@ from std_msgs.msg import String
 from vbi.coupling import WindowedCoupler
 from vbi.ros.batch_serializer import BatchSerializer, CommittedBatch, publish_samples
 from vbi.ros.common import NodeFailure, VbiNode, declare, resolve_config_path, ros_qos, run_node, write_summary
-from vbi.ros.lockstep import commit_message, decode_status, decode_window, status_message, window_message
+from vbi.ros.lockstep import (
+    RawJointState,
+    commit_message,
+    decode_status,
+    decode_window,
+    encode_window,
+    status_message,
+)
 from vbi_common.conventions import LockstepKey, load_conventions
 from vbi_common.crossing import check_time_step, crossing_step_count
 from vbi_common.errors import InputError
@@ -68,7 +75,7 @@ class RosBridgeEndpoint:
         samples = tyre_x_m.shape[1]
         self.awaited, self.answer, self.look_ahead = key, None, None
         speeds = np.full((samples, tyre_x_m.shape[2]), node.plan.speed_m_s)
-        node.request_pub.publish(window_message(key, start * node.dt_ns, node.tyre_names, tyre_x_m[0], speeds,
+        node.request_pub.publish(encode_window(key, start * node.dt_ns, node.tyre_names, tyre_x_m[0], speeds,
                                                 tyre_loads_n[0]))
         self.run_deferred()
         try:
@@ -92,8 +99,11 @@ class RosBridgeEndpoint:
             node.request_pub.publish(commit_message(LockstepKey(node.run_id, window, "commit"), start * node.dt_ns,
                                                     start, stop))
 
-    def on_response(self, message: JointState) -> None:
-        key = LockstepKey.decode(message.header.frame_id)
+    def on_response(self, raw: bytes) -> None:
+        message = RawJointState.parse(raw)
+        if message is None:
+            return self.node.drop("malformed")
+        key = LockstepKey.decode(message.frame_id)
         node = self.node
         if key is None:
             return node.drop("bad_key")
@@ -161,7 +171,7 @@ class VehicleNode(VbiNode):
         self.status_pub = self.create_publisher(String, lockstep.status.topic, qos(lockstep.status))
         self.endpoint = RosBridgeEndpoint(self)
         self.response_sub = self.create_subscription(JointState, lockstep.response.topic, self.endpoint.on_response,
-                                                     qos(lockstep.response))
+                                                     qos(lockstep.response), raw=True)
         self.create_subscription(String, lockstep.status.topic, self.on_status, qos(lockstep.status))
         self.stream_pubs = {}
         for name, dofs in STREAM_DOFS.items():
