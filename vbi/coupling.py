@@ -17,6 +17,7 @@ W = the whole crossing is the paper's procedure; W = 1 is step-by-step coupling.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Callable, Protocol
 
 import numpy as np
@@ -76,15 +77,20 @@ class LocalBridge:
 class CoupledHistory:
     """What the vehicle side holds after the crossing (batch, samples, ...)."""
 
+    vehicle: VehicleHalf
     tyre_loads_n: np.ndarray
     deflection_m: np.ndarray
     deflection_rate_m_s: np.ndarray
     vehicle_states: np.ndarray
-    vehicle_accelerations: np.ndarray
     iterations: int = 0
     max_window_iterations: int = 0
     max_residual: float = 0.0
     windows: int = 0
+
+    @cached_property
+    def vehicle_accelerations(self) -> np.ndarray:
+        """q'' at every sample, from the committed states and contact inputs (once, not window by window)."""
+        return self.vehicle.accelerations(self.vehicle_states, self.deflection_m, self.deflection_rate_m_s)
 
 
 def window_bounds(step_count: int, window_steps: int, contact_steps: int | None = None) -> list[tuple[int, int]]:
@@ -123,11 +129,11 @@ class WindowedCoupler:
         batch, samples, tyres = self.tyre_x_m.shape
         integrator = self.vehicle.integrator
         history = CoupledHistory(
+            vehicle=self.vehicle,
             tyre_loads_n=np.zeros((batch, samples, tyres)),
             deflection_m=np.zeros((batch, samples, tyres)),
             deflection_rate_m_s=np.zeros((batch, samples, tyres)),
             vehicle_states=np.zeros((batch, samples, integrator.vehicle.state_size)),
-            vehicle_accelerations=np.zeros((batch, samples, integrator.vehicle.dof_count)),
         )
         first = self.vehicle.solve(0, history.deflection_m[:, :1], history.deflection_rate_m_s[:, :1])
         history.tyre_loads_n[:, 0] = first.tyre_loads_n[:, 0]
@@ -153,7 +159,6 @@ class WindowedCoupler:
             history.deflection_m[:, window] = deflection[:, first:]
             history.deflection_rate_m_s[:, window] = rate[:, first:]
             history.vehicle_states[:, window] = response.states[:, first:]
-            history.vehicle_accelerations[:, window] = response.accelerations[:, first:]
             history.iterations += monitor.iterations
             history.max_window_iterations = max(history.max_window_iterations, monitor.iterations)
             history.max_residual = max(history.max_residual, residual)

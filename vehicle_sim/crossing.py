@@ -69,6 +69,13 @@ class VehicleHalf:
         velocity = deflection_rate_m_s + self.road_rate_m_s[:, start:stop]
         return self.integrator.simulate(displacement, velocity, initial_state=self.state)
 
+    def accelerations(self, states: np.ndarray, deflection_m: np.ndarray, deflection_rate_m_s: np.ndarray) -> np.ndarray:
+        """q'' at the crossing's samples from states and the deflection (and rate) under the tyres there."""
+        samples = states.shape[1]
+        inputs = np.concatenate([deflection_m + self.road_elevation_m[:, :samples],
+                                 deflection_rate_m_s + self.road_rate_m_s[:, :samples]], axis=2)
+        return self.integrator.accelerations(states, inputs)
+
     def commit(self, response: VehicleResponse) -> None:
         self.state = response.final_state.copy()
 

@@ -42,7 +42,7 @@ class VehicleResponse:
 
     @cached_property
     def accelerations(self) -> np.ndarray:
-        return apply_matrix(np.concatenate([self.states, self._inputs], axis=2), self._integrator.acceleration_map)
+        return self._integrator.accelerations(self.states, self._inputs)
 
     @property
     def final_state(self) -> np.ndarray:
@@ -108,6 +108,10 @@ class VehicleIntegrator:
         loads += self.vehicle.static_tyre_loads_n
         np.negative(loads, out=loads)
         return VehicleResponse(self, trajectory, inputs, loads)
+
+    def accelerations(self, states: np.ndarray, inputs: np.ndarray) -> np.ndarray:
+        """q'' = [A_q, B_q] [x; w] for states x and inputs w = [u, u'] (batch, steps, ...)."""
+        return apply_matrix(np.concatenate([states, inputs], axis=2), self.acceleration_map)
 
     def _rk4(self, state: np.ndarray, inputs: np.ndarray) -> np.ndarray:
         dt = self.time_step_s

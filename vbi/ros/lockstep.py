@@ -28,6 +28,7 @@ from __future__ import annotations
 import json
 import struct
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from std_msgs.msg import String
@@ -48,38 +49,51 @@ def _string_size(offset: int, text: bytes) -> int:
     return _aligned(offset, 4) + 4 + len(text) + 1
 
 
-def encode_window(key: LockstepKey, time_ns: int, tyre_names: list[str], position, velocity, effort) -> bytes:
-    """The serialised JointState of a window message: header, names, and three float64 arrays."""
-    strings = [key.encode().encode()] + [name.encode() for name in tyre_names]
-    arrays = [np.ascontiguousarray(values, dtype="<f8").ravel() for values in (position, velocity, effort)]
+@lru_cache(maxsize=64)
+def _window_layout(frame_id_size: int, names: tuple[str, ...], size: int) -> tuple[bytes, int, tuple[int, ...]]:
+    """A window message's bytes with everything but the stamp, frame id and array values written, the frame
+    id's offset and the three arrays' offsets (each array ``size`` float64 values)."""
+    strings = [b"\x00" * frame_id_size] + [name.encode() for name in names]
     layout, offset = [], 12  # after the encapsulation header and the stamp
     for index, text in enumerate(strings):
         if index == 1:  # the names' count precedes them
             offset = _aligned(offset, 4)
-            layout.append(("count", offset, len(tyre_names)))
+            layout.append((offset, len(names), b""))
             offset += 4
         offset = _aligned(offset, 4)
-        layout.append(("string", offset, text))
+        layout.append((offset, len(text) + 1, text))
         offset += 4 + len(text) + 1
-    for values in arrays:
+    starts = []
+    for _ in range(3):
         offset = _aligned(offset, 4)
-        layout.append(("count", offset, values.size))
+        layout.append((offset, size, b""))
         offset += 4
-        if values.size:
+        if size:
             offset = _aligned(offset, 8)
-            layout.append(("floats", offset, values))
-            offset += 8 * values.size
+            starts.append(offset)
+            offset += 8 * size
+        else:
+            starts.append(offset)
     buffer = bytearray(offset)
     buffer[:4] = _LITTLE_ENDIAN_CDR
+    for position, count, text in layout:
+        struct.pack_into("<I", buffer, position, count)
+        buffer[position + 4 : position + 4 + len(text)] = text
+    return bytes(buffer), layout[0][0] + 4, tuple(starts)
+
+
+def encode_window(key: LockstepKey, time_ns: int, tyre_names: list[str], position, velocity, effort) -> bytes:
+    """The serialised JointState of a window message: header, names, and three float64 arrays of equal size."""
+    frame_id = key.encode().encode()
+    arrays = [np.ascontiguousarray(values, dtype="<f8").ravel() for values in (position, velocity, effort)]
+    template, frame_offset, starts = _window_layout(len(frame_id), tuple(tyre_names), arrays[0].size)
+    buffer = bytearray(template)
     struct.pack_into("<iI", buffer, 4, *divmod(int(time_ns), NANOSECONDS))
-    for kind, position_in_buffer, value in layout:
-        if kind == "count":
-            struct.pack_into("<I", buffer, position_in_buffer, value)
-        elif kind == "string":
-            struct.pack_into("<I", buffer, position_in_buffer, len(value) + 1)
-            buffer[position_in_buffer + 4 : position_in_buffer + 4 + len(value)] = value
-        else:
-            np.frombuffer(buffer, dtype="<f8", count=value.size, offset=position_in_buffer)[:] = value
+    buffer[frame_offset : frame_offset + len(frame_id)] = frame_id
+    for values, start in zip(arrays, starts):
+        if values.size != arrays[0].size:
+            raise ValueError("a window message's three arrays must have one value per tyre and sample each")
+        np.frombuffer(buffer, dtype="<f8", count=values.size, offset=start)[:] = values
     return bytes(buffer)
 
 
