@@ -90,8 +90,8 @@ def main() -> None:
     print(f"  ROS nodes, W = 1: {stepwise:.2f} s (median of 3) for {windows} windows ({iterations} iterations, "
           f"one request/response round trip per converged window): {windows / stepwise:,.0f} steps/s "
           f"(target >= 1,000; runs: {', '.join(f'{windows / seconds:,.0f}' for seconds, *_ in stepwise_runs)}); "
-          f"{stepwise / windows * 1e6:,.0f} us per step against a bare JointState round trip of {floor_us:.0f} us "
-          "(bench/ros_round_trip.py, same minutes)")
+          f"{stepwise / windows * 1e6:,.0f} us per step against a bare round trip of the same serialised JointState of "
+          f"{floor_us:.0f} us (bench/ros_round_trip.py, same minutes)")
     print(f"  vbi run (3 processes, discovery, 33,280 messages recorded), W = whole: {run['wall_s']:.1f} s wall")
 
 

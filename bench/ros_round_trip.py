@@ -1,5 +1,6 @@
 """The transport floor of the lockstep: a bare JointState request/response between two rclpy processes, with the
-lockstep's QoS and executor and the message size of a W = 1 window. Asserts nothing.
+lockstep's QoS, executor and encoding (serialised bytes, raw subscriptions) and the message size of a W = 1
+window. Asserts nothing.
 
 Run: python bench/ros_round_trip.py [count]   (own ROS domain, LOCALHOST discovery; prints the median in us)
      python bench/ros_round_trip.py --echo     (the answering side, started by the first)
@@ -10,11 +11,13 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import rclpy
 from sensor_msgs.msg import JointState
 
 from vbi.ros.common import make_executor, ros_qos
-from vbi_common.conventions import load_conventions
+from vbi.ros.lockstep import encode_window
+from vbi_common.conventions import LockstepKey, load_conventions
 from vbi_common.ros_env import DomainLease, localhost_environment
 
 REQUEST, RESPONSE = "/bench/round_trip/request", "/bench/round_trip/response"
@@ -26,7 +29,7 @@ def _endpoint(name: str, publish_on: str, listen_on: str):
     qos = ros_qos(load_conventions().qos(load_conventions().lockstep.request))
     inbox: list = []
     publisher = node.create_publisher(JointState, publish_on, qos)
-    subscription = node.create_subscription(JointState, listen_on, inbox.append, qos)
+    subscription = node.create_subscription(JointState, listen_on, inbox.append, qos, raw=True)
     executor = make_executor()
     executor.add_node(node)
     while publisher.get_subscription_count() < 1 or subscription.get_publisher_count() < 1:
@@ -46,9 +49,9 @@ def echo() -> None:
 
 def measure(count: int) -> float:
     publisher, executor, inbox = _endpoint("round_trip_ping", REQUEST, RESPONSE)
-    message = JointState(name=["front_left", "front_right", "rear_left", "rear_right"])
-    message.header.frame_id = "0123456789ab/1234/1"
-    message.position, message.velocity, message.effort = [0.0] * 8, [0.0] * 8, [0.0] * 8
+    key = LockstepKey("0123456789ab", 1234, "1")
+    values = np.zeros((2, 4))
+    message = encode_window(key, 0, ["front_left", "front_right", "rear_left", "rear_right"], values, values, values)
     samples = []
     for index in range(count + 100):
         start = time.perf_counter()
