@@ -146,14 +146,19 @@ class BridgeNode(VbiNode):
         )
         decimation = self.scenario.sensor_decimation
         published_samples = steps // decimation + 1
+        windows = window_bounds(steps, int(hello["window_steps"]),
+                                contact_step_count(expected_x, self.scenario.bridge.length_m))
+        touching = ((expected_x[0] >= 0.0) & (expected_x[0] <= self.model.length_m)).any(axis=1)
+        on_deck = np.concatenate([[0], np.cumsum(touching)])  # on_deck[k]: samples before k with a tyre on deck
         self.active = {
             "run_id": hello["run_id"],
             "tyres": len(hello["tyre_names"]),
             "tyre_names": list(hello["tyre_names"]),
             "speed_m_s": speed,
             "own_steps": int(hello["own_step_count"]),
-            "windows": window_bounds(steps, int(hello["window_steps"]),
-                                     contact_step_count(expected_x, self.scenario.bridge.length_m)),
+            "windows": windows,
+            # whether a tyre touches the deck in window w + 1 after its first sample (w's look-ahead)
+            "look_ahead_on_deck": [bool(on_deck[end + 1] > on_deck[first + 1]) for first, end in windows[1:]],
             "half": BridgeHalf(system, 1, expected_x),
             "expected_x": expected_x,
             "answered": None,
@@ -248,14 +253,13 @@ class BridgeNode(VbiNode):
         end = run["windows"][window + 1][1]
         extra = end - stop
         loads = np.concatenate([loads, np.repeat(loads[-1:], extra, axis=0)])
-        look_ahead_x = run["expected_x"][0, stop + 1 : end + 1]
-        if not np.any((look_ahead_x >= 0.0) & (look_ahead_x <= self.model.length_m)):
+        if not run["look_ahead_on_deck"][window]:
             result = run["half"].solve(tyre_x[None], speeds[None], data.effort[None], start)
             idle = np.zeros((extra, run["tyres"]))
             return (result, np.concatenate([result.deflection_m[0], idle]),
                     np.concatenate([result.deflection_rate_m_s[0], idle]), loads)
         speeds = np.concatenate([speeds, np.full((extra, run["tyres"]), run["speed_m_s"])])
-        tyre_x = np.concatenate([tyre_x, look_ahead_x])
+        tyre_x = np.concatenate([tyre_x, run["expected_x"][0, stop + 1 : end + 1]])
         result = run["half"].solve(tyre_x[None], speeds[None], loads[None], start)
         return result, result.deflection_m[0], result.deflection_rate_m_s[0], loads
 

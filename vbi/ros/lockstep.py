@@ -101,16 +101,20 @@ def commit_message(key: LockstepKey, time_ns: int, start: int, stop: int) -> byt
     return encode_window(key, time_ns, ["start_sample", "stop_sample"], [start, stop], [0.0, 0.0], [0.0, 0.0])
 
 
-@dataclass(frozen=True)
 class RawJointState:
-    """A serialised JointState read in place: key (frame id), stamp, names and the three arrays (views)."""
+    """A serialised JointState read in place: frame id (the key), stamp, the names (decoded when asked for) and
+    the three arrays (views of the bytes)."""
 
-    frame_id: str
-    time_ns: int
-    names: list[str]
-    position: np.ndarray
-    velocity: np.ndarray
-    effort: np.ndarray
+    __slots__ = ("frame_id", "time_ns", "name_count", "_name_spans", "_raw", "position", "velocity", "effort")
+
+    def __init__(self, raw: bytes, frame_id: str, time_ns: int, name_spans: list[tuple[int, int]], arrays):
+        self._raw, self.frame_id, self.time_ns = raw, frame_id, time_ns
+        self._name_spans, self.name_count = name_spans, len(name_spans)
+        self.position, self.velocity, self.effort = arrays
+
+    @property
+    def names(self) -> list[str]:
+        return [self._raw[start:stop].decode() for start, stop in self._name_spans]
 
     @classmethod
     def parse(cls, raw: bytes) -> "RawJointState | None":
@@ -118,39 +122,37 @@ class RawJointState:
         if len(raw) < 16 or raw[0] != 0 or raw[1] not in (0, 1):
             return None
         order = "<" if raw[1] == 1 else ">"
+        length = len(raw)
         try:
-            sec, nanosec = struct.unpack_from(order + "iI", raw, 4)
-            offset = 12
-
-            def text() -> str:
-                nonlocal offset
-                offset = _aligned(offset, 4)
-                (size,) = struct.unpack_from(order + "I", raw, offset)
-                if size < 1 or offset + 4 + size > len(raw):
-                    raise ValueError("string out of range")
-                value = raw[offset + 4 : offset + 3 + size].decode()
-                offset += 4 + size
-                return value
-
-            frame_id = text()
-            offset = _aligned(offset, 4)
+            sec, nanosec, size = struct.unpack_from(order + "iII", raw, 4)
+            if size < 1 or 16 + size > length:
+                raise ValueError("frame id out of range")
+            frame_id = raw[16 : 15 + size].decode()
+            offset = _aligned(16 + size, 4)
             (count,) = struct.unpack_from(order + "I", raw, offset)
             offset += 4
-            if count > len(raw):
+            if count > length:
                 raise ValueError("too many names")
-            names = [text() for _ in range(count)]
+            spans = []
+            for _ in range(count):
+                offset = _aligned(offset, 4)
+                (size,) = struct.unpack_from(order + "I", raw, offset)
+                if size < 1 or offset + 4 + size > length:
+                    raise ValueError("name out of range")
+                spans.append((offset + 4, offset + 3 + size))
+                offset += 4 + size
             arrays = []
             for _ in range(3):
                 offset = _aligned(offset, 4)
                 (size,) = struct.unpack_from(order + "I", raw, offset)
                 offset = _aligned(offset + 4, 8) if size else offset + 4
-                if offset + 8 * size > len(raw):
+                if offset + 8 * size > length:
                     raise ValueError("array out of range")
                 arrays.append(np.frombuffer(raw, dtype=order + "f8", count=size, offset=offset))
                 offset += 8 * size
         except (struct.error, ValueError, UnicodeDecodeError):
             return None
-        return cls(frame_id, sec * NANOSECONDS + nanosec, names, *arrays)
+        return cls(raw, frame_id, sec * NANOSECONDS + nanosec, spans, arrays)
 
 
 @dataclass(frozen=True)
@@ -175,7 +177,7 @@ def decode_window(message: RawJointState, samples: int, tyres: int) -> tuple[Win
     if key is None:
         return None, "bad_key"
     expected = samples * tyres
-    if len(message.names) != tyres or any(
+    if message.name_count != tyres or any(
         values.size != expected for values in (message.position, message.velocity, message.effort)
     ):
         return None, "wrong_size"
