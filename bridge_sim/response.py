@@ -141,7 +141,8 @@ class TyrePathShapes:
         t = scaled - index
         t2 = t * t
         t3 = t2 * t
-        weights = np.stack([2.0 * t3 - 3.0 * t2 + 1.0, (t3 - 2.0 * t2 + t) * h, 3.0 * t2 - 2.0 * t3, (t3 - t2) * h], axis=1)
+        weights = np.stack([2.0 * t3 - 3.0 * t2 + 1.0, (t3 - 2.0 * t2 + t) * h,
+                            3.0 * t2 - 2.0 * t3, (t3 - t2) * h], axis=1)
         weights *= on_deck.reshape(-1, 1)
         columns = np.stack([index, index + points, index + 1, index + 1 + points], axis=1)
         count = index.size
@@ -191,7 +192,8 @@ class ModalOscillators:
     Long windows run the same recurrence in real arithmetic: with a = e^{lambda h}, 2 eta = N(q) y where
     y is F through the real all-pole filter 1 / ((1 - a q^-1)(1 - conj(a) q^-1)) (one ``lfilter`` per mode)
     and N(q) a three-tap numerator, so T = Re N(q) y and T' = Re lambda N(q) y are short FIR sums over all
-    modes at once; the two samples of y before the window are chosen to reproduce the initial state.
+    modes at once; the two samples of y before the window are chosen to reproduce the initial state. The
+    price is rounding of ~eps / (omega h)^2 relative (the pole pair sits near 1), 6e-13 for mode 1 at 1 ms.
     """
 
     def __init__(self, model, time_step_s: float):
@@ -215,7 +217,8 @@ class ModalOscillators:
         numerator = np.stack([end_gain, start_gain - end_gain * np.conj(transition),
                               -start_gain * np.conj(transition)])
         self._pole_sum, self._pole_product = 2.0 * transition.real, np.abs(transition) ** 2
-        self._pole_filters = [np.array([1.0, -total, product]) for total, product in zip(self._pole_sum, self._pole_product)]
+        self._pole_filters = [np.array([1.0, -total, product])
+                              for total, product in zip(self._pole_sum, self._pole_product)]
         self._displacement_taps = numerator.real[:, :, None]
         self._velocity_taps = (self.eigenvalues * numerator).real[:, :, None]
         self._history_gain = end_gain * transition + start_gain
