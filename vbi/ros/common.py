@@ -176,20 +176,23 @@ class VbiNode(Node):
         self.dropped[reason] = self.dropped.get(reason, 0) + 1
 
     def spin_until(self, condition, timeout_s: float, waiting_for: str) -> None:
-        """spin_once until condition() holds; NodeFailure naming what it waited for after timeout_s."""
-        deadline = time.monotonic() + timeout_s
-        next_log = time.monotonic() + 2.0
+        """spin_once until condition() holds; NodeFailure naming what it waited for after timeout_s. Signals,
+        the context and the deadline are checked every 50 ms at most (a lockstep step is far shorter)."""
+        now = time.monotonic()
+        deadline, next_log, next_check = now + timeout_s, now + 2.0, now
         while not condition():
-            if stop_requested():
-                raise NodeInterrupted(f"stopped by signal {stop_requested()}")
-            if not rclpy.ok():
-                raise ExternalShutdownException()
             now = time.monotonic()
-            if now > deadline:
-                raise NodeFailure(f"timed out after {timeout_s:g} s waiting for {waiting_for}")
-            if now > next_log:
-                self.get_logger().info(f"waiting for {waiting_for}")
-                next_log = now + 5.0
+            if now >= next_check:
+                if stop_requested():
+                    raise NodeInterrupted(f"stopped by signal {stop_requested()}")
+                if not rclpy.ok():
+                    raise ExternalShutdownException()
+                if now > deadline:
+                    raise NodeFailure(f"timed out after {timeout_s:g} s waiting for {waiting_for}")
+                if now > next_log:
+                    self.get_logger().info(f"waiting for {waiting_for}")
+                    next_log = now + 5.0
+                next_check = now + 0.05
             self.spin_executor.spin_once(timeout_sec=min(0.05, max(deadline - now, 0.0)))
 
     def flush_publishers(self, timeout_s: float, skip=()) -> bool:
