@@ -1,7 +1,9 @@
 """The node suite against the in-process solve (same code, different transport). Asserts nothing.
 
 * W = whole crossing: the vehicle node's solve time (handshake excluded) against solve_crossings in-process —
-  target <= 2x; plus the whole `vbi run` wall time (three processes starting, discovery, recording).
+  target <= 2x — as the median of ratios, each ROS run paired with in-process solves in the same minute (the
+  machine's speed drifts by 1.5x within minutes); also without the pipeline over parts (part_steps = 0), and the
+  whole `vbi run` wall time (three processes starting, discovery, recording).
 * W = 1: lockstep steps per second including sub-iterations — target >= 1,000 steps/s — and, for scale, the
   bare round trip of a JointState between two rclpy processes measured in the same minutes.
 
@@ -40,8 +42,9 @@ def ros_run(environment, window_steps: int, work: Path) -> dict:
     return {"wall_s": wall, "line": line}
 
 
-def vehicle_solve_seconds(environment, window_steps: int, work: Path) -> tuple[float, int, int]:
-    """Run the nodes directly to read the vehicle node's own solve time from its summary."""
+def vehicle_solve_seconds(environment, window_steps: int, work: Path, part_steps: int | None = None):
+    """Run the nodes directly to read the vehicle node's own solve time from its summary: (solve s, iterations,
+    windows, seconds spent publishing the vehicle's streams)."""
     summary = work / f"vehicle_{window_steps}.json"
     params = ["-p", f"scenario:={SCENARIO}"]
     bridge = subprocess.Popen([sys.executable, "-m", "vbi.ros.bridge_node", "--ros-args", *params],
@@ -49,7 +52,8 @@ def vehicle_solve_seconds(environment, window_steps: int, work: Path) -> tuple[f
     try:
         subprocess.run([sys.executable, "-m", "vbi.ros.vehicle_node", "--ros-args", *params,
                         "-p", f"speed_m_s:={SPEED}", "-p", f"window_steps:={window_steps}",
-                        "-p", f"summary_path:={summary}"], env=environment, check=True,
+                        "-p", f"summary_path:={summary}",
+                        *([] if part_steps is None else ["-p", f"part_steps:={part_steps}"])], env=environment, check=True,
                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         bridge.wait(timeout=60)
     finally:
@@ -59,34 +63,44 @@ def vehicle_solve_seconds(environment, window_steps: int, work: Path) -> tuple[f
     return data["solve_wall_s"], data["iterations"], data["windows"], data["stream_publish_s"]
 
 
+def in_process_seconds(model) -> float:
+    samples = []
+    for _ in range(3):
+        start = time.perf_counter()
+        solve_crossings(model, [SPEED], window_steps=0)
+        samples.append(time.perf_counter() - start)
+    return statistics.median(samples)
+
+
 def main() -> None:
     limit = single_threaded_blas()  # noqa: F841
     scenario = load_scenario(SCENARIO)
     model = build_crossing_model(scenario)
-    solve_crossings(model, [SPEED])
-    samples = []
-    for _ in range(5):
-        start = time.perf_counter()
-        (result,) = solve_crossings(model, [SPEED], window_steps=0)
-        samples.append(time.perf_counter() - start)
-    in_process = statistics.median(samples)
+    (result,) = solve_crossings(model, [SPEED], window_steps=0)
     steps = result.times_s.size - 1
+    rounds = {"pipelined": [], "one part": []}
     with DomainLease() as lease, tempfile.TemporaryDirectory() as folder:
         environment = localhost_environment(lease.domain_id)
         work = Path(folder)
-        whole_runs = [vehicle_solve_seconds(environment, 0, work) for _ in range(5)]
+        for _ in range(7):
+            for label, part_steps in (("pipelined", None), ("one part", 0)):
+                before = in_process_seconds(model)
+                run = vehicle_solve_seconds(environment, 0, work, part_steps)
+                rounds[label].append((run, (before + in_process_seconds(model)) / 2))
         stepwise_runs = [vehicle_solve_seconds(environment, 1, work) for _ in range(3)]
         run = ros_run(environment, 0, work)
         floor_us = round_trip_us(environment)
-    whole = statistics.median(seconds for seconds, *_ in whole_runs)
-    lockstep = statistics.median(seconds - streams for seconds, _, _, streams in whole_runs)
+    in_process = statistics.median(seconds for _, seconds in rounds["pipelined"])
     stepwise = statistics.median(seconds for seconds, *_ in stepwise_runs)
     _, iterations, windows, _ = stepwise_runs[0]
     print(f"crossing at {SPEED:g} m/s, {steps} steps")
-    print(f"  in-process solve, W = whole: {in_process * 1e3:.1f} ms (median of 5)")
-    print(f"  ROS nodes, W = whole: {whole * 1e3:.1f} ms (median of 5) = {whole / in_process:.1f}x in-process "
-          f"(target <= 2x); without publishing the vehicle's 4,160 stream messages {lockstep * 1e3:.1f} ms = "
-          f"{lockstep / in_process:.1f}x")
+    print(f"  in-process solve, W = whole: {in_process * 1e3:.1f} ms (median, measured beside each ROS run)")
+    for label, pairs in rounds.items():
+        ratios = sorted(run[0] / seconds for run, seconds in pairs)
+        lockstep = statistics.median((run[0] - run[3]) / seconds for run, seconds in pairs)
+        print(f"  ROS nodes, W = whole, {label}: {statistics.median(run[0] for run, _ in pairs) * 1e3:.1f} ms = "
+              f"{statistics.median(ratios):.1f}x in-process (median of 7 paired ratios, {ratios[0]:.1f}-{ratios[-1]:.1f}x; "
+              f"target <= 2x); without publishing the vehicle's 4,160 stream messages {lockstep:.1f}x")
     print(f"  ROS nodes, W = 1: {stepwise:.2f} s (median of 3) for {windows} windows ({iterations} iterations, "
           f"one request/response round trip per converged window): {windows / stepwise:,.0f} steps/s "
           f"(target >= 1,000; runs: {', '.join(f'{windows / seconds:,.0f}' for seconds, *_ in stepwise_runs)}); "

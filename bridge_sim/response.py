@@ -53,6 +53,20 @@ class BridgeWindow:
         """[T, T'] at the window's last sample, (batch, 2M)."""
         return np.concatenate([self.modal_displacement[:, :, -1], self.modal_velocity[:, :, -1]], axis=1)
 
+    @classmethod
+    def joined(cls, parts: list[BridgeWindow]) -> BridgeWindow:
+        """Consecutive solutions whose boundaries share a sample (the parts of a window), as one."""
+        if len(parts) == 1:
+            return parts[0]
+
+        def join(name: str, axis: int) -> np.ndarray:
+            arrays = [getattr(part, name) for part in parts]
+            rest = (np.take(array, np.arange(1, array.shape[axis]), axis=axis) for array in arrays[1:])
+            return np.concatenate([arrays[0], *rest], axis=axis)
+
+        return cls(join("modal_displacement", 2), join("modal_velocity", 2), join("modal_forces_bms", 2),
+                   join("deflection_m", 1), join("deflection_rate_m_s", 1))
+
 
 @dataclass(frozen=True)
 class PointResponse:

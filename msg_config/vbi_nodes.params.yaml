@@ -18,6 +18,7 @@ vehicle_node:
     road: scenario                   # scenario | smooth | rough
     seed: -1                         # -1: the scenario's road seed
     window_steps: -1                 # -1: the scenario's; 0: whole crossing; 1: step by step
+    part_steps: 2000                 # iterations go to the bridge in parts of <= this many steps (0: one part)
     run_id: ""
     step_timeout_s: 10.0
     startup_timeout_s: 60.0

@@ -275,8 +275,8 @@ STRAY = textwrap.dedent("""
         message.velocity = [value] * size
         message.effort = [value] * size
         return message
-    kinds = [junk("other-run/0/0", 8), junk("RUN/99/0", 8), junk("RUN/0/7", 3), junk("RUN/0/1", 8, math.nan),
-             junk("garbage", 8)]
+    kinds = [junk("other-run/0/0/0", 8), junk("RUN/99/0/0", 8), junk("RUN/0/7/0", 3), junk("RUN/0/1/0", 8, math.nan),
+             junk("RUN/0/1/3", 8), junk("RUN/0/0", 8), junk("garbage", 8)]
     run_id = sys.argv[1]
     for message in kinds:
         message.header.frame_id = message.header.frame_id.replace("RUN", run_id)
@@ -327,7 +327,7 @@ def test_stray_publisher_is_ignored_and_counted(ros_environment, tmp_path):
         stop(recorder, bridge, stray)
     dropped = {**read_summary(tmp_path / "bridge.json")["dropped"], **read_summary(tmp_path / "vehicle.json")["dropped"]}
     assert sum(dropped.values()) > 0
-    assert {"other_run", "wrong_size", "not_finite", "bad_key"} & set(dropped)
+    assert {"other_run", "bad_key", "unexpected_window_or_iteration"} <= set(dropped)
     assert sensor_payloads(noisy_bag) == sensor_payloads(clean_bag)
 
 

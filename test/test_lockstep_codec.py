@@ -72,3 +72,12 @@ def test_empty_arrays_and_malformed_bytes():
     good = encode_window(LockstepKey("abc", 0, "1"), 0, TYRES, np.ones(8), np.ones(8), np.ones(8))
     for bad in (b"", good[:40], good[:-8], b"\x00\x07" + good[2:], good[:12] + b"\xff\xff\xff\x7f" + good[16:]):
         assert RawJointState.parse(bad) is None
+
+
+def test_lockstep_keys_name_run_window_iteration_and_part():
+    key = LockstepKey("abc", 12, "3", 4)
+    assert key.encode() == "abc/12/3/4" and LockstepKey.decode("abc/12/3/4") == key and key.iteration == 3
+    assert LockstepKey.decode("abc/2/commit/0") == LockstepKey("abc", 2, "commit") and \
+        LockstepKey("abc", 2, "commit").iteration is None
+    for bad in ("abc/12/3", "abc/12/3/4/5", "/1/1/0", "abc/x/1/0", "abc/1/1/-1", "abc/1/other/0", "abc/1/1/p"):
+        assert LockstepKey.decode(bad) is None, bad

@@ -1,15 +1,25 @@
 """The coupled vehicle–bridge solution: the iterative procedure of Figure 4 over windows of W steps.
 
-The coupler drives the vehicle half and talks to the bridge half through an endpoint with two calls,
-``solve`` (tyre loads and positions for a window -> deflection and rate under each tyre) and ``commit``.
-In-process the endpoint is :class:`LocalBridge`; the ROS vehicle node passes an endpoint that does the same
-over topics, so the iteration logic exists once. For each window [s, e] (sample s already committed):
+The coupler drives the vehicle half and talks to the bridge half through an endpoint with three calls:
+``send`` (one part of a window's tyre loads and positions), ``receive`` (the deflection and rate under each tyre
+over one part) and ``commit``. In-process the endpoint is :class:`LocalBridge`; the ROS vehicle node passes an
+endpoint that does the same over topics, so the iteration logic exists once. For each window [s, e] (sample s
+already committed):
 
 0. bridge half with the tyre loads held at their committed value P_l(s) (the static loads when the crossing
    starts from rest) -> a first deflection and rate under the tyres;
 1. vehicle half: integrate the vehicle from its committed state on deck + road -> tyre loads P_l;
 2. bridge half: modal response to P_l -> new deflection and rate under the tyres;
 3. repeat 1–2 until max|w_new - w_old| / max|w_new| <= tol (:mod:`vbi_common.convergence`), then commit.
+
+Steps 1–2 may go part by part: a window split into parts of at most ``part_steps`` steps (:func:`part_bounds`),
+each integrated from the end of the previous one. Both halves are causal: part k of iteration i's answer needs
+parts 0..k of its loads, and part k of iteration i + 1's loads needs part k of iteration i's answer. So with a
+bridge that solves concurrently (the ROS bridge node, ``endpoint.concurrent``) the vehicle integrates part k of
+iteration i + 1 as soon as part k of iteration i is answered, before knowing whether iteration i converged (if it
+did, those parts are dropped): the bridge then solves back to back while the vehicle's work and the transport
+hide behind it (a pipeline over parts and iterations). In one process parts only add calls (0: one part per
+window, the default). Every number is the same as with one part per window, to rounding (~1e-12 relative).
 
 W = the whole crossing is the paper's procedure; W = 1 is step-by-step coupling.
 """
@@ -37,20 +47,31 @@ from vbi_common.errors import InputError
 from vbi_common.lti import apply_matrix
 from vbi_common.scenario import Scenario, SensorPoint
 from vehicle_sim.crossing import VehicleHalf, prepare_crossings
-from vehicle_sim.integrators import VehicleIntegrator
+from vehicle_sim.integrators import VehicleIntegrator, join_samples, joined_response
 from vehicle_sim.models import vehicle_from_config
 
 
 class BridgeEndpoint(Protocol):
-    def solve(self, window: int, iteration: int, start: int, tyre_x_m: np.ndarray, tyre_loads_n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Deflection and rate under each tyre, (batch, samples, tyres) each, for the window's tyre loads."""
+    concurrent: bool
+    """Whether the bridge solves while the vehicle computes (then the vehicle integrates ahead)."""
 
-    def commit(self, window: int, start: int, stop: int) -> None:
-        """Accept the last solved window (samples start..stop inclusive)."""
+    def send(self, window: int, iteration: int, part: int, start: int, tyre_x_m: np.ndarray,
+             tyre_loads_n: np.ndarray) -> None:
+        """One part of a window's iteration: tyre positions and loads (batch, samples, tyres) from sample
+        ``start`` of the crossing on; each iteration's parts come in order."""
+
+    def receive(self, window: int, iteration: int, part: int) -> tuple[np.ndarray, np.ndarray]:
+        """Deflection and rate under each tyre over the part's samples, (batch, samples, tyres) each."""
+
+    def commit(self, window: int, iteration: int, start: int, stop: int) -> None:
+        """Accept the window's solution of ``iteration`` (samples start..stop inclusive); any later iteration
+        of the window was integrated ahead and is dropped."""
 
 
 class LocalBridge:
     """In-process bridge endpoint: a :class:`BridgeHalf` plus the committed modal history of the crossing."""
+
+    concurrent = False
 
     def __init__(self, half: BridgeHalf, speeds_m_s: np.ndarray, sample_count: int):
         self.half = half
@@ -58,19 +79,29 @@ class LocalBridge:
         batch, count = half.batch, half.mode_count
         self.modal_states = np.zeros((batch, sample_count, 2 * count))
         self.modal_forces = np.zeros((batch, sample_count, count))
-        self._pending: BridgeWindow | None = None
+        self._parts: dict[int, list[BridgeWindow]] = {}
 
-    def solve(self, window, iteration, start, tyre_x_m, tyre_loads_n):
-        self._pending = self.half.solve(tyre_x_m, self.speeds_m_s, tyre_loads_n, start)
-        return self._pending.deflection_m, self._pending.deflection_rate_m_s
+    def send(self, window, iteration, part, start, tyre_x_m, tyre_loads_n):
+        """Solve the part from the end of the previous one (the committed state for part 0)."""
+        if part == 0:
+            self._parts.pop(iteration - 2, None)  # iteration - 1 may still converge; earlier ones did not
+            self._parts[iteration] = []
+        parts = self._parts[iteration]
+        state = parts[-1].final_state if part else None
+        parts.append(self.half.solve(tyre_x_m, self.speeds_m_s, tyre_loads_n, start, initial_state=state))
 
-    def commit(self, window, start, stop):
+    def receive(self, window, iteration, part):
+        solution = self._parts[iteration][part]
+        return solution.deflection_m, solution.deflection_rate_m_s
+
+    def commit(self, window, iteration, start, stop):
         """Keep the window's new samples; its first sample stays as the previous window committed it."""
-        pending = self._pending
-        self.half.commit(pending)
+        solution = BridgeWindow.joined(self._parts[iteration])
+        self.half.commit(solution)
         first = 0 if window == 0 else 1
-        self.modal_states[:, start + first : stop + 1] = pending.modal_states[:, first:]
-        self.modal_forces[:, start + first : stop + 1] = pending.modal_forces[:, first:]
+        self.modal_states[:, start + first : stop + 1] = solution.modal_states[:, first:]
+        self.modal_forces[:, start + first : stop + 1] = solution.modal_forces[:, first:]
+        self._parts = {}
 
 
 @dataclass
@@ -108,21 +139,78 @@ def window_bounds(step_count: int, window_steps: int, contact_steps: int | None 
     return [(start, min(start + window_steps, step_count)) for start in range(0, max(step_count, 1), window_steps)]
 
 
+def part_bounds(samples: int, part_steps: int) -> list[tuple[int, int]]:
+    """A window of ``samples`` samples as parts [a, b] (window-relative, inclusive) of at most ``part_steps``
+    steps and near-equal length, each part's first sample the previous one's last; 0: one part."""
+    steps = max(samples - 1, 0)
+    if part_steps <= 0 or steps <= part_steps:
+        return [(0, steps)]
+    count = -(-steps // part_steps)
+    edges = [round(steps * index / count) for index in range(count + 1)]
+    return list(zip(edges[:-1], edges[1:]))
+
+
 class WindowedCoupler:
     """Runs Figure 4's iteration window by window, from the vehicle side."""
 
     def __init__(self, vehicle: VehicleHalf, bridge: BridgeEndpoint, tyre_x_m: np.ndarray, window_steps: int,
-                 tolerance: float, max_iterations: int, deck_length_m: float):
+                 tolerance: float, max_iterations: int, deck_length_m: float, part_steps: int = 0):
         if not (tolerance > 0 and np.isfinite(tolerance)):
             raise InputError(f"tolerance must be positive, got {tolerance}")
         if max_iterations < 1:
             raise InputError(f"max_iterations must be at least 1, got {max_iterations}")
+        if part_steps < 0:
+            raise InputError(f"part_steps must be >= 0 (0: one part per window), got {part_steps}")
         self.vehicle = vehicle
         self.bridge = bridge
         self.tyre_x_m = tyre_x_m
         self.windows = window_bounds(tyre_x_m.shape[1] - 1, window_steps, contact_step_count(tyre_x_m, deck_length_m))
+        self._parts = [part_bounds(stop - start + 1, part_steps) for start, stop in self.windows]
         self.tolerance = tolerance
         self.max_iterations = max_iterations
+
+    def parts(self, window: int) -> list[tuple[int, int]]:
+        """The parts of a window (:func:`part_bounds`)."""
+        return self._parts[window]
+
+    def _integrate_part(self, window: int, iteration: int, ahead: list, deflection_m: np.ndarray,
+                        rate_m_s: np.ndarray) -> None:
+        """Step 1 for the next part of ``iteration`` (from the end of the parts in ``ahead``) under the given
+        deflection and rate over the part; send its loads to the bridge and keep its response in ``ahead``."""
+        start = self.windows[window][0]
+        first, last = self.parts(window)[len(ahead)]
+        state = ahead[-1].final_state if ahead else None
+        response = self.vehicle.solve(start + first, deflection_m, rate_m_s, state)
+        self.bridge.send(window, iteration, len(ahead), start + first, self.tyre_x_m[:, start + first : start + last + 1],
+                         response.tyre_loads_n)
+        ahead.append(response)
+
+    def _solve_window(self, window: int, held_loads_n: np.ndarray):
+        """Figure 4's iteration over one window, part by part (module docstring). Returns the converged
+        iteration, the vehicle's response, the deflection and rate under the tyres, and the residual."""
+        start, stop = self.windows[window]
+        parts = self.parts(window)
+        for part, (first, last) in enumerate(parts):
+            self.bridge.send(window, 0, part, start + first, self.tyre_x_m[:, start + first : start + last + 1],
+                             np.repeat(held_loads_n, last - first + 1, axis=1))
+        monitor = IterationMonitor(self.tolerance, self.max_iterations, window=window)
+        previous, response, ahead, iteration = None, None, [], 0
+        while True:
+            answers = []
+            for part in range(len(parts)):
+                answers.append(self.bridge.receive(window, iteration, part))
+                if part + 1 < len(parts) and (iteration == 0 or self.bridge.concurrent):
+                    self._integrate_part(window, iteration + 1, ahead, *answers[-1])
+            deflection = join_samples([deflection for deflection, _ in answers])
+            if iteration:
+                residual, magnitude = deflection_residual(deflection[:, 1:], previous[:, 1:])
+                if monitor.converged(residual, magnitude):
+                    rate = join_samples([rate for _, rate in answers])
+                    return iteration, response, deflection, rate, residual
+            previous = deflection
+            for part in range(len(ahead), len(parts)):
+                self._integrate_part(window, iteration + 1, ahead, *answers[part])
+            response, ahead, iteration = joined_response(ahead), [], iteration + 1
 
     def run(self, on_commit: Callable[..., None] | None = None) -> CoupledHistory:
         """Solve every window; ``on_commit(window, start, stop, response, deflection, rate)`` after each commit."""
@@ -138,29 +226,19 @@ class WindowedCoupler:
         first = self.vehicle.solve(0, history.deflection_m[:, :1], history.deflection_rate_m_s[:, :1])
         history.tyre_loads_n[:, 0] = first.tyre_loads_n[:, 0]
         for index, (start, stop) in enumerate(self.windows):
-            monitor = IterationMonitor(self.tolerance, self.max_iterations, window=index)
-            tyre_x = self.tyre_x_m[:, start : stop + 1]
-            loads = np.repeat(history.tyre_loads_n[:, start : start + 1], stop - start + 1, axis=1)
-            deflection, rate = self.bridge.solve(index, 0, start, tyre_x, loads)
-            while True:
-                response = self.vehicle.solve(start, deflection, rate)
-                new_deflection, new_rate = self.bridge.solve(
-                    index, monitor.iterations + 1, start, tyre_x, response.tyre_loads_n
-                )
-                residual, magnitude = deflection_residual(new_deflection[:, 1:], deflection[:, 1:])
-                deflection, rate = new_deflection, new_rate
-                if monitor.converged(residual, magnitude):
-                    break
+            iterations, response, deflection, rate, residual = self._solve_window(
+                index, history.tyre_loads_n[:, start : start + 1]
+            )
             self.vehicle.commit(response)
-            self.bridge.commit(index, start, stop)
+            self.bridge.commit(index, iterations, start, stop)
             first = 0 if index == 0 else 1  # the window's first sample was committed by the previous window
             window = slice(start + first, stop + 1)
             history.tyre_loads_n[:, window] = response.tyre_loads_n[:, first:]
             history.deflection_m[:, window] = deflection[:, first:]
             history.deflection_rate_m_s[:, window] = rate[:, first:]
             history.vehicle_states[:, window] = response.states[:, first:]
-            history.iterations += monitor.iterations
-            history.max_window_iterations = max(history.max_window_iterations, monitor.iterations)
+            history.iterations += iterations
+            history.max_window_iterations = max(history.max_window_iterations, iterations)
             history.max_residual = max(history.max_residual, residual)
             history.windows += 1
             if on_commit is not None:

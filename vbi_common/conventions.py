@@ -121,16 +121,18 @@ def load_conventions(path: str | None = None) -> Conventions:
 
 @dataclass(frozen=True)
 class LockstepKey:
-    """Identifies a lockstep message: run, window and iteration (or a control word: commit, finish, finished).
+    """Identifies a lockstep message: run, window, iteration (or a control word: commit, finish, finished) and
+    the part of the window's iteration.
 
-    Carried in ``header.frame_id`` as ``run_id/window/iteration`` (these messages describe no geometry)."""
+    Carried in ``header.frame_id`` as ``run_id/window/iteration/part`` (these messages describe no geometry)."""
 
     run_id: str
     window: int
     step: str  # an iteration number, "commit", "finish" or "finished"
+    part: int = 0
 
     def encode(self) -> str:
-        return f"{self.run_id}/{self.window}/{self.step}"
+        return f"{self.run_id}/{self.window}/{self.step}/{self.part}"
 
     @property
     def iteration(self) -> int | None:
@@ -138,13 +140,9 @@ class LockstepKey:
 
     @classmethod
     def decode(cls, text: str) -> "LockstepKey | None":
-        parts = text.split("/")
-        if len(parts) != 3 or not parts[0]:
+        fields = text.split("/")
+        if len(fields) != 4 or not fields[0] or not (fields[1].isdigit() and fields[3].isdigit()):
             return None
-        try:
-            window = int(parts[1])
-        except ValueError:
+        if not (fields[2].isdigit() or fields[2] in ("commit", "finish", "finished")):
             return None
-        if not (parts[2].isdigit() or parts[2] in ("commit", "finish", "finished")):
-            return None
-        return cls(parts[0], window, parts[2])
+        return cls(fields[0], int(fields[1]), fields[2], int(fields[3]))

@@ -62,12 +62,15 @@ class VehicleHalf:
     def batch(self) -> int:
         return self.road_elevation_m.shape[0]
 
-    def solve(self, start: int, deflection_m: np.ndarray, deflection_rate_m_s: np.ndarray) -> VehicleResponse:
-        """Vehicle response over samples start..start+S-1 from the committed state at ``start``."""
+    def solve(self, start: int, deflection_m: np.ndarray, deflection_rate_m_s: np.ndarray,
+              initial_state: np.ndarray | None = None) -> VehicleResponse:
+        """Vehicle response over samples start..start+S-1 from the committed state at ``start``, or from
+        ``initial_state`` (batch, 2n) there (a window's later parts start from the previous part's end)."""
         stop = start + deflection_m.shape[1]
         displacement = deflection_m + self.road_elevation_m[:, start:stop]
         velocity = deflection_rate_m_s + self.road_rate_m_s[:, start:stop]
-        return self.integrator.simulate(displacement, velocity, initial_state=self.state)
+        state = self.state if initial_state is None else initial_state
+        return self.integrator.simulate(displacement, velocity, initial_state=state)
 
     def accelerations(self, states: np.ndarray, deflection_m: np.ndarray, deflection_rate_m_s: np.ndarray) -> np.ndarray:
         """q'' at the crossing's samples from states and the deflection (and rate) under the tyres there."""

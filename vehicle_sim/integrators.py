@@ -49,6 +49,37 @@ class VehicleResponse:
         return self._trajectory.final_state()
 
 
+class JoinedResponse:
+    """Consecutive responses whose boundaries share a sample (the parts of a window), read as one."""
+
+    def __init__(self, parts: list[VehicleResponse]):
+        self.parts = parts
+        self.tyre_loads_n = join_samples([part.tyre_loads_n for part in parts])
+
+    @cached_property
+    def states(self) -> np.ndarray:
+        return join_samples([part.states for part in self.parts])
+
+    @cached_property
+    def accelerations(self) -> np.ndarray:
+        return join_samples([part.accelerations for part in self.parts])
+
+    @property
+    def final_state(self) -> np.ndarray:
+        return self.parts[-1].final_state
+
+
+def join_samples(arrays: list[np.ndarray]) -> np.ndarray:
+    """(batch, samples, ...) arrays of consecutive parts, each part's first sample the previous one's last."""
+    if len(arrays) == 1:
+        return arrays[0]
+    return np.concatenate([arrays[0], *(array[:, 1:] for array in arrays[1:])], axis=1)
+
+
+def joined_response(parts: list[VehicleResponse]) -> VehicleResponse | JoinedResponse:
+    return parts[0] if len(parts) == 1 else JoinedResponse(parts)
+
+
 def _as_batch(array: np.ndarray) -> np.ndarray:
     array = np.asarray(array, dtype=float)
     if array.ndim == 2:

@@ -21,8 +21,8 @@ from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import String
 
 from bridge_sim.modal import bridge_modal_model
-from bridge_sim.response import BridgeHalf, BridgeSystem, point_response, static_deflection_envelope
-from vbi.coupling import window_bounds
+from bridge_sim.response import BridgeHalf, BridgeSystem, BridgeWindow, point_response, static_deflection_envelope
+from vbi.coupling import part_bounds, window_bounds
 from vbi.ros.batch_serializer import BatchSerializer, CommittedBatch, publish_samples
 from vbi.ros.common import (
     NodeFailure,
@@ -148,6 +148,7 @@ class BridgeNode(VbiNode):
         published_samples = steps // decimation + 1
         windows = window_bounds(steps, int(hello["window_steps"]),
                                 contact_step_count(expected_x, self.scenario.bridge.length_m))
+        part_steps = int(hello["part_steps"])
         touching = ((expected_x[0] >= 0.0) & (expected_x[0] <= self.model.length_m)).any(axis=1)
         on_deck = np.concatenate([[0], np.cumsum(touching)])  # on_deck[k]: samples before k with a tyre on deck
         self.active = {
@@ -157,13 +158,14 @@ class BridgeNode(VbiNode):
             "speed_m_s": speed,
             "own_steps": int(hello["own_step_count"]),
             "windows": windows,
+            "parts": [part_bounds(stop - start + 1, part_steps) for start, stop in windows],
             # whether a tyre touches the deck in window w + 1 after its first sample (w's look-ahead)
             "look_ahead_on_deck": [bool(on_deck[end + 1] > on_deck[first + 1]) for first, end in windows[1:]],
             "half": BridgeHalf(system, 1, expected_x),
             "expected_x": expected_x,
             "answered": None,
-            "pending": None,
-            "look_ahead": False,
+            "solutions": {},  # iteration -> answered parts, of the uncommitted window
+            "idle": True,  # the last answer ended an iteration
             "next_window": 0,
             "committed": CommittedBatch(),
             "static": static,
@@ -213,70 +215,114 @@ class BridgeNode(VbiNode):
             return self._finish()
         if key.iteration is None:
             return self.drop("unexpected_window_or_iteration")
-        answered = run["answered"]
-        if answered is None:
-            accepted, commits = (key.window, key.iteration) == (0, 0), False
-        else:
-            window, iteration = answered
-            another = key.window == window and key.iteration == iteration + 1 and run["next_window"] == window
-            following = key.window == window + 1 and key.iteration == 1 and run["look_ahead"]
-            accepted, commits = another or following, following and run["next_window"] == window
-        if not accepted:
+        commits = self._commits(key)
+        if not (commits or self._accepts(key)):
             return self.drop("unexpected_window_or_iteration")
+        parts = run["parts"][key.window]
         start, stop = run["windows"][key.window]
-        data, reason = decode_window(message, stop - start + 1, run["tyres"])
+        first, last = parts[key.part]
+        data, reason = decode_window(message, last - first + 1, run["tyres"])
         if data is None:
             return self.drop(reason)
         if commits:
-            self._commit(answered[0])
-        result, deflection, rate, answered_loads = self._solve_with_look_ahead(key.window, start, stop, data)
-        self.response_pub.publish(encode_window(key, start * run["dt_ns"], run["tyre_names"], deflection, rate,
-                                                 answered_loads))
-        run["answered"], run["pending"] = (key.window, key.iteration), result.window(0, stop - start + 1)
-        run["look_ahead"] = key.window + 1 < len(run["windows"])
-        self._publish_committed()
+            self._commit(key.window - 1)
+        solutions = run["solutions"]
+        if key.part == 0:
+            run["solutions"] = solutions = {kept: parts for kept, parts in solutions.items() if kept == key.iteration - 1}
+            solutions[key.iteration] = []
+        done = solutions[key.iteration]
+        initial = done[-1].final_state if done else None
+        final = key.part + 1 == len(parts)
+        if final:
+            result, deflection, rate, answered_loads = self._solve_with_look_ahead(key.window, start + first, stop, data,
+                                                                                   initial)
+        else:
+            result = run["half"].solve(data.position[None], data.velocity[None], data.effort[None], start + first,
+                                       initial_state=initial)
+            deflection, rate, answered_loads = result.deflection_m[0], result.deflection_rate_m_s[0], data.effort
+        self.response_pub.publish(encode_window(key, (start + first) * run["dt_ns"], run["tyre_names"], deflection,
+                                                 rate, answered_loads))
+        done.append(result.window(0, last - first + 1))
+        run["answered"], run["idle"] = (key.window, key.iteration, key.part), final
+        if final:
+            self._publish_committed()
 
-    def _solve_with_look_ahead(self, window: int, start: int, stop: int, data):
+    def _complete_iteration(self) -> int | None:
+        """The newest iteration >= 1 of the uncommitted window whose every part is answered: the one the vehicle
+        commits (iterations after it were integrated ahead and are incomplete)."""
+        run = self.active
+        count = len(run["parts"][run["next_window"]]) if run["next_window"] < len(run["windows"]) else 0
+        complete = [iteration for iteration, done in run["solutions"].items() if iteration >= 1 and len(done) == count]
+        return max(complete, default=None)
+
+    def _commits(self, key: LockstepKey) -> bool:
+        """Whether ``key`` is part 0 of iteration 1 of the next window, which commits the current one."""
+        run = self.active
+        window = run["next_window"]
+        return (key.window, key.iteration, key.part) == (window + 1, 1, 0) and window + 1 < len(run["windows"]) and \
+            self._complete_iteration() is not None
+
+    def _accepts(self, key: LockstepKey) -> bool:
+        """Whether ``key`` is the next part of a live iteration of the uncommitted window: parts come in order, and
+        part k of iteration i only after part k of iteration i - 1 was answered (the vehicle integrated it from
+        that answer; iteration 0 of a later window is the previous window's look-ahead)."""
+        run = self.active
+        window, iteration, part = key.window, key.iteration, key.part
+        if window != run["next_window"] or window >= len(run["windows"]):
+            return False
+        solutions = run["solutions"]
+        if part != len(solutions.get(iteration, [])) or part >= len(run["parts"][window]):
+            return False
+        if solutions and iteration < max(solutions):
+            return False
+        if iteration == 0:
+            return window == 0
+        previous = solutions.get(iteration - 1)
+        return len(previous) > part if previous is not None else (iteration == 1 and window > 0)
+
+    def _solve_with_look_ahead(self, window: int, start: int, stop: int, data, initial_state):
         """The window's answer and, unless it is the last window, the look-ahead: iteration 0 of the next window
         as if this answer were committed, i.e. with the loads held at this window's last sample (what the vehicle
         would send) and the crossing plan's tyre positions. Both in one solve over the two windows (the hold
         makes the load piecewise linear across them); when no tyre touches the deck in the next window (the
         free-vibration tail) the look-ahead's deflections under the tyres are zero and only this window is
         solved. It travels with the answer, so a window that converges at its first iteration costs one round
-        trip; it is never committed (a window commits an iteration >= 1). Returns the solution and the answer's
-        deflection, rate and loads rows (this window's samples, then the look-ahead's after the shared one)."""
+        trip; it is never committed (a window commits an iteration >= 1). ``data`` is the iteration's last part
+        (samples start..stop), solved from ``initial_state`` (the previous part's end; None: the committed state).
+        Returns the solution and the answer's deflection, rate and loads rows (the part's samples, then the
+        look-ahead's after the shared one)."""
         run = self.active
         loads, speeds, tyre_x = data.effort, data.velocity, data.position
         if window + 1 == len(run["windows"]):
-            result = run["half"].solve(tyre_x[None], speeds[None], loads[None], start)
+            result = run["half"].solve(tyre_x[None], speeds[None], loads[None], start, initial_state=initial_state)
             return result, result.deflection_m[0], result.deflection_rate_m_s[0], loads
         end = run["windows"][window + 1][1]
         extra = end - stop
         loads = np.concatenate([loads, np.repeat(loads[-1:], extra, axis=0)])
         if not run["look_ahead_on_deck"][window]:
-            result = run["half"].solve(tyre_x[None], speeds[None], data.effort[None], start)
+            result = run["half"].solve(tyre_x[None], speeds[None], data.effort[None], start, initial_state=initial_state)
             idle = np.zeros((extra, run["tyres"]))
             return (result, np.concatenate([result.deflection_m[0], idle]),
                     np.concatenate([result.deflection_rate_m_s[0], idle]), loads)
         speeds = np.concatenate([speeds, np.full((extra, run["tyres"]), run["speed_m_s"])])
         tyre_x = np.concatenate([tyre_x, run["expected_x"][0, stop + 1 : end + 1]])
-        result = run["half"].solve(tyre_x[None], speeds[None], loads[None], start)
+        result = run["half"].solve(tyre_x[None], speeds[None], loads[None], start, initial_state=initial_state)
         return result, result.deflection_m[0], result.deflection_rate_m_s[0], loads
 
     def _commit(self, window: int) -> None:
-        """Accept the last answer of ``window``: advance the modal state, queue its samples for the streams."""
+        """Accept the complete iteration of ``window``: advance the modal state, queue its samples for the streams."""
         run = self.active
-        run["half"].commit(run["pending"])
+        solution = BridgeWindow.joined(run["solutions"][self._complete_iteration()])
+        run["half"].commit(solution)
         start, stop = run["windows"][window]
-        run["committed"].add((window, run["pending"]), stop - start + (window == 0))
+        run["committed"].add((window, solution), stop - start + (window == 0))
         run["next_window"] = window + 1
-        run["pending"] = None  # the next window's iteration 0 was answered with this one (the look-ahead)
+        run["solutions"] = {}  # the next window's iteration 0 was answered with this one (the look-ahead)
 
     def _explicit_commit(self, message: RawJointState, key: LockstepKey) -> None:
         run = self.active
         _, bounds = decode_commit(message)
-        answered = run["answered"]
-        if answered is None or key.window != answered[0] or run["next_window"] != key.window:
+        if run["next_window"] != key.window or self._complete_iteration() is None:
             return self.drop("unexpected_window_or_iteration")
         if bounds != run["windows"][key.window]:
             return self.drop("wrong_size")
@@ -389,7 +435,7 @@ class BridgeNode(VbiNode):
             if self.state in ("waiting", "preparing") and now - started > self.startup_timeout_s:
                 waited = "vehicle node" if self.state == "waiting" else f"{self.wait_for_subscribers} subscriber(s) per stream"
                 raise NodeFailure(f"no {waited} within startup_timeout_s = {self.startup_timeout_s:g} s")
-            if self.active is not None:
+            if self.active is not None and self.active["idle"]:
                 self._publish_committed()
             started_run = self.active is not None and self.active["answered"] is not None
             limit = self.step_timeout_s if started_run else self.startup_timeout_s

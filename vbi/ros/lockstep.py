@@ -1,16 +1,20 @@
 """Lockstep messages between the vehicle node and the bridge node (the two halves of Figure 4).
 
-Both directions use ``sensor_msgs/JointState`` with one "joint" per tyre and the window's samples flattened
-sample-major into the arrays; ``header.stamp`` is the simulation time of the window's first sample and
-``header.frame_id`` the key ``run_id/window/iteration`` (:class:`vbi_common.conventions.LockstepKey`).
+Both directions use ``sensor_msgs/JointState`` with one "joint" per tyre and the samples flattened sample-major
+into the arrays; ``header.stamp`` is the simulation time of the message's first sample and ``header.frame_id``
+the key ``run_id/window/iteration/part`` (:class:`vbi_common.conventions.LockstepKey`). An iteration of a window
+travels in parts (:func:`vbi.coupling.part_bounds`, from the vehicle node's ``part_steps``), each iteration's in
+order, each part's first sample the previous one's last; part k of iteration i + 1 may come as soon as part k of
+iteration i is answered (the vehicle integrates ahead, :mod:`vbi.coupling`).
 
-* request, iteration i: position = tyre x [m], velocity = tyre dx/dt [m/s], effort = tyre load P [N, up];
-  a request for iteration 1 of window w + 1 also commits window w (it was computed from the look-ahead below);
-* response, iteration i: position = deck deflection under the tyre [m, up], velocity = its rate as the tyre
-  sees it [m/s], effort = the loads it answers [N]; unless w is the last window the arrays run on over window
-  w + 1 (whose first sample is w's last) with the loads held at their value at w's last sample: the
-  look-ahead, iteration 0 of window w + 1 as if this answer were committed (zero deflections where no tyre is on
-  the deck);
+* request, iteration i, part k: position = tyre x [m], velocity = tyre dx/dt [m/s], effort = tyre load P [N, up];
+  part 0 of iteration 1 of window w + 1 also commits window w's newest complete iteration (it was computed from
+  that iteration's look-ahead, below; the iteration integrated ahead of it is incomplete and discarded);
+* response, iteration i, part k: position = deck deflection under the tyre [m, up], velocity = its rate as the
+  tyre sees it [m/s], effort = the loads it answers [N]; for the last part, unless w is the last window, the
+  arrays run on over window w + 1 (whose first sample is w's last) with the loads held at their value at w's last
+  sample: the look-ahead, iteration 0 of window w + 1 as if this answer were committed (zero deflections where no
+  tyre is on the deck);
 * request ``commit`` (the last window only): name = (start_sample, stop_sample), position = (start, stop),
   velocity = effort = 0.
 

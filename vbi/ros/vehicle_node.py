@@ -21,6 +21,7 @@ from vbi.ros.batch_serializer import BatchSerializer, CommittedBatch, publish_sa
 from vbi.ros.common import NodeFailure, VbiNode, declare, resolve_config_path, ros_qos, run_node, write_summary
 from vbi.ros.lockstep import (
     RawJointState,
+    WindowData,
     commit_message,
     decode_status,
     decode_window,
@@ -41,19 +42,26 @@ STREAM_DOFS = {"body": ("z", "phi", "theta"), "front_axle": ("z1", "phi1", None)
 
 
 class RosBridgeEndpoint:
-    """The coupler's bridge endpoint over topics: publish a window's loads, spin until the matching answer.
+    """The coupler's bridge endpoint over topics: each part of a window's loads is published as soon as the
+    coupler has integrated it; ``receive`` spins until the bridge node's answer to that part is in. The bridge
+    node solves concurrently (``concurrent``), so the coupler integrates the next iteration's parts ahead and both
+    nodes stay busy; answers to parts integrated ahead of a converged iteration are ignored.
 
-    Each answer also carries the bridge's look-ahead: iteration 0 of the next window, solved as if this answer
-    were committed. The request for iteration 1 of the next window (computed from that look-ahead) is therefore
-    the commit of this one; only the last window is committed by a message of its own. A window that converges
-    at its first iteration costs one round trip. Committed windows are handed to :meth:`defer` and published
-    (in batches, :class:`~vbi.ros.batch_serializer.CommittedBatch`) while the bridge computes."""
+    Each iteration's last answer also carries the bridge's look-ahead: iteration 0 of the next window, solved as
+    if this answer were committed. The request for iteration 1 of the next window (computed from that
+    look-ahead) is therefore the commit of this one; only the last window is committed by a message of its own.
+    Committed windows are handed to :meth:`defer` and published (in batches,
+    :class:`~vbi.ros.batch_serializer.CommittedBatch`) while the bridge computes."""
+
+    concurrent = True
 
     def __init__(self, node: VehicleNode):
         self.node = node
-        self.awaited: LockstepKey | None = None
-        self.answer = None
-        self.look_ahead = None
+        self.window = 0
+        self.sent: dict[int, int] = {}  # iteration of the current window -> parts sent
+        self.answers: dict[int, list[WindowData]] = {}
+        self.look_ahead: WindowData | None = None
+        self.abandoned: tuple[int, int] | None = None  # (window, iteration): later iterations were integrated ahead
         self.committed = CommittedBatch()
 
     def defer(self, committed: tuple) -> None:
@@ -67,34 +75,47 @@ class RosBridgeEndpoint:
             self.node.publish_streams(self.committed.take())
             self.node.stream_publish_s += time.monotonic() - started
 
-    def solve(self, window, iteration, start, tyre_x_m, tyre_loads_n):
+    def send(self, window, iteration, part, start, tyre_x_m, tyre_loads_n):
         node = self.node
         if iteration == 0 and window > 0:
-            return self._look_ahead_answer(window, tyre_loads_n)
-        key = LockstepKey(node.run_id, window, str(iteration))
+            return self._check_look_ahead(window, start, tyre_loads_n)
+        if window != self.window:
+            self.window, self.sent, self.answers = window, {}, {}
+        key = LockstepKey(node.run_id, window, str(iteration), part)
         samples = tyre_x_m.shape[1]
-        self.awaited, self.answer, self.look_ahead = key, None, None
         speeds = np.full((samples, tyre_x_m.shape[2]), node.plan.speed_m_s)
         node.request_pub.publish(encode_window(key, start * node.dt_ns, node.tyre_names, tyre_x_m[0], speeds,
                                                 tyre_loads_n[0]))
-        self.run_deferred()
+        self.sent[iteration] = part + 1
+        self.answers.setdefault(iteration, [])
+        if part + 1 == len(node.coupler.parts(window)):
+            self.run_deferred()
+
+    def receive(self, window, iteration, part):
+        node = self.node
+        if iteration == 0 and window > 0:
+            first, last = node.coupler.parts(window)[part]
+            answer = self.look_ahead.rows(first, last + 1)
+            return answer.position[None], answer.velocity[None]
+        answers = self.answers[iteration]
         try:
-            node.spin_until(lambda: self.answer is not None, node.step_timeout_s,
-                            f"the bridge node's answer to window {window} iteration {iteration}")
+            node.spin_until(lambda: len(answers) > part, node.step_timeout_s,
+                            f"the bridge node's answer to window {window} iteration {iteration} part {part}")
         except NodeFailure as failure:
             raise NodeFailure(f"lost the bridge node: {failure}") from None
-        return self.answer.position[None], self.answer.velocity[None]
+        return answers[part].position[None], answers[part].velocity[None]
 
-    def _look_ahead_answer(self, window, tyre_loads_n):
+    def _check_look_ahead(self, window, start, tyre_loads_n):
         answer = self.look_ahead
-        if answer is None or not np.array_equal(answer.effort, tyre_loads_n[0]):
+        first = start - self.node.coupler.windows[window][0]
+        rows = slice(first, first + tyre_loads_n.shape[1])
+        if answer is None or not np.array_equal(answer.effort[rows], tyre_loads_n[0]):
             raise NodeFailure(f"the bridge node's look-ahead to window {window} is missing or was solved for other "
                               "loads than the committed ones (protocol mismatch)")
-        self.look_ahead = None
-        return answer.position[None], answer.velocity[None]
 
-    def commit(self, window, start, stop):
+    def commit(self, window, iteration, start, stop):
         node = self.node
+        self.abandoned = (window, iteration)
         if window == len(node.coupler.windows) - 1:
             node.request_pub.publish(commit_message(LockstepKey(node.run_id, window, "commit"), start * node.dt_ns,
                                                     start, stop))
@@ -109,17 +130,26 @@ class RosBridgeEndpoint:
             return node.drop("bad_key")
         if key.run_id != node.run_id:
             return node.drop("other_run")
-        if key != self.awaited or self.answer is not None:
+        iteration = key.iteration
+        if self.abandoned is not None and iteration is not None and key.window == self.abandoned[0] and \
+                iteration > self.abandoned[1]:
+            return None  # the answer to a part integrated ahead of the committed iteration
+        answers = self.answers.get(iteration) if key.window == self.window else None
+        if answers is None or key.part != len(answers) or key.part >= self.sent[iteration]:
             return node.drop("unexpected_window_or_iteration")
         windows = node.coupler.windows
-        start, stop = windows[key.window]
-        samples = stop - start + 1
-        following = windows[key.window + 1][1] - windows[key.window + 1][0] if key.window + 1 < len(windows) else 0
+        parts = node.coupler.parts(key.window)
+        first, last = parts[key.part]
+        samples = last - first + 1
+        following = 0
+        if key.part + 1 == len(parts) and key.window + 1 < len(windows):
+            following = windows[key.window + 1][1] - windows[key.window + 1][0]
         data, reason = decode_window(message, samples + following, len(node.tyre_names))
         if data is None:
             return node.drop(reason)
-        self.answer = data.rows(0, samples)
-        self.look_ahead = data.rows(samples - 1, samples + following) if following else None
+        answers.append(data.rows(0, samples))
+        if following:
+            self.look_ahead = data.rows(samples - 1, samples + following)
 
 
 class VehicleNode(VbiNode):
@@ -132,6 +162,8 @@ class VehicleNode(VbiNode):
         road = declare(self, "road", "scenario", "road surface: scenario, smooth or rough")
         seed = declare(self, "seed", -1, "road seed (-1: the scenario's)", -1, 2**31 - 1)
         window_steps = declare(self, "window_steps", -1, "coupling window W (-1: the scenario's, 0: whole crossing)", -1, 10**9)
+        self.part_steps = declare(self, "part_steps", 2000, "send iterations in parts of at most this many steps, so the "
+                                  "bridge solves part k while this node integrates part k + 1 (0: one part)", 0, 10**9)
         self.run_id = declare(self, "run_id", "", "run identifier (empty: a new random one)") or uuid.uuid4().hex[:12]
         self.step_timeout_s = declare(self, "step_timeout_s", 10.0, "longest wait for the bridge node's answer", 0.05, 3600.0)
         self.startup_timeout_s = declare(self, "startup_timeout_s", 60.0, "longest wait for the bridge node to appear", 0.1, 3600.0)
@@ -194,7 +226,7 @@ class VehicleNode(VbiNode):
                           BatchSerializer.for_template(template, fields))
         self.coupler = WindowedCoupler(self.half, self.endpoint, self.tyre_x, self.scenario.solver.window_steps,
                                        self.scenario.solver.tolerance, self.scenario.solver.max_iterations,
-                                       self.scenario.bridge.length_m)
+                                       self.scenario.bridge.length_m, self.part_steps)
         self.bridge_state: dict | None = None
         self.published: dict[str, int] = {}
         self.stream_publish_s = 0.0
@@ -214,7 +246,7 @@ class VehicleNode(VbiNode):
         self.status_pub.publish(status_message(
             node="vehicle", state=self.state, run_id=self.run_id, scenario_hash=self.scenario_hash,
             speed_m_s=plan.speed_m_s, time_step_s=plan.time_step_s, step_count=plan.step_count,
-            own_step_count=self.own_steps, window_steps=self.scenario.solver.window_steps,
+            own_step_count=self.own_steps, window_steps=self.scenario.solver.window_steps, part_steps=self.part_steps,
             tyre_names=self.tyre_names, tyre_y_m=plan.tyre_y_m.tolist(),
             tyre_x_offsets_m=vehicle.tyre_x_offsets_m.tolist(),
             static_tyre_loads_n=vehicle.static_tyre_loads_n.tolist(),
