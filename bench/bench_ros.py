@@ -4,8 +4,9 @@
   target <= 2x — as the median of ratios, each ROS run paired with in-process solves in the same minute (the
   machine's speed drifts by 1.5x within minutes); also without the pipeline over parts (part_steps = 0), and the
   whole `vbi run` wall time (three processes starting, discovery, recording).
-* W = 1: lockstep steps per second including sub-iterations — target >= 1,000 steps/s — and, for scale, the
-  bare round trip of a JointState between two rclpy processes measured in the same minutes.
+* W = 1: lockstep steps per second including sub-iterations — target >= 1,000 steps/s — with and without the
+  nodes' CPU latency request (low_latency), and, for scale, the bare round trip of a JointState between two
+  rclpy processes measured in the same minutes.
 
 Run: .venv/bin/python bench/bench_ros.py   (uses its own ROS domain, LOCALHOST discovery)
 """
@@ -42,11 +43,12 @@ def ros_run(environment, window_steps: int, work: Path) -> dict:
     return {"wall_s": wall, "line": line}
 
 
-def vehicle_solve_seconds(environment, window_steps: int, work: Path, part_steps: int | None = None):
+def vehicle_solve_seconds(environment, window_steps: int, work: Path, part_steps: int | None = None,
+                          low_latency: bool = True):
     """Run the nodes directly to read the vehicle node's own solve time from its summary: (solve s, iterations,
     windows, seconds spent publishing the vehicle's streams)."""
     summary = work / f"vehicle_{window_steps}.json"
-    params = ["-p", f"scenario:={SCENARIO}"]
+    params = ["-p", f"scenario:={SCENARIO}", "-p", f"low_latency:={str(low_latency).lower()}"]
     bridge = subprocess.Popen([sys.executable, "-m", "vbi.ros.bridge_node", "--ros-args", *params],
                               env=environment, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
@@ -87,7 +89,10 @@ def main() -> None:
                 before = in_process_seconds(model)
                 run = vehicle_solve_seconds(environment, 0, work, part_steps)
                 rounds[label].append((run, (before + in_process_seconds(model)) / 2))
-        stepwise_runs = [vehicle_solve_seconds(environment, 1, work) for _ in range(3)]
+        stepwise_runs, stepwise_blocking = [], []
+        for _ in range(3):
+            stepwise_runs.append(vehicle_solve_seconds(environment, 1, work))
+            stepwise_blocking.append(vehicle_solve_seconds(environment, 1, work, low_latency=False))
         run = ros_run(environment, 0, work)
         floor_us = round_trip_us(environment)
     in_process = statistics.median(seconds for _, seconds in rounds["pipelined"])
@@ -106,6 +111,9 @@ def main() -> None:
           f"(target >= 1,000; runs: {', '.join(f'{windows / seconds:,.0f}' for seconds, *_ in stepwise_runs)}); "
           f"{stepwise / windows * 1e6:,.0f} us per step against a bare round trip of the same serialised JointState of "
           f"{floor_us:.0f} us (bench/ros_round_trip.py, same minutes)")
+    blocking = statistics.median(seconds for seconds, *_ in stepwise_blocking)
+    print(f"  ROS nodes, W = 1 without the CPU latency request (low_latency false): {windows / blocking:,.0f} steps/s "
+          f"(median of 3, alternating with the runs above)")
     print(f"  vbi run (3 processes, discovery, 33,280 messages recorded), W = whole: {run['wall_s']:.1f} s wall")
 
 

@@ -8,6 +8,7 @@ bridge_node:
     step_timeout_s: 10.0
     startup_timeout_s: 60.0
     wait_for_subscribers: 0          # e.g. 1 to wait for a recorder before the first commit
+    low_latency: true                # hold a 0 us CPU wake-up latency request (/dev/cpu_dma_latency) while running
     accelerometer_includes_gravity: true
     summary_path: ""
 
@@ -19,6 +20,7 @@ vehicle_node:
     seed: -1                         # -1: the scenario's road seed
     window_steps: -1                 # -1: the scenario's; 0: whole crossing; 1: step by step
     part_steps: 2000                 # iterations go to the bridge in parts of <= this many steps (0: one part)
+    low_latency: true                # hold a 0 us CPU wake-up latency request (/dev/cpu_dma_latency) while running
     run_id: ""
     step_timeout_s: 10.0
     startup_timeout_s: 60.0

@@ -65,6 +65,8 @@ class BridgeNode(VbiNode):
         self.step_timeout_s = declare(self, "step_timeout_s", 10.0, "longest wait for the vehicle node during a run", 0.05, 3600.0)
         self.startup_timeout_s = declare(self, "startup_timeout_s", 60.0, "longest wait for the vehicle node to appear", 0.1, 3600.0)
         self.wait_for_subscribers = declare(self, "wait_for_subscribers", 0, "start only when every sensor topic has this many subscribers (and /clock one)", 0, 100)
+        self.hold_low_latency(declare(self, "low_latency", True, "hold a 0 us CPU wake-up latency request while running (Linux PM QoS, "
+                                             "/dev/cpu_dma_latency, needs write access): the lockstep's waits resume on warm cores"))
         self.gravity_in_acceleration = declare(self, "accelerometer_includes_gravity", True, "Imu z = a + g, as accelerometers report")
         self.summary_path = declare(self, "summary_path", "", "write a JSON run summary here")
         self.expected_run_id = declare(self, "run_id", "", "accept only this run (empty: the first vehicle that says hello)")

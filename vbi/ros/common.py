@@ -32,6 +32,7 @@ from vbi_common.conventions import QosProfile as QosSpec
 from vbi_common.conventions import config_dir
 from vbi_common.errors import VbiError
 from vbi_common.files import atomic_output
+from vbi_common.latency import CpuLatencyRequest
 from vbi_common.threads import single_threaded_blas
 
 NANOSECONDS = 1_000_000_000
@@ -170,6 +171,17 @@ class VbiNode(Node):
         self.spin_executor = make_executor()
         self.spin_executor.add_node(self)
         self.dropped: dict[str, int] = {}
+        self.latency_request: CpuLatencyRequest | None = None
+
+    def hold_low_latency(self, enabled: bool) -> None:
+        """The ``low_latency`` parameter: hold a 0 us CPU wake-up latency request for the node's lifetime
+        (:mod:`vbi_common.latency`); without permission the node runs on and says so once."""
+        if not enabled:
+            return
+        self.latency_request = CpuLatencyRequest(0)
+        if not self.latency_request.active:
+            self.get_logger().info(f"low_latency: no CPU latency request ({self.latency_request.reason}); the "
+                                   "lockstep runs slower (grant write access to it, or set low_latency false)")
 
     def drop(self, reason: str) -> None:
         """Count a lockstep message that was not used (another run, unexpected window or iteration, bad arrays)."""
@@ -218,4 +230,6 @@ class VbiNode(Node):
         return 1
 
     def close(self) -> None:
-        """Release resources (files); called on every exit path."""
+        """Release resources (files, the latency request); called on every exit path."""
+        if self.latency_request is not None:
+            self.latency_request.close()

@@ -166,6 +166,8 @@ class VehicleNode(VbiNode):
                                   "bridge solves part k while this node integrates part k + 1 (0: one part)", 0, 10**9)
         self.run_id = declare(self, "run_id", "", "run identifier (empty: a new random one)") or uuid.uuid4().hex[:12]
         self.step_timeout_s = declare(self, "step_timeout_s", 10.0, "longest wait for the bridge node's answer", 0.05, 3600.0)
+        self.hold_low_latency(declare(self, "low_latency", True, "hold a 0 us CPU wake-up latency request while running (Linux PM QoS, "
+                                             "/dev/cpu_dma_latency, needs write access): the lockstep's waits resume on warm cores"))
         self.startup_timeout_s = declare(self, "startup_timeout_s", 60.0, "longest wait for the bridge node to appear", 0.1, 3600.0)
         method = declare(self, "integration_method", "exact", "vehicle integrator: exact or rk4")
         damping_scale = declare(self, "vehicle_damping_scale", 1.0, "factor on every vehicle damper", 0.0, 10.0)

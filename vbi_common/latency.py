@@ -1,0 +1,57 @@
+"""Keep the CPUs out of halting idle states while a lockstep runs: a Linux PM QoS request on
+/dev/cpu_dma_latency (the interface real-time tuning uses, e.g. tuned's latency-performance profile).
+
+Over ROS each half waits for the other at every window (W = 1) or part (W = whole). A process that has blocked
+for as little as 0.2 ms resumes its next solve 1.6–2.4x slower on the machines here (virtual CPUs that halt when
+idle come back on cold caches); while a request for 0 us wake-up latency is held the kernel idles a CPU by polling
+instead, and W = 1 ran ~2x faster (bench/bench_ros.py). The request is system wide, lasts while the file stays
+open and ends with the process (the kernel closes the file on any exit, kill -9 included); idle CPUs spin meanwhile.
+"""
+
+from __future__ import annotations
+
+import os
+import struct
+from pathlib import Path
+
+PM_QOS_CPU_LATENCY = Path("/dev/cpu_dma_latency")
+
+
+class CpuLatencyRequest:
+    """Hold a PM QoS CPU wake-up latency request of ``latency_us`` while open. Not fatal when the device is
+    missing or not writable (it is root's by default): ``active`` is then False and ``reason`` says why."""
+
+    def __init__(self, latency_us: int = 0, device: Path = PM_QOS_CPU_LATENCY):
+        if latency_us < 0:
+            raise ValueError(f"latency_us must be >= 0, got {latency_us}")
+        self.device = Path(device)
+        self.reason = ""
+        self._descriptor: int | None = None
+        try:
+            descriptor = os.open(self.device, os.O_WRONLY)
+        except OSError as error:
+            self.reason = f"{self.device}: {error.strerror}"
+            return
+        try:
+            os.write(descriptor, struct.pack("=i", latency_us))
+        except OSError as error:
+            os.close(descriptor)
+            self.reason = f"{self.device}: {error.strerror}"
+            return
+        self._descriptor = descriptor
+
+    @property
+    def active(self) -> bool:
+        return self._descriptor is not None
+
+    def close(self) -> None:
+        """End the request (idempotent)."""
+        if self._descriptor is not None:
+            os.close(self._descriptor)
+            self._descriptor = None
+
+    def __enter__(self) -> CpuLatencyRequest:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
