@@ -6,8 +6,8 @@ and encapsulation are rclpy's own, not re-implemented here); the byte offset of 
 serialising the template again with that field changed, and the alignment padding (bytes rclpy's deserializer
 ignores, which the serializer leaves uninitialised) is set to zero so that equal samples give equal bytes. A
 window's samples are then written into copies of the template with numpy, and each message is published as its
-serialised bytes (``Publisher.publish(bytes)``): a fraction of the cost of building and converting a Python
-message per sample.
+serialised bytes (``publish_raw`` on the publisher's handle, :func:`publish_samples`): a fraction of the cost of
+building and converting a Python message per sample.
 """
 
 from __future__ import annotations
@@ -157,11 +157,16 @@ class CommittedBatch:
 
 def publish_samples(streams: list[tuple], published: dict[str, int], before_sample=None) -> None:
     """Publish serialised streams (publisher, topic, messages) sample by sample across the streams, count them per
-    topic in ``published``; ``before_sample(index)`` runs before each sample (pacing)."""
+    topic in ``published``; ``before_sample(index)`` runs before each sample (pacing).
+
+    The bytes go straight to each publisher's handle (``publish_raw``, what ``Publisher.publish`` calls for bytes
+    after its type checks and destruction guard): 0.75 us per message against 1.36 us here, for thousands of
+    messages per committed batch, from the node's one thread."""
+    raw = [(publisher.handle.publish_raw, messages) for publisher, _, messages in streams]
     for sample in range(len(streams[0][2]) if streams else 0):
         if before_sample is not None:
             before_sample(sample)
-        for publisher, _, messages in streams:
-            publisher.publish(messages[sample])
+        for publish, messages in raw:
+            publish(messages[sample])
     for _, topic, messages in streams:
         published[topic] = published.get(topic, 0) + len(messages)
