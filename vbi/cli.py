@@ -300,7 +300,11 @@ def command_run(args: argparse.Namespace) -> int:
         road=args.road or "scenario", seed=-1 if args.seed is None else args.seed,
         window_steps=-1 if args.window_steps is None else args.window_steps,
         real_time_factor=args.real_time_factor, step_timeout_s=args.step_timeout_s,
-        extra_parameters={"bridge_node": {"wait_for_subscribers": args.wait_for_subscribers}},
+        extra_parameters={
+            "bridge_node": {"wait_for_subscribers": args.wait_for_subscribers, "low_latency": args.low_latency},
+            "vehicle_node": {"low_latency": args.low_latency,
+                             **({} if args.part_steps is None else {"part_steps": args.part_steps})},
+        },
     )
     try:
         summaries, wall_s = run_suite(request)
@@ -446,6 +450,11 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--road", choices=("smooth", "rough"), help="road surface (default: the scenario's)")
     run.add_argument("--seed", type=_non_negative_int, help="road profile seed (default: the scenario's)")
     run.add_argument("--window-steps", type=_window_steps, help="coupling window W (default: the scenario's)")
+    run.add_argument("--part-steps", type=_non_negative_int, metavar="N",
+                     help="send each iteration to the bridge in parts of at most N steps, so the two nodes work at "
+                     "once (default 2000; 0: one part per window)")
+    run.add_argument("--no-low-latency", dest="low_latency", action="store_false",
+                     help="do not hold the CPU wake-up latency request (/dev/cpu_dma_latency) while running")
     run.add_argument("--bag", required=True, metavar="FILE.mcap", help="MCAP log to write, e.g. bags/run.mcap")
     run.add_argument("--real-time-factor", type=float, default=0.0, help="0: as fast as possible; 1: wall-clock pace")
     run.add_argument("--step-timeout-s", type=_positive("timeout"), default=10.0, help="lost-peer timeout (default 10 s)")
