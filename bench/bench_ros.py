@@ -2,7 +2,7 @@
 
 * W = whole crossing: the vehicle node's solve time (handshake excluded) against solve_crossings in-process —
   target <= 2x — as the median of ratios, each ROS run paired with in-process solves in the same minute (the
-  machine's speed drifts by 1.5x within minutes); also without the pipeline over parts (part_steps = 0), and the
+  machine's speed drifts by 1.5x within minutes); also without the pipeline over parts (parts = 1), and the
   whole `vbi run` wall time (three processes starting, discovery, recording).
 * W = 1: lockstep steps per second including sub-iterations — target >= 1,000 steps/s — with and without the
   nodes' CPU latency request (low_latency), and, for scale, the bare round trip of a JointState between two
@@ -43,7 +43,7 @@ def ros_run(environment, window_steps: int, work: Path) -> dict:
     return {"wall_s": wall, "line": line}
 
 
-def vehicle_solve_seconds(environment, window_steps: int, work: Path, part_steps: int | None = None,
+def vehicle_solve_seconds(environment, window_steps: int, work: Path, parts: int | None = None,
                           low_latency: bool = True):
     """Run the nodes directly to read the vehicle node's own solve time from its summary: (solve s, iterations,
     windows, seconds spent publishing the vehicle's streams)."""
@@ -55,7 +55,7 @@ def vehicle_solve_seconds(environment, window_steps: int, work: Path, part_steps
         subprocess.run([sys.executable, "-m", "vbi.ros.vehicle_node", "--ros-args", *params,
                         "-p", f"speed_m_s:={SPEED}", "-p", f"window_steps:={window_steps}",
                         "-p", f"summary_path:={summary}",
-                        *([] if part_steps is None else ["-p", f"part_steps:={part_steps}"])], env=environment, check=True,
+                        *([] if parts is None else ["-p", f"parts:={parts}"])], env=environment, check=True,
                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         bridge.wait(timeout=60)
     finally:
@@ -85,9 +85,9 @@ def main() -> None:
         environment = localhost_environment(lease.domain_id)
         work = Path(folder)
         for _ in range(7):
-            for label, part_steps in (("pipelined", None), ("one part", 0)):
+            for label, parts in (("pipelined", None), ("one part", 1)):
                 before = in_process_seconds(model)
-                run = vehicle_solve_seconds(environment, 0, work, part_steps)
+                run = vehicle_solve_seconds(environment, 0, work, parts)
                 rounds[label].append((run, (before + in_process_seconds(model)) / 2))
         stepwise_runs, stepwise_blocking = [], []
         for _ in range(3):

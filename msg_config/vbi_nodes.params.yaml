@@ -19,7 +19,8 @@ vehicle_node:
     road: scenario                   # scenario | smooth | rough
     seed: -1                         # -1: the scenario's road seed
     window_steps: -1                 # -1: the scenario's; 0: whole crossing; 1: step by step
-    part_steps: 2000                 # iterations go to the bridge in parts of <= this many steps (0: one part)
+    parts: 2                         # each long window's iterations go to the bridge in this many parts (1: one)
+    min_part_steps: 500              # ... none shorter than this
     low_latency: true                # hold a 0 us CPU wake-up latency request (/dev/cpu_dma_latency) while running
     run_id: ""
     step_timeout_s: 10.0

@@ -4,7 +4,15 @@ import numpy as np
 import pytest
 
 from bridge_sim.response import BridgeHalf
-from vbi.coupling import LocalBridge, WindowedCoupler, build_crossing_model, part_bounds, solve_crossings, window_bounds
+from vbi.coupling import (
+    LocalBridge,
+    WindowedCoupler,
+    build_crossing_model,
+    part_bounds,
+    pipeline_part_steps,
+    solve_crossings,
+    window_bounds,
+)
 from vehicle_sim.crossing import prepare_crossings
 from vbi_common.convergence import CouplingError
 from vbi_common.errors import InputError
@@ -142,6 +150,15 @@ def test_part_bounds_cover_the_window_in_near_equal_parts():
         lengths = [last - first for first, last in parts]
         assert max(lengths) <= part_steps and max(lengths) - min(lengths) <= 1
         assert len(parts) == -(-(samples - 1) // part_steps)
+
+
+def test_pipeline_part_steps_halves_the_longest_window_but_not_below_the_minimum():
+    assert pipeline_part_steps([(0, 4197), (4197, 5197)], 2, 500) == 2099
+    assert part_bounds(4198, 2099) == [(0, 2098), (2098, 4197)] and part_bounds(1001, 2099) == [(0, 1000)]
+    assert pipeline_part_steps([(0, 250), (250, 500)], 2, 500) == 500 and part_bounds(251, 500) == [(0, 250)]
+    assert pipeline_part_steps([(0, 4197)], 1, 500) == 0
+    with pytest.raises(InputError, match="parts"):
+        pipeline_part_steps([(0, 10)], 0, 500)
 
 
 class ConcurrentLocalBridge(LocalBridge):

@@ -74,11 +74,11 @@ def test_step_by_step_log_equals_simulate(ros_environment, tmp_path, paper_scena
 
 
 def test_windows_in_parts_log_equals_simulate(ros_environment, tmp_path, paper_scenario):
-    # Windows of 250 steps in parts of <= 100: every iteration in three parts, the vehicle integrating ahead, and
-    # each window's look-ahead spanning the next window's parts; vbi simulate solves each window in one part.
+    # Windows of 250 steps in three parts: the vehicle integrating ahead, and each window's look-ahead spanning
+    # the next window's parts; vbi simulate solves each window in one part.
     bag = tmp_path / "parts.mcap"
-    result = vbi_run(ros_environment, bag, "--speed-m-s", str(SPEED), "--window-steps", "250", "--part-steps", "100",
-                     "--no-low-latency")
+    result = vbi_run(ros_environment, bag, "--speed-m-s", str(SPEED), "--window-steps", "250", "--parts", "3",
+                     "--min-part-steps", "1", "--no-low-latency")
     assert result.returncode == 0, result.stderr + result.stdout
     assert_log_matches_simulate(bag, paper_scenario, window_steps=250)
 

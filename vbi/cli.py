@@ -119,6 +119,13 @@ def _positive(name: str):
     return parse
 
 
+def _positive_int(text: str) -> int:
+    value = _non_negative_int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
 def _non_negative_int(text: str) -> int:
     try:
         value = int(text)
@@ -302,8 +309,7 @@ def command_run(args: argparse.Namespace) -> int:
         real_time_factor=args.real_time_factor, step_timeout_s=args.step_timeout_s,
         extra_parameters={
             "bridge_node": {"wait_for_subscribers": args.wait_for_subscribers, "low_latency": args.low_latency},
-            "vehicle_node": {"low_latency": args.low_latency,
-                             **({} if args.part_steps is None else {"part_steps": args.part_steps})},
+            "vehicle_node": {"low_latency": args.low_latency, "parts": args.parts, "min_part_steps": args.min_part_steps},
         },
     )
     try:
@@ -450,9 +456,11 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--road", choices=("smooth", "rough"), help="road surface (default: the scenario's)")
     run.add_argument("--seed", type=_non_negative_int, help="road profile seed (default: the scenario's)")
     run.add_argument("--window-steps", type=_window_steps, help="coupling window W (default: the scenario's)")
-    run.add_argument("--part-steps", type=_non_negative_int, metavar="N",
-                     help="send each iteration to the bridge in parts of at most N steps, so the two nodes work at "
-                     "once (default 2000; 0: one part per window)")
+    run.add_argument("--parts", type=int, default=2, choices=range(1, 65), metavar="N",
+                     help="send each long window's iterations to the bridge in N parts, so the two nodes work at once "
+                     "(default 2; 1: one part)")
+    run.add_argument("--min-part-steps", type=_positive_int, default=500, metavar="N",
+                     help="shortest part in steps (default 500)")
     run.add_argument("--no-low-latency", dest="low_latency", action="store_false",
                      help="do not hold the CPU wake-up latency request (/dev/cpu_dma_latency) while running")
     run.add_argument("--bag", required=True, metavar="FILE.mcap", help="MCAP log to write, e.g. bags/run.mcap")

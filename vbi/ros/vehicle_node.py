@@ -16,7 +16,7 @@ import numpy as np
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import String
 
-from vbi.coupling import WindowedCoupler
+from vbi.coupling import WindowedCoupler, pipeline_part_steps, window_bounds
 from vbi.ros.batch_serializer import BatchSerializer, CommittedBatch, publish_samples
 from vbi.ros.common import NodeFailure, VbiNode, declare, resolve_config_path, ros_qos, run_node, write_summary
 from vbi.ros.lockstep import (
@@ -29,7 +29,7 @@ from vbi.ros.lockstep import (
     status_message,
 )
 from vbi_common.conventions import LockstepKey, load_conventions
-from vbi_common.crossing import check_time_step, crossing_step_count
+from vbi_common.crossing import check_time_step, contact_step_count, crossing_step_count
 from vbi_common.errors import InputError
 from vbi_common.scenario import load_scenario, with_overrides
 from vehicle_sim.crossing import prepare_crossings
@@ -162,8 +162,10 @@ class VehicleNode(VbiNode):
         road = declare(self, "road", "scenario", "road surface: scenario, smooth or rough")
         seed = declare(self, "seed", -1, "road seed (-1: the scenario's)", -1, 2**31 - 1)
         window_steps = declare(self, "window_steps", -1, "coupling window W (-1: the scenario's, 0: whole crossing)", -1, 10**9)
-        self.part_steps = declare(self, "part_steps", 2000, "send iterations in parts of at most this many steps, so the "
-                                  "bridge solves part k while this node integrates part k + 1 (0: one part)", 0, 10**9)
+        parts = declare(self, "parts", 2, "split each long window's iterations into this many parts, so the bridge solves "
+                        "one while this node integrates the next (1: one part)", 1, 64)
+        min_part_steps = declare(self, "min_part_steps", 500, "shortest part (a part's fixed cost outweighs the overlap "
+                                 "below ~500 steps)", 1, 10**9)
         self.run_id = declare(self, "run_id", "", "run identifier (empty: a new random one)") or uuid.uuid4().hex[:12]
         self.step_timeout_s = declare(self, "step_timeout_s", 10.0, "longest wait for the bridge node's answer", 0.05, 3600.0)
         self.hold_low_latency(declare(self, "low_latency", True, "hold a 0 us CPU wake-up latency request while running (Linux PM QoS, "
@@ -226,9 +228,12 @@ class VehicleNode(VbiNode):
         fields = [f"{array}[{tyre}]" for array in ("position", "velocity", "effort") for tyre in range(tyres)]
         self.loads_pub = (self.create_publisher(JointState, spec.topic, qos(spec)), spec.topic,
                           BatchSerializer.for_template(template, fields))
-        self.coupler = WindowedCoupler(self.half, self.endpoint, self.tyre_x, self.scenario.solver.window_steps,
-                                       self.scenario.solver.tolerance, self.scenario.solver.max_iterations,
-                                       self.scenario.bridge.length_m, self.part_steps)
+        solver = self.scenario.solver
+        windows = window_bounds(self.tyre_x.shape[1] - 1, solver.window_steps,
+                                contact_step_count(self.tyre_x, self.scenario.bridge.length_m))
+        self.part_steps = pipeline_part_steps(windows, parts, min_part_steps)
+        self.coupler = WindowedCoupler(self.half, self.endpoint, self.tyre_x, solver.window_steps, solver.tolerance,
+                                       solver.max_iterations, self.scenario.bridge.length_m, self.part_steps)
         self.bridge_state: dict | None = None
         self.published: dict[str, int] = {}
         self.stream_publish_s = 0.0
