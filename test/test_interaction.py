@@ -155,7 +155,9 @@ def test_part_bounds_cover_the_window_in_near_equal_parts():
 def test_pipeline_part_steps_halves_the_longest_window_but_not_below_the_minimum():
     assert pipeline_part_steps([(0, 4197), (4197, 5197)], 2, 500) == 2099
     assert part_bounds(4198, 2099) == [(0, 2098), (2098, 4197)] and part_bounds(1001, 2099) == [(0, 1000)]
-    assert pipeline_part_steps([(0, 250), (250, 500)], 2, 500) == 500 and part_bounds(251, 500) == [(0, 250)]
+    assert pipeline_part_steps([(0, 250), (250, 500)], 2, 500) == 0  # too short to split
+    assert pipeline_part_steps([(0, 800)], 2, 500) == 0 and pipeline_part_steps([(0, 1000)], 2, 500) == 500
+    assert pipeline_part_steps([(0, 250)], 3, 1) == 84 and len(part_bounds(251, 84)) == 3
     assert pipeline_part_steps([(0, 4197)], 1, 500) == 0
     with pytest.raises(InputError, match="parts"):
         pipeline_part_steps([(0, 10)], 0, 500)
