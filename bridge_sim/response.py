@@ -17,6 +17,7 @@ import scipy.linalg
 import scipy.signal
 import scipy.sparse
 
+from vbi_common.crossing import join_samples
 from vbi_common.lti import apply_matrix
 
 
@@ -60,9 +61,7 @@ class BridgeWindow:
             return parts[0]
 
         def join(name: str, axis: int) -> np.ndarray:
-            arrays = [getattr(part, name) for part in parts]
-            rest = (np.take(array, np.arange(1, array.shape[axis]), axis=axis) for array in arrays[1:])
-            return np.concatenate([arrays[0], *rest], axis=axis)
+            return join_samples([getattr(part, name) for part in parts], axis)
 
         return cls(join("modal_displacement", 2), join("modal_velocity", 2), join("modal_forces_bms", 2),
                    join("deflection_m", 1), join("deflection_rate_m_s", 1))

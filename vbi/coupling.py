@@ -42,12 +42,19 @@ from bridge_sim.response import (
     static_deflection_envelope,
 )
 from vbi_common.convergence import IterationMonitor, deflection_residual
-from vbi_common.crossing import CrossingPlan, check_time_step, contact_step_count, crossing_step_count, plan_crossing
+from vbi_common.crossing import (
+    CrossingPlan,
+    check_time_step,
+    contact_step_count,
+    crossing_step_count,
+    join_samples,
+    plan_crossing,
+)
 from vbi_common.errors import InputError
 from vbi_common.lti import apply_matrix
 from vbi_common.scenario import Scenario, SensorPoint
 from vehicle_sim.crossing import VehicleHalf, prepare_crossings
-from vehicle_sim.integrators import VehicleIntegrator, join_samples, joined_response
+from vehicle_sim.integrators import VehicleIntegrator, joined_response
 from vehicle_sim.models import vehicle_from_config
 
 
@@ -139,6 +146,12 @@ def window_bounds(step_count: int, window_steps: int, contact_steps: int | None 
     return [(start, min(start + window_steps, step_count)) for start in range(0, max(step_count, 1), window_steps)]
 
 
+def crossing_windows(tyre_x_m: np.ndarray, window_steps: int, deck_length_m: float) -> list[tuple[int, int]]:
+    """The windows of a crossing with tyre positions (batch, samples, tyres): :func:`window_bounds` with the
+    free-vibration tail split off where no tyre touches the deck any more."""
+    return window_bounds(tyre_x_m.shape[1] - 1, window_steps, contact_step_count(tyre_x_m, deck_length_m))
+
+
 def part_bounds(samples: int, part_steps: int) -> list[tuple[int, int]]:
     """A window of ``samples`` samples as parts [a, b] (window-relative, inclusive) of at most ``part_steps``
     steps and near-equal length, each part's first sample the previous one's last; 0: one part."""
@@ -176,7 +189,7 @@ class WindowedCoupler:
         self.vehicle = vehicle
         self.bridge = bridge
         self.tyre_x_m = tyre_x_m
-        self.windows = window_bounds(tyre_x_m.shape[1] - 1, window_steps, contact_step_count(tyre_x_m, deck_length_m))
+        self.windows = crossing_windows(tyre_x_m, window_steps, deck_length_m)
         self._parts = [part_bounds(stop - start + 1, part_steps) for start, stop in self.windows]
         self.tolerance = tolerance
         self.max_iterations = max_iterations

@@ -16,6 +16,7 @@ from functools import cached_property
 
 import numpy as np
 
+from vbi_common.crossing import join_samples
 from vbi_common.lti import DiscreteLTI, Trajectory, apply_matrix
 from vehicle_sim.vehicle import LinearVehicle
 
@@ -67,13 +68,6 @@ class JoinedResponse:
     @property
     def final_state(self) -> np.ndarray:
         return self.parts[-1].final_state
-
-
-def join_samples(arrays: list[np.ndarray]) -> np.ndarray:
-    """(batch, samples, ...) arrays of consecutive parts, each part's first sample the previous one's last."""
-    if len(arrays) == 1:
-        return arrays[0]
-    return np.concatenate([arrays[0], *(array[:, 1:] for array in arrays[1:])], axis=1)
 
 
 def joined_response(parts: list[VehicleResponse]) -> VehicleResponse | JoinedResponse:

@@ -22,7 +22,7 @@ from std_msgs.msg import String
 
 from bridge_sim.modal import bridge_modal_model
 from bridge_sim.response import BridgeHalf, BridgeSystem, BridgeWindow, point_response, static_deflection_envelope
-from vbi.coupling import part_bounds, window_bounds
+from vbi.coupling import crossing_windows, part_bounds
 from vbi.ros.batch_serializer import BatchSerializer, CommittedBatch, publish_samples
 from vbi.ros.common import (
     NodeFailure,
@@ -44,7 +44,7 @@ from vbi.ros.lockstep import (
     status_message,
 )
 from vbi_common.conventions import SENSOR_QUANTITIES, LockstepKey, load_conventions
-from vbi_common.crossing import check_time_step, contact_step_count, plan_crossing
+from vbi_common.crossing import check_time_step, plan_crossing
 from vbi_common.scenario import load_scenario
 from vehicle_sim.vehicle import GRAVITY_M_S2
 
@@ -148,8 +148,7 @@ class BridgeNode(VbiNode):
         )
         decimation = self.scenario.sensor_decimation
         published_samples = steps // decimation + 1
-        windows = window_bounds(steps, int(hello["window_steps"]),
-                                contact_step_count(expected_x, self.scenario.bridge.length_m))
+        windows = crossing_windows(expected_x, int(hello["window_steps"]), self.scenario.bridge.length_m)
         part_steps = int(hello["part_steps"])
         touching = ((expected_x[0] >= 0.0) & (expected_x[0] <= self.model.length_m)).any(axis=1)
         on_deck = np.concatenate([[0], np.cumsum(touching)])  # on_deck[k]: samples before k with a tyre on deck

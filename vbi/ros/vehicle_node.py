@@ -16,7 +16,7 @@ import numpy as np
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import String
 
-from vbi.coupling import WindowedCoupler, pipeline_part_steps, window_bounds
+from vbi.coupling import WindowedCoupler, crossing_windows, pipeline_part_steps
 from vbi.ros.batch_serializer import BatchSerializer, CommittedBatch, publish_samples
 from vbi.ros.common import NodeFailure, VbiNode, declare, resolve_config_path, ros_qos, run_node, write_summary
 from vbi.ros.lockstep import (
@@ -29,7 +29,7 @@ from vbi.ros.lockstep import (
     status_message,
 )
 from vbi_common.conventions import LockstepKey, load_conventions
-from vbi_common.crossing import check_time_step, contact_step_count, crossing_step_count
+from vbi_common.crossing import check_time_step, crossing_step_count
 from vbi_common.errors import InputError
 from vbi_common.scenario import load_scenario, with_overrides
 from vehicle_sim.crossing import prepare_crossings
@@ -229,8 +229,7 @@ class VehicleNode(VbiNode):
         self.loads_pub = (self.create_publisher(JointState, spec.topic, qos(spec)), spec.topic,
                           BatchSerializer.for_template(template, fields))
         solver = self.scenario.solver
-        windows = window_bounds(self.tyre_x.shape[1] - 1, solver.window_steps,
-                                contact_step_count(self.tyre_x, self.scenario.bridge.length_m))
+        windows = crossing_windows(self.tyre_x, solver.window_steps, self.scenario.bridge.length_m)
         self.part_steps = pipeline_part_steps(windows, parts, min_part_steps)
         self.coupler = WindowedCoupler(self.half, self.endpoint, self.tyre_x, solver.window_steps, solver.tolerance,
                                        solver.max_iterations, self.scenario.bridge.length_m, self.part_steps)
