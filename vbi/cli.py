@@ -119,6 +119,17 @@ def _positive(name: str):
     return parse
 
 
+def _int_in(low: int, high: int):
+    def parse(text: str) -> int:
+        value = _non_negative_int(text)
+        if not low <= value <= high:
+            raise argparse.ArgumentTypeError(f"must be {low} to {high}, got {value}")
+        return value
+
+    parse.__name__ = f"integer {low}-{high}"
+    return parse
+
+
 def _positive_int(text: str) -> int:
     value = _non_negative_int(text)
     if value < 1:
@@ -456,7 +467,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--road", choices=("smooth", "rough"), help="road surface (default: the scenario's)")
     run.add_argument("--seed", type=_non_negative_int, help="road profile seed (default: the scenario's)")
     run.add_argument("--window-steps", type=_window_steps, help="coupling window W (default: the scenario's)")
-    run.add_argument("--parts", type=int, default=2, choices=range(1, 65), metavar="N",
+    run.add_argument("--parts", type=_int_in(1, 64), default=2, metavar="N",
                      help="send each long window's iterations to the bridge in N parts, so the two nodes work at once "
                      "(default 2; 1: one part)")
     run.add_argument("--min-part-steps", type=_positive_int, default=500, metavar="N",
@@ -466,7 +477,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--bag", required=True, metavar="FILE.mcap", help="MCAP log to write, e.g. bags/run.mcap")
     run.add_argument("--real-time-factor", type=float, default=0.0, help="0: as fast as possible; 1: wall-clock pace")
     run.add_argument("--step-timeout-s", type=_positive("timeout"), default=10.0, help="lost-peer timeout (default 10 s)")
-    run.add_argument("--wait-for-subscribers", type=int, default=1, choices=range(1, 101), metavar="N",
+    run.add_argument("--wait-for-subscribers", type=_int_in(1, 100), default=1, metavar="N",
                      help="start when every sensor topic has N subscribers (1: the recorder; more for live "
                      "subscribers of your own)")
     run.set_defaults(handler=command_run)
