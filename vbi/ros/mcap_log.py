@@ -13,12 +13,13 @@ import os
 from pathlib import Path
 
 from mcap.reader import make_reader
-from mcap.records import Channel, Message, Schema
+from mcap.records import Channel, Header, Message, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
 from vbi.ros.schemas import message_definition
 from vbi_common.conventions import QosProfile
+from vbi_common.errors import InputError
 
 LIBRARY = "vbi"
 _INFINITE = {"sec": 9223372036, "nsec": 854775807}
@@ -150,13 +151,21 @@ def channels(path: str | Path) -> dict[str, tuple[str, dict]]:
 
 
 def repair(source: str | Path, target: str | Path) -> dict[str, int]:
-    """Copy every complete record of a truncated MCAP (a killed recorder) into a valid, summarised MCAP."""
+    """Copy every complete record of a truncated MCAP (a killed recorder) into a valid, summarised MCAP.
+    InputError, and nothing written, if source does not start with the MCAP magic and a header record."""
     schemas: dict[int, Schema] = {}
     channel_records: dict[int, Channel] = {}
     messages: list[Message] = []
     with open(source, "rb") as stream:
+        records = StreamReader(stream, skip_magic=False).records
         try:
-            for record in StreamReader(stream, skip_magic=False).records:
+            first = next(records)
+        except Exception:  # noqa: BLE001 - no magic, or too short for a header: whatever the reader says
+            first = None
+        if not isinstance(first, Header):
+            raise InputError(f"{source}: not an MCAP file (it does not start with the MCAP magic and header)")
+        try:
+            for record in records:
                 if isinstance(record, Schema):
                     schemas[record.id] = record
                 elif isinstance(record, Channel):
