@@ -343,32 +343,39 @@ def command_run(args: argparse.Namespace) -> int:
 
 
 def command_export(args: argparse.Namespace) -> int:
-    """vbi export: every stream of an MCAP log as CSV and one NPZ."""
-    from vbi.ros.export import export_log
+    """vbi export: every stream of an MCAP log as CSV and one NPZ; channels it cannot decode are named."""
+    from vbi.ros.export import check_output_folder, export_log
 
+    if not args.out:
+        raise InputError("--out: must name a folder, got ''")
     out_dir = Path(args.out)
     if out_dir.exists() and not out_dir.is_dir():
         raise InputError(f"--out: {args.out!r} exists and is not a directory")
-    if not out_dir.parent.is_dir():
-        raise InputError(f"--out: folder {str(out_dir.parent)!r} does not exist")
-    counts = export_log(args.bag, out_dir)
-    print(f"exported {len(counts)} streams ({sum(counts.values())} samples) to {out_dir}/ (CSV per stream, streams.npz)")
+    check_output_folder(out_dir if out_dir.is_dir() else out_dir.parent, "--out")
+    result = export_log(args.bag, out_dir)
+    for topic, reason in sorted(result.skipped.items()):
+        print(f"vbi: skipped {topic} ({reason})", file=sys.stderr)
+    print(f"exported {len(result.counts)} streams ({sum(result.counts.values())} samples) to {out_dir}/ "
+          "(CSV per stream, streams.npz)")
     return 0
 
 
 def command_bag_repair(args: argparse.Namespace) -> int:
     """vbi bag repair: a valid MCAP from a truncated one (a killed recorder)."""
+    from vbi.ros.export import check_output_folder
     from vbi.ros.mcap_log import repair
+    from vbi_common.files import atomic_output
 
     source, target = Path(args.input), Path(args.output)
     if not source.is_file():
         raise InputError(f"{source}: no such file")
-    if target.suffix != ".mcap" or not target.parent.is_dir():
-        raise InputError(f"OUT: must be a .mcap path in an existing folder, got {str(target)!r}")
+    if target.suffix != ".mcap":
+        raise InputError(f"OUT: must be a .mcap path, got {str(target)!r}")
+    if target.is_dir():
+        raise InputError(f"OUT: {str(target)!r} is a directory")
     if target.resolve() == source.resolve():
         raise InputError("OUT must differ from IN")
-    from vbi_common.files import atomic_output
-
+    check_output_folder(target.parent, "OUT")
     with atomic_output(target) as temporary:
         counts = repair(source, temporary)
     print(f"{target}: {sum(counts.values())} messages on {len(counts)} channels recovered from {source}")

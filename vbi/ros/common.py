@@ -17,8 +17,10 @@ import rclpy
 from builtin_interfaces.msg import Time
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.duration import Duration
+from rclpy.exceptions import InvalidParameterTypeException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 from rclpy.qos import (
     DurabilityPolicy,
@@ -33,9 +35,11 @@ from vbi_common.conventions import config_dir
 from vbi_common.errors import VbiError
 from vbi_common.files import atomic_output
 from vbi_common.latency import CpuLatencyRequest
+from vbi_common.ros_env import DOMAIN_ID_RANGE
 from vbi_common.threads import single_threaded_blas
 
 NANOSECONDS = 1_000_000_000
+MAX_DOMAIN_ID = 232
 
 
 class NodeFailure(VbiError, RuntimeError):
@@ -71,7 +75,8 @@ def stamp(nanoseconds: int) -> Time:
 
 
 def declare(node: Node, name: str, default, description: str, low=None, high=None):
-    """Declare a typed parameter (with a range for numbers) and return its value."""
+    """Declare a typed parameter (with a range for numbers) and return its value. A float parameter also takes
+    an integer (``rate:=0``): it is declared dynamically typed first, then again as a float."""
     descriptor = ParameterDescriptor(description=description)
     if isinstance(default, bool):
         pass
@@ -79,7 +84,15 @@ def declare(node: Node, name: str, default, description: str, low=None, high=Non
         descriptor.integer_range = [IntegerRange(from_value=int(low), to_value=int(high), step=1)]
     elif isinstance(default, float) and low is not None:
         descriptor.floating_point_range = [FloatingPointRange(from_value=float(low), to_value=float(high), step=0.0)]
-    return node.declare_parameter(name, default, descriptor).value
+    if not isinstance(default, float):
+        return node.declare_parameter(name, default, descriptor).value
+    given = node.declare_parameter(name, default, ParameterDescriptor(dynamic_typing=True)).value
+    node.undeclare_parameter(name)
+    if isinstance(given, int) and not isinstance(given, bool):
+        given = float(given)
+    if not isinstance(given, float):
+        raise InvalidParameterTypeException(Parameter(name, value=given), Parameter.Type.DOUBLE.name)
+    return node.declare_parameter(name, given, descriptor, ignore_override=True).value
 
 
 def resolve_config_path(text: str) -> Path:
@@ -119,6 +132,11 @@ def run_node(factory, args=None, label: str = "vbi node") -> int:
 
     SIGINT and SIGTERM are handled here rather than by rclpy, so that a node can still publish its final
     status and flush its samples (and the recorder close its log) before it exits with 128 + signal."""
+    domain = os.environ.get("ROS_DOMAIN_ID", "")
+    if domain and not (domain.isascii() and domain.isdigit() and int(domain) <= MAX_DOMAIN_ID):
+        print(f"{label}: error: ROS_DOMAIN_ID: must be an integer in 0..{MAX_DOMAIN_ID} ({DOMAIN_ID_RANGE.start}.."
+              f"{DOMAIN_ID_RANGE.stop - 1} recommended on Linux), got {domain!r}", file=sys.stderr)
+        return 2
     limit = single_threaded_blas()  # noqa: F841 (the model's matrices are tiny)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     for number in (signal.SIGINT, signal.SIGTERM):

@@ -3,7 +3,8 @@
 Every channel of the log gets a publisher of its recorded type and QoS (from ``offered_qos_profiles``); the
 messages go out as recorded (the serialised bytes, so a replayed stream is message-for-message the original),
 in log-time order, paced by the recorded log times divided by ``rate`` (0: as fast as possible). A recorded
-``/clock`` is replayed like any other topic.
+``/clock`` is replayed like any other topic. SIGINT or SIGTERM stops the replay within 50 ms, even during a
+long wait between paced messages: the node flushes, logs how many messages it replayed and exits 128 + signal.
 """
 
 from __future__ import annotations
@@ -13,14 +14,17 @@ import time
 from pathlib import Path
 
 import rclpy
+from rclpy.executors import ExternalShutdownException
 
-from vbi.ros.common import NodeFailure, VbiNode, declare, message_class, ros_qos, run_node
+from vbi.ros.common import NodeInterrupted, VbiNode, declare, message_class, ros_qos, run_node, stop_requested
 from vbi.ros.mcap_log import channels, read_messages
 from vbi_common.conventions import QosProfile
 from vbi_common.errors import InputError
 from vbi_common.scenario import read_yaml
 
 _DEFAULT_QOS = QosProfile(history="keep_all", depth=0, reliability="reliable", durability="volatile")
+_CHECK_S = 0.05
+_STOP_FLUSH_S = 2.0
 
 
 def recorded_qos(metadata: dict) -> QosProfile:
@@ -64,28 +68,48 @@ class ReplayNode(VbiNode):
         self.path = path
         self.published = 0
 
+    def _check_stop(self) -> None:
+        """NodeInterrupted after SIGINT/SIGTERM; ExternalShutdownException if the context was shut down."""
+        if stop_requested():
+            raise NodeInterrupted(f"stopped by signal {stop_requested()}")
+        if not rclpy.ok():
+            raise ExternalShutdownException()
+
+    def _wait_until(self, moment: float) -> None:
+        """Sleep until time.monotonic() reaches moment, in slices that check for a stop request."""
+        while (remaining := moment - time.monotonic()) > 0:
+            self._check_stop()
+            time.sleep(min(remaining, _CHECK_S))
+
+    def _finish(self, timeout_s: float, how: str) -> None:
+        """Wait up to timeout_s for subscribers to acknowledge, then log the count."""
+        if not self.flush_publishers(timeout_s):
+            self.get_logger().warning("some subscribers did not acknowledge every replayed message")
+        self.get_logger().info(f"replayed {self.published} messages from {self.path}{how}")
+
     def run(self) -> int:
         if self.wait_for_subscribers:
             self.spin_until(
                 lambda: all(p.get_subscription_count() >= self.wait_for_subscribers for p in self.publishers_by_topic.values()),
                 self.startup_timeout_s, f"{self.wait_for_subscribers} subscriber(s) on every replayed topic",
             )
+        topics = len(self.publishers_by_topic)
+        self.get_logger().info(f"replaying {topics} topics from {self.path} at rate {self.rate:g}")
         first_log = None
         start = time.monotonic()
         for topic, _, log_time, data in read_messages(self.path, list(self.publishers_by_topic)):
-            if not rclpy.ok():
-                raise NodeFailure("interrupted during replay")
+            self._check_stop()
             if self.rate > 0:
                 first_log = log_time if first_log is None else first_log
-                delay = start + (log_time - first_log) / 1e9 / self.rate - time.monotonic()
-                if delay > 0:
-                    time.sleep(delay)
+                self._wait_until(start + (log_time - first_log) / 1e9 / self.rate)
             self.publishers_by_topic[topic].publish(data)
             self.published += 1
-        if not self.flush_publishers(self.startup_timeout_s):
-            self.get_logger().warning("some subscribers did not acknowledge every replayed message")
-        self.get_logger().info(f"replayed {self.published} messages from {self.path}")
+        self._finish(self.startup_timeout_s, "")
         return 0
+
+    def interrupted(self, number: int) -> int:
+        self._finish(_STOP_FLUSH_S, f" (stopped by signal {number})")
+        return super().interrupted(number)
 
 
 def main(args=None) -> int:
