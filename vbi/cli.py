@@ -275,17 +275,26 @@ def command_simulate(args: argparse.Namespace) -> int:
 
 
 def command_campaign(args: argparse.Namespace) -> int:
-    """vbi campaign: AF for every (profile, speed), statistics and plots (Figures 8-10, 15-17)."""
-    from vbi.studies import parse_speed_range, run_campaign, write_campaign
+    """vbi campaign: AF for every (profile, speed), statistics and plots (Figures 8-10, 15-17). Ctrl-C keeps the
+    finished crossings (af.csv, summary.json) and exits 130."""
+    import tempfile
+
+    from vbi.studies import campaign_seeds, parse_speed_range, run_campaign, write_campaign
 
     speeds = parse_speed_range(args.speeds_m_s)
+    if not args.out:
+        raise InputError("--out: must name a folder, got ''")
     out_dir = Path(args.out)
     if out_dir.exists() and not out_dir.is_dir():
         raise InputError(f"--out: {args.out!r} exists and is not a directory")
     if not out_dir.parent.is_dir():
-        raise InputError(f"--out: folder {str(out_dir.parent)!r} does not exist")
-    if args.profiles < 1:
-        raise InputError(f"--profiles: must be at least 1, got {args.profiles}")
+        problem = "is not a directory" if out_dir.parent.exists() else "does not exist"
+        raise InputError(f"--out: folder {str(out_dir.parent)!r} {problem}")
+    folder = out_dir if out_dir.is_dir() else out_dir.parent
+    try:
+        tempfile.TemporaryFile(dir=folder).close()
+    except OSError as error:
+        raise InputError(f"--out: cannot write in folder {str(folder)!r} ({error.strerror or error})") from None
     if not (0.0 <= args.vehicle_damping_scale <= 10.0):
         raise InputError(f"--vehicle-damping-scale: must be in [0, 10], got {args.vehicle_damping_scale:g}")
     scenario = load_scenario(args.scenario)
@@ -293,14 +302,19 @@ def command_campaign(args: argparse.Namespace) -> int:
     if road == "csv":
         raise InputError("--road: a campaign needs smooth or rough roads (the scenario's road is a CSV profile)")
     seed = scenario.road.seed if args.seed is None else args.seed
+    seeds = campaign_seeds(args.profiles, seed, road, speeds.size)
     result = run_campaign(scenario, speeds, args.profiles, seed, road, args.vehicle_damping_scale,
-                          progress=not args.quiet)
+                          progress=not args.quiet, af_csv=out_dir / "af.csv")
     written = write_campaign(result, out_dir, scenario.name)
+    if not result.complete:
+        print(f"vbi: interrupted after {result.crossings} of {len(seeds) * speeds.size} crossings, written to "
+              f"{', '.join(str(path) for path in written)}", file=sys.stderr)
+        return 130
     stats = result.statistics()
     point = 5 if 5 in result.point_ids else result.point_ids[0]
     column = result.point_ids.index(point)
     print(
-        f"{scenario.name}: {len(result.seeds) if road == 'rough' else 1} profile(s) x {speeds.size} speeds, {road} road; "
+        f"{scenario.name}: {len(seeds)} profile(s) x {speeds.size} speeds, {road} road; "
         f"AF at point {point}: mean {stats['mean'][:, column].mean():.4f}, max {stats['max'][:, column].max():.4f}"
     )
     for path in written:
@@ -449,11 +463,13 @@ def build_parser() -> argparse.ArgumentParser:
     campaign = commands.add_parser(
         "campaign",
         help="AF against speed over many road profiles (Figures 8-10, 15-17)",
-        description="Every (profile, speed) crossing on all cores; writes DIR/af.csv, DIR/summary.json "
-        "(min/mean/max/std per speed and point) and plots.",
+        description="Every (profile, speed) crossing on all cores, at most 1,000,000; writes DIR/af.csv (as the "
+        "crossings finish), DIR/summary.json (min/mean/max/std per speed and point) and plots. Ctrl-C keeps the "
+        "finished crossings in af.csv and summary.json and exits 130.",
     )
     campaign.add_argument("scenario", help="scenario YAML file")
-    campaign.add_argument("--speeds-m-s", default="10:45:1.25", help="start:stop:step (stop included) or a,b,c")
+    campaign.add_argument("--speeds-m-s", default="10:45:1.25",
+                          help="start:stop:step (stop included) or a,b,c; at most 10,000 speeds")
     campaign.add_argument("--road", choices=("smooth", "rough"), help="road surface (default: the scenario's)")
     campaign.add_argument("--profiles", type=int, default=20, help="road profiles on a rough road (default 20)")
     campaign.add_argument("--seed", type=_non_negative_int, help="seed of the first profile (default: the scenario's)")

@@ -1,14 +1,24 @@
 """The studies of §3.2: amplification factor against speed (Figures 8–10, 15, 17), and the Monte Carlo
-campaign over road profiles (Figure 16), run on all cores."""
+campaign over road profiles (Figure 16), run on all cores.
+
+A campaign streams: each crossing's road is generated in the task that solves it, a few tasks per worker are in
+flight, and each finished crossing goes straight to af.csv and to running statistics, so memory stays flat in the
+number of crossings and the first crossing starts after a set-up independent of their number."""
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
+import multiprocessing
 import os
-from concurrent.futures import ProcessPoolExecutor
+import signal
+import tempfile
+import threading
+from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Iterator
 
 import numpy as np
 
@@ -18,9 +28,19 @@ from vbi_common.files import atomic_output
 from vbi_common.scenario import Scenario
 from vbi_common.threads import single_threaded_blas
 
+#: Most speeds of a campaign: summary.json and the plots hold every speed (a step of 0.0035 m/s over the
+#: paper's 10-45 m/s is just beyond it).
+MAX_SPEEDS = 10_000
+#: Most crossings of a campaign: about 80 ms each per core on the paper scenario, so ~11 h on two cores, and an
+#: af.csv of 9 million rows.
+MAX_CROSSINGS = 1_000_000
+#: Tasks in flight per worker: enough to keep every worker busy while results are taken in order.
+TASKS_IN_FLIGHT_PER_WORKER = 4
+
 
 def parse_speed_range(text: str) -> np.ndarray:
-    """'start:stop:step' in m/s, stop included (10:45:1.25 gives the paper's 29 speeds), or 'a,b,c'."""
+    """'start:stop:step' in m/s, stop included (10:45:1.25 gives the paper's 29 speeds), or 'a,b,c'; at most
+    :data:`MAX_SPEEDS` speeds."""
     try:
         if ":" in text:
             start, stop, step = (float(part) for part in text.split(":"))
@@ -31,8 +51,15 @@ def parse_speed_range(text: str) -> np.ndarray:
     if ":" in text:
         if not (step > 0 and np.isfinite(step)):
             raise InputError(f"--speeds-m-s: step must be positive, got {step:g}")
-        count = int(np.floor((stop - start) / step + 1e-9)) + 1 if np.isfinite(stop - start) else 0
-        speeds = start + step * np.arange(max(count, 0))
+        with np.errstate(over="ignore", invalid="ignore"):
+            steps = (stop - start) / step if np.isfinite(stop - start) else np.nan
+        count = np.floor(steps + 1e-9) + 1 if steps >= 0 else 0
+        if count > MAX_SPEEDS:
+            held = f"{count:,.0f}" if count < 1e12 else "over 10^12"
+            raise InputError(f"--speeds-m-s: {text!r} holds {held} speeds, at most {MAX_SPEEDS:,} allowed")
+        speeds = start + step * np.arange(int(count))
+    if speeds.size > MAX_SPEEDS:
+        raise InputError(f"--speeds-m-s: {speeds.size:,} speeds given, at most {MAX_SPEEDS:,} allowed")
     if speeds.size == 0:
         raise InputError(f"--speeds-m-s: the range {text!r} holds no speed")
     if not np.all(np.isfinite(speeds)) or np.any(speeds <= 0):
@@ -79,38 +106,133 @@ _WORKER_MODEL: CrossingModel | None = None
 _WORKER_BLAS_LIMIT = None
 
 
-def _worker_start(settings: CampaignSettings) -> None:
+def _pool_worker_start(settings: CampaignSettings) -> None:
+    """A pool worker: one BLAS thread, its own model, and Ctrl-C left to the parent, which terminates it."""
     global _WORKER_MODEL, _WORKER_BLAS_LIMIT
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     _WORKER_BLAS_LIMIT = single_threaded_blas()
     _WORKER_MODEL = build_crossing_model(settings.scenario, settings.bridge_model, settings.damping_scale)
 
 
-def _solve_speed(task: tuple[float, list[int], str]) -> tuple[float, np.ndarray, int]:
-    """All profiles at one speed, one crossing at a time: single runs keep the arrays cache-sized, which is
-    about twice as fast per step here as one batch of all profiles."""
-    speed, seeds, surface = task
-    results = [solve_crossings(_WORKER_MODEL, [speed], seeds=[seed], road_surface=surface)[0] for seed in seeds]
-    return speed, np.array([result.amplification_factors for result in results]), sum(r.iterations for r in results)
+def _solve_crossing(task: tuple[int, float, str], model: CrossingModel | None = None) -> tuple[np.ndarray, int]:
+    """AF per point and iterations of one (road seed, speed) crossing (on the worker's model unless given); its
+    road and histories are dropped here. Single crossings keep the arrays cache-sized, about twice as fast per
+    step as one batch of all profiles."""
+    seed, speed, surface = task
+    result = solve_crossings(_WORKER_MODEL if model is None else model, [speed], seeds=[seed], road_surface=surface)[0]
+    return result.amplification_factors, result.iterations
+
+
+@contextlib.contextmanager
+def _sigint_handler(handler):
+    """SIGINT goes to ``handler`` inside the block (main thread only: elsewhere SIGINT never interrupts)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+@contextlib.contextmanager
+def _sigint_deferred():
+    """A Ctrl-C inside the block raises KeyboardInterrupt when the block ends, so the block runs whole."""
+    received = []
+    with _sigint_handler(lambda signum, frame: received.append(signum)):
+        yield
+    if received:
+        raise KeyboardInterrupt
+
+
+def _crossing_outcomes(settings: CampaignSettings, model: CrossingModel, tasks: Iterator,
+                       workers: int) -> Iterator[tuple[np.ndarray, int]]:
+    """:func:`_solve_crossing` of each task, in task order: in this process on ``model`` for one worker, else on a
+    pool with at most :data:`TASKS_IN_FLIGHT_PER_WORKER` tasks per worker submitted ahead, terminated on exit."""
+    if workers == 1:
+        with single_threaded_blas():
+            for task in tasks:
+                yield _solve_crossing(task, model)
+        return
+    with _sigint_handler(signal.SIG_IGN):  # workers forked here ignore Ctrl-C from their first instruction
+        pool = multiprocessing.Pool(workers, initializer=_pool_worker_start, initargs=(settings,))
+    with pool:
+        pending = deque()
+        for task in tasks:
+            pending.append(pool.apply_async(_solve_crossing, (task,)))
+            if len(pending) >= TASKS_IN_FLIGHT_PER_WORKER * workers:
+                yield pending.popleft().get()
+        while pending:
+            yield pending.popleft().get()
+
+
+class RunningAfStatistics:
+    """min, mean, max and std of AF over profiles per (speed, point), one crossing at a time (Welford)."""
+
+    def __init__(self, speed_count: int, point_count: int):
+        self.counts = np.zeros(speed_count, dtype=int)
+        self.mean = np.zeros((speed_count, point_count))
+        self.squared_deviations = np.zeros((speed_count, point_count))
+        self.min = np.full((speed_count, point_count), np.inf)
+        self.max = np.full((speed_count, point_count), -np.inf)
+
+    def add(self, speed_index: int, amplification_factors: np.ndarray) -> None:
+        """One crossing's AF per point at one speed."""
+        self.counts[speed_index] += 1
+        delta = amplification_factors - self.mean[speed_index]
+        self.mean[speed_index] += delta / self.counts[speed_index]
+        self.squared_deviations[speed_index] += delta * (amplification_factors - self.mean[speed_index])
+        np.minimum(self.min[speed_index], amplification_factors, out=self.min[speed_index])
+        np.maximum(self.max[speed_index], amplification_factors, out=self.max[speed_index])
+
+    def as_dict(self) -> dict[str, np.ndarray]:
+        """(speeds, points) each; NaN at speeds without a crossing."""
+        solved = (self.counts > 0)[:, None]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            std = np.sqrt(self.squared_deviations / self.counts[:, None])
+        return {name: np.where(solved, values, np.nan)
+                for name, values in (("min", self.min), ("mean", self.mean), ("max", self.max), ("std", std))}
 
 
 @dataclass
 class CampaignResult:
-    """AF[profile, speed, point] of a campaign and what produced it."""
+    """Statistics of the AF of a campaign's crossings and what produced them; the AF of every crossing,
+    AF[profile, speed, point] (zero where not solved), is in a file-backed array and in af.csv, not in memory."""
 
     speeds_m_s: np.ndarray
-    seeds: list[int]
+    seeds: range
     point_ids: list[int]
     amplification_factors: np.ndarray
+    running_statistics: RunningAfStatistics
     road_surface: str
     damping_scale: float
     first_frequency_hz: float
     span_length_m: float
     iterations: int
+    crossings: int
+    af_csv: Path | None
+
+    @property
+    def complete(self) -> bool:
+        """Whether every crossing was solved (False after Ctrl-C)."""
+        return self.crossings == len(self.seeds) * self.speeds_m_s.size
 
     def statistics(self) -> dict[str, np.ndarray]:
         """min, mean, max, std over profiles: (speeds, points) each (Figure 16)."""
-        af = self.amplification_factors
-        return {"min": af.min(axis=0), "mean": af.mean(axis=0), "max": af.max(axis=0), "std": af.std(axis=0)}
+        return self.running_statistics.as_dict()
+
+
+def campaign_seeds(profiles: int, seed: int, road_surface: str, speed_count: int) -> range:
+    """The road seeds of a campaign (one on a smooth road), refused beyond :data:`MAX_CROSSINGS` crossings."""
+    if profiles < 1:
+        raise InputError(f"--profiles must be at least 1, got {profiles}")
+    seeds = range(seed, seed + profiles) if road_surface == "rough" else range(seed, seed + 1)
+    crossings = len(seeds) * speed_count
+    if crossings > MAX_CROSSINGS:
+        raise InputError(f"--profiles: {len(seeds):,} profile(s) x {speed_count:,} speeds is {crossings:,} crossings, "
+                         f"at most {MAX_CROSSINGS:,} allowed")
+    return seeds
 
 
 def run_campaign(
@@ -122,78 +244,88 @@ def run_campaign(
     damping_scale: float = 1.0,
     workers: int | None = None,
     progress: bool = True,
+    af_csv: Path | None = None,
 ) -> CampaignResult:
-    """Every (profile, speed) crossing; one task per speed with all profiles batched, spread over processes."""
+    """Every (profile, speed) crossing, profile by profile, spread over processes; each finished crossing's AF
+    is written to ``af_csv`` at once (replaced atomically at the end). Ctrl-C stops the workers and returns
+    the crossings finished so far (``complete`` False), their rows in ``af_csv``."""
     from tqdm import tqdm
 
-    if profiles < 1:
-        raise InputError(f"--profiles must be at least 1, got {profiles}")
-    seeds = [seed + index for index in range(profiles)] if road_surface == "rough" else [seed]
+    speeds = np.asarray(speeds_m_s, dtype=float)
+    seeds = campaign_seeds(profiles, seed, road_surface, speeds.size)
     settings = CampaignSettings(scenario, road_surface, damping_scale)
-    workers = workers or min(os.cpu_count() or 1, len(speeds_m_s))
-    tasks = [(float(speed), seeds, road_surface) for speed in speeds_m_s]
-    by_speed: dict[float, np.ndarray] = {}
-    iterations = 0
-    bar = tqdm(total=len(tasks) * len(seeds), unit="crossing", desc="campaign", disable=not progress)
-    try:
-        if workers == 1:
-            _worker_start(settings)
-            outcomes = map(_solve_speed, tasks)
-            for speed, values, count in outcomes:
-                by_speed[speed] = values
-                iterations += count
-                bar.update(len(seeds))
-        else:
-            with ProcessPoolExecutor(max_workers=workers, initializer=_worker_start, initargs=(settings,)) as pool:
-                for speed, values, count in pool.map(_solve_speed, tasks):
-                    by_speed[speed] = values
-                    iterations += count
-                    bar.update(len(seeds))
-    finally:
-        bar.close()
     model = build_crossing_model(scenario, settings.bridge_model, damping_scale)
-    af = np.stack([by_speed[float(speed)] for speed in speeds_m_s], axis=1)
+    point_ids = [point.id for point in model.points]
+    total = len(seeds) * speeds.size
+    workers = workers or min(os.cpu_count() or 1, total)
+    statistics = RunningAfStatistics(speeds.size, len(point_ids))
+    if af_csv is not None:
+        af_csv.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryFile(dir=None if af_csv is None else af_csv.parent) as backing:
+        af = np.memmap(backing, dtype=float, mode="w+", shape=(len(seeds), speeds.size, len(point_ids)))
+    iterations = crossings = 0
+    with contextlib.ExitStack() as stack:
+        rows = None
+        if af_csv is not None:
+            handle = stack.enter_context(open(stack.enter_context(atomic_output(af_csv)), "w", newline=""))
+            rows = csv.writer(handle)
+            rows.writerow(["profile", "speed_m_s", "point", "amplification_factor"])
+        bar = stack.enter_context(tqdm(total=total, unit="crossing", desc="campaign", disable=not progress))
+        tasks = ((road_seed, float(speed), road_surface) for road_seed in seeds for speed in speeds)
+        outcomes = stack.enter_context(contextlib.closing(_crossing_outcomes(settings, model, tasks, workers)))
+        with contextlib.suppress(KeyboardInterrupt):  # Ctrl-C: keep the crossings finished so far
+            for (profile, speed_index), (values, count) in zip(np.ndindex(len(seeds), speeds.size), outcomes):
+                with _sigint_deferred():
+                    af[profile, speed_index] = values
+                    statistics.add(speed_index, values)
+                    if rows is not None:
+                        speed = f"{speeds[speed_index]:.6g}"
+                        rows.writerows([seeds[profile], speed, point, f"{value:.9g}"]
+                                       for point, value in zip(point_ids, values))
+                        handle.flush()
+                    iterations += count
+                    crossings += 1
+                    bar.update()
     return CampaignResult(
-        speeds_m_s=np.asarray(speeds_m_s, dtype=float),
+        speeds_m_s=speeds,
         seeds=seeds,
-        point_ids=[point.id for point in model.points],
+        point_ids=point_ids,
         amplification_factors=af,
+        running_statistics=statistics,
         road_surface=road_surface,
         damping_scale=damping_scale,
         first_frequency_hz=float(model.modal_model.modal_frequencies_hz[0]),
         span_length_m=float(scenario.bridge.span_lengths_m[0]),
         iterations=iterations,
+        crossings=crossings,
+        af_csv=af_csv,
     )
 
 
 def write_campaign(result: CampaignResult, out_dir: Path, scenario_name: str) -> list[Path]:
-    """af.csv, summary.json and the plots into out_dir, each file written atomically."""
+    """summary.json (of the finished crossings) and, for a complete campaign, the plots into out_dir, each file
+    written atomically; returns them after the af.csv that :func:`run_campaign` wrote."""
     from vbi.plots import plot_af_statistics, plot_af_vs_speed
 
     out_dir.mkdir(parents=True, exist_ok=True)
-    written = []
-    path = out_dir / "af.csv"
-    with atomic_output(path) as temporary, open(temporary, "w", newline="") as handle:
-        writer = csv.writer(handle)
-        writer.writerow(["profile", "speed_m_s", "point", "amplification_factor"])
-        for p_index, seed in enumerate(result.seeds):
-            for s_index, speed in enumerate(result.speeds_m_s):
-                for q_index, point in enumerate(result.point_ids):
-                    writer.writerow([seed, f"{speed:.6g}", point, f"{result.amplification_factors[p_index, s_index, q_index]:.9g}"])
-    written.append(path)
+    written = [] if result.af_csv is None else [result.af_csv]
     stats = result.statistics()
+    counts = result.running_statistics.counts
     summary = {
         "scenario": scenario_name,
         "road": result.road_surface,
         "profiles": len(result.seeds) if result.road_surface == "rough" else 0,
-        "seeds": result.seeds,
+        "seeds": list(result.seeds),
         "vehicle_damping_scale": result.damping_scale,
         "first_frequency_hz": result.first_frequency_hz,
         "iterations": result.iterations,
+        "crossings": result.crossings,
+        "complete": result.complete,
         "speeds": [
             {
                 "speed_m_s": float(speed),
                 "speed_parameter": float(speed_parameter(speed, result.span_length_m, result.first_frequency_hz)),
+                "crossings": int(counts[s_index]),
                 "points": [
                     {
                         "point": point,
@@ -203,12 +335,15 @@ def write_campaign(result: CampaignResult, out_dir: Path, scenario_name: str) ->
                 ],
             }
             for s_index, speed in enumerate(result.speeds_m_s)
+            if counts[s_index]
         ],
     }
     path = out_dir / "summary.json"
     with atomic_output(path) as temporary:
         temporary.write_text(json.dumps(summary, indent=1))
     written.append(path)
+    if not result.complete:
+        return written
     path = out_dir / "af_vs_speed.png"
     plot_af_vs_speed(result, path, title=scenario_name)
     written.append(path)
