@@ -18,6 +18,7 @@ from mcap.reader import make_reader
 
 from test.conftest import PAPER_SCENARIO
 from test.ros_support import vbi_run
+from vbi_common.files import incomplete_path, recording_path
 
 STEP_TIMEOUT_S = 2.0
 
@@ -92,8 +93,9 @@ def test_killed_peer_is_noticed_and_the_log_holds_every_committed_window(victim,
     processes = {"recorder_node": recorder, "bridge_node": bridge, "vehicle_node": vehicle}
     try:
         wait_for_line(logs["bridge_node"], "window(s)")
+        recording = recording_path(bag, recorder.pid)
         deadline = time.monotonic() + 60
-        while (not bag.exists() or bag.stat().st_size < 30_000) and time.monotonic() < deadline:
+        while (not recording.exists() or recording.stat().st_size < 30_000) and time.monotonic() < deadline:
             time.sleep(0.1)
         ended = {n: p.poll() for n, p in processes.items() if p.poll() is not None}
         assert not ended, (ended, {n: log.read_text()[-800:] for n, log in logs.items()})
@@ -110,6 +112,9 @@ def test_killed_peer_is_noticed_and_the_log_holds_every_committed_window(victim,
         assert recorder.wait(timeout=30) == 1
     finally:
         stop(*processes.values())
+    assert not bag.exists() and not recording.exists()
+    assert read_summary(summaries["recorder_node"])["complete"] is False
+    bag = incomplete_path(bag)
     if victim == "vehicle_node":
         assert_committed_windows_only(bag, read_summary(summaries["bridge_node"])["published"])
     else:
@@ -161,7 +166,9 @@ def test_vbi_run_names_the_lost_peer(ros_environment, tmp_path):
         stop(run)
     assert run.returncode != 0
     assert "vehicle_node was killed by signal 9" in errors
-    with open(bag, "rb") as stream:
+    assert f"the log of what was committed is {incomplete_path(bag)} (valid MCAP" in errors
+    assert not bag.exists()
+    with open(incomplete_path(bag), "rb") as stream:
         assert make_reader(stream).get_summary() is not None
 
 
@@ -184,13 +191,14 @@ def test_signal_stops_every_node_and_keeps_every_published_message(number, ros_e
     for node in ("bridge_node", "vehicle_node"):
         published.update(json.loads((work / f"{node}.json").read_text())["published"])
     assert sum(published.values()) > 0
-    with open(bag, "rb") as stream:
+    with open(incomplete_path(bag), "rb") as stream:
         reader = make_reader(stream)
         counts = {channel.topic: 0 for channel in reader.get_summary().channels.values()}
         for _, channel, _ in reader.iter_messages():
             counts[channel.topic] += 1
     for topic, count in published.items():
         assert counts[topic] == count, topic
+    assert not bag.exists()
 
 
 def test_killed_recorder_log_can_be_repaired(ros_environment, tmp_path):
@@ -202,14 +210,17 @@ def test_killed_recorder_log_can_be_repaired(ros_environment, tmp_path):
     vehicle = start_node("vehicle_node", ros_environment, logs["vehicle_node"], speed_m_s=10.0, window_steps=1,
                          wait_for_subscribers=1)
     try:
+        recording = recording_path(bag, recorder.pid)
         deadline = time.monotonic() + 90
-        while (not bag.exists() or bag.stat().st_size < 40_000) and time.monotonic() < deadline:
+        while (not recording.exists() or recording.stat().st_size < 40_000) and time.monotonic() < deadline:
             time.sleep(0.1)
-        assert bag.stat().st_size >= 40_000, "the recorder wrote too little before the kill"
+        assert recording.stat().st_size >= 40_000, "the recorder wrote too little before the kill"
         recorder.send_signal(signal.SIGKILL)
         recorder.wait(timeout=10)
     finally:
         stop(recorder, bridge, vehicle)
+    assert not bag.exists() and not incomplete_path(bag).exists()
+    bag = recording
     with open(bag, "rb") as stream:
         try:
             summary = make_reader(stream).get_summary()
@@ -413,7 +424,8 @@ def test_divergent_coupling_ends_the_run_with_its_cause(ros_environment, tmp_pat
     result = subprocess.run(command, env=ros_environment, capture_output=True, text=True, timeout=180)
     assert result.returncode != 0
     assert "coupling diverged" in result.stderr
-    with open(bag, "rb") as stream:
+    assert not bag.exists()
+    with open(incomplete_path(bag), "rb") as stream:
         reader = make_reader(stream)
         assert reader.get_summary() is not None
         assert sum(1 for _ in reader.iter_messages(topics=["/bridge/sensors/p1/displacement"])) == 0

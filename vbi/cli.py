@@ -24,14 +24,9 @@ def _terms(text: str) -> tuple[int, int]:
 
 
 def _output_path(text: str, suffix: str, option: str = "--plot") -> Path:
-    path = Path(text)
-    if path.suffix.lower() != suffix:
-        raise InputError(f"{option}: file name must end in {suffix}, got {text!r}")
-    if not path.parent.is_dir():
-        raise InputError(f"{option}: folder {str(path.parent)!r} does not exist")
-    if path.is_dir():
-        raise InputError(f"{option}: {text!r} is a directory")
-    return path
+    from vbi_common.files import check_output_file
+
+    return check_output_file(text, suffix, option)
 
 
 def _scenario_with_terms(args: argparse.Namespace) -> Scenario:
@@ -341,8 +336,7 @@ def command_run(args: argparse.Namespace) -> int:
         summaries, wall_s = run_suite(request)
     except RunFailure as failure:
         print(f"vbi: error: {failure}", file=sys.stderr)
-        if request.bag.exists():
-            print(f"vbi: the log of what was committed is {request.bag}", file=sys.stderr)
+        print(f"vbi: {failure.log_note}", file=sys.stderr)
         return failure.exit_code
     bridge, vehicle, recorder = (summaries.get(n, {}) for n in ("bridge_node", "vehicle_node", "recorder_node"))
     print(
@@ -358,7 +352,8 @@ def command_run(args: argparse.Namespace) -> int:
 
 def command_export(args: argparse.Namespace) -> int:
     """vbi export: every stream of an MCAP log as CSV and one NPZ; channels it cannot decode are named."""
-    from vbi.ros.export import check_output_folder, export_log
+    from vbi.ros.export import export_log
+    from vbi_common.files import check_output_folder
 
     if not args.out:
         raise InputError("--out: must name a folder, got ''")
@@ -376,7 +371,7 @@ def command_export(args: argparse.Namespace) -> int:
 
 def command_bag_repair(args: argparse.Namespace) -> int:
     """vbi bag repair: a valid MCAP from a truncated one (a killed recorder)."""
-    from vbi.ros.export import check_output_folder
+    from vbi_common.files import check_output_folder
     from vbi.ros.mcap_log import repair
     from vbi_common.files import atomic_output
 

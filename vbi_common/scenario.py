@@ -441,7 +441,7 @@ def load_scenario(path: str | Path) -> Scenario:
     scenario = parse_scenario(data, str(path))
     csv_path = scenario.road.profile_csv
     if csv_path and not Path(csv_path).is_absolute():
-        road = scenario.road.model_copy(update={"profile_csv": str((path.parent / csv_path).resolve())})
+        road = scenario.road.model_copy(update={"profile_csv": str((path.resolve().parent / csv_path).resolve())})
         scenario = scenario.model_copy(update={"road": road})
     return scenario
 

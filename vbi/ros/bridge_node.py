@@ -28,7 +28,6 @@ from vbi.ros.common import (
     NodeFailure,
     NodeInterrupted,
     VbiNode,
-    declare,
     resolve_config_path,
     ros_qos,
     run_node,
@@ -43,6 +42,7 @@ from vbi.ros.lockstep import (
     encode_window,
     status_message,
 )
+from vbi.ros.parameters import declare_from_table
 from vbi_common.conventions import SENSOR_QUANTITIES, LockstepKey, load_conventions
 from vbi_common.crossing import check_time_step, plan_crossing
 from vbi_common.scenario import load_scenario
@@ -59,19 +59,16 @@ class BridgeNode(VbiNode):
 
     def __init__(self):
         super().__init__("bridge_node")
-        self.scenario_path = declare(self, "scenario", "paper_three_span.yaml", "scenario YAML (or a name in msg_config/)")
-        self.bridge_model = declare(self, "bridge_model", "plate", "deck model: plate (Rayleigh-Ritz) or beam")
-        self.real_time_factor = declare(self, "real_time_factor", 0.0, "0: as fast as possible; 1: paced to the wall clock", 0.0, 1000.0)
-        self.step_timeout_s = declare(self, "step_timeout_s", 10.0, "longest wait for the vehicle node during a run", 0.05, 3600.0)
-        self.startup_timeout_s = declare(self, "startup_timeout_s", 60.0, "longest wait for the vehicle node to appear", 0.1, 3600.0)
-        self.wait_for_subscribers = declare(self, "wait_for_subscribers", 0, "start only when every sensor topic has this many subscribers (and /clock one)", 0, 100)
-        self.hold_low_latency(declare(self, "low_latency", True, "hold a 0 us CPU wake-up latency request while running (Linux PM QoS, "
-                                             "/dev/cpu_dma_latency, needs write access): the lockstep's waits resume on warm cores"))
-        self.gravity_in_acceleration = declare(self, "accelerometer_includes_gravity", True, "Imu z = a + g, as accelerometers report")
-        self.summary_path = declare(self, "summary_path", "", "write a JSON run summary here")
-        self.expected_run_id = declare(self, "run_id", "", "accept only this run (empty: the first vehicle that says hello)")
-        if self.bridge_model not in ("plate", "beam"):
-            raise NodeFailure(f"parameter bridge_model must be 'plate' or 'beam', got {self.bridge_model!r}")
+        self.scenario_path = declare_from_table(self, "bridge_node", "scenario")
+        self.bridge_model = declare_from_table(self, "bridge_node", "bridge_model")
+        self.real_time_factor = declare_from_table(self, "bridge_node", "real_time_factor")
+        self.step_timeout_s = declare_from_table(self, "bridge_node", "step_timeout_s")
+        self.startup_timeout_s = declare_from_table(self, "bridge_node", "startup_timeout_s")
+        self.wait_for_subscribers = declare_from_table(self, "bridge_node", "wait_for_subscribers")
+        self.hold_low_latency(declare_from_table(self, "bridge_node", "low_latency"))
+        self.gravity_in_acceleration = declare_from_table(self, "bridge_node", "accelerometer_includes_gravity")
+        self.summary_path = declare_from_table(self, "bridge_node", "summary_path")
+        self.expected_run_id = declare_from_table(self, "bridge_node", "run_id")
         self.scenario = load_scenario(resolve_config_path(self.scenario_path))
         self.scenario_hash = self.scenario.content_hash()
         self.model = bridge_modal_model(self.scenario.bridge, self.bridge_model)
@@ -106,7 +103,7 @@ class BridgeNode(VbiNode):
         self.active = None
         self.state = "waiting"
         self.done = False
-        self.last_message = time.monotonic()
+        self.last_message = self.last_heartbeat = time.monotonic()
         self._announce()
 
     # --- handshake -------------------------------------------------------------------------------------
@@ -247,6 +244,7 @@ class BridgeNode(VbiNode):
         run["answered"], run["idle"] = (key.window, key.iteration, key.part), final
         if final:
             self._publish_committed()
+        self.last_message = time.monotonic()
 
     def _complete_iteration(self) -> int | None:
         """The newest iteration >= 1 of the uncommitted window whose every part is answered: the one the vehicle
@@ -378,11 +376,23 @@ class BridgeNode(VbiNode):
                 streams.append((publisher, topic, serializer.serialize(times, values)))
         streams.append((self.clock_pub, self.conventions.clock.topic, self.clock_serializer.serialize(times, [])))
         publish_samples(streams, self.published, lambda sample: self._pace(int(times[sample])))
+        self.last_message = time.monotonic()
 
     def _count(self, topic: str) -> None:
         self.published[topic] = self.published.get(topic, 0) + 1
 
+    def _heartbeat(self, time_ns: int) -> None:
+        """While publishing for long (slow subscribers, many topics), say so every 0.5 s on the status topic with
+        the simulation time of the sample being published: the peers' waits restart on progress instead of timing
+        out."""
+        now = time.monotonic()
+        if now - self.last_heartbeat < 0.5:
+            return
+        self.last_heartbeat = now
+        self._announce(run_id=self.active["run_id"], progress=time_ns)
+
     def _pace(self, time_ns: int) -> None:
+        self._heartbeat(time_ns)
         if self.real_time_factor <= 0:
             return
         run = self.active
@@ -400,7 +410,7 @@ class BridgeNode(VbiNode):
             return self.drop("unexpected_window_or_iteration")
         self.state = "finished"
         self._announce(run_id=run["run_id"], published=self.published, dropped=self.dropped)
-        if not self.flush_publishers(self.step_timeout_s):
+        if not self.flush_publishers(self.flush_budget_s(self.step_timeout_s)):
             self.get_logger().warning("some subscribers did not acknowledge every sample before the timeout")
         write_summary(self.summary_path, self.summary())
         self.done = True
@@ -459,7 +469,7 @@ class BridgeNode(VbiNode):
         self.state = "interrupted"
         self._announce(run_id=(self.active or {}).get("run_id"), reason=f"signal {number}",
                        published=self.published, dropped=self.dropped)
-        self.flush_publishers(2.0)
+        self.flush_publishers(self.flush_budget_s(2.0))
         write_summary(self.summary_path, self.summary())
         return super().interrupted(number)
 
@@ -470,7 +480,7 @@ class BridgeNode(VbiNode):
         self._announce(run_id=(self.active or {}).get("run_id"), reason=reason, published=self.published,
                        dropped=self.dropped)
         write_summary(self.summary_path, {**self.summary(), "reason": reason})
-        self.flush_publishers(1.0)
+        self.flush_publishers(self.flush_budget_s(1.0))
         return 1
 
 

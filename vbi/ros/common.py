@@ -205,11 +205,14 @@ class VbiNode(Node):
         """Count a lockstep message that was not used (another run, unexpected window or iteration, bad arrays)."""
         self.dropped[reason] = self.dropped.get(reason, 0) + 1
 
-    def spin_until(self, condition, timeout_s: float, waiting_for: str) -> None:
-        """spin_once until condition() holds; NodeFailure naming what it waited for after timeout_s. Signals,
-        the context and the deadline are checked every 50 ms at most (a lockstep step is far shorter)."""
+    def spin_until(self, condition, timeout_s: float, waiting_for: str, progress=None) -> None:
+        """spin_once until condition() holds; NodeFailure naming what it waited for after timeout_s without
+        progress (``progress()``, if given, returns what the peer reports it has done: any change restarts the
+        timeout, so a peer that is busy for long, e.g. publishing many topics, is not taken for a lost one).
+        Signals, the context and the deadline are checked every 50 ms at most (a lockstep step is far shorter)."""
         now = time.monotonic()
         deadline, next_log, next_check = now + timeout_s, now + 2.0, now
+        seen = progress() if progress else None
         while not condition():
             now = time.monotonic()
             if now >= next_check:
@@ -217,13 +220,21 @@ class VbiNode(Node):
                     raise NodeInterrupted(f"stopped by signal {stop_requested()}")
                 if not rclpy.ok():
                     raise ExternalShutdownException()
+                if progress is not None and progress() != seen:
+                    seen, deadline = progress(), now + timeout_s
                 if now > deadline:
-                    raise NodeFailure(f"timed out after {timeout_s:g} s waiting for {waiting_for}")
+                    silent = " without progress" if progress else ""
+                    raise NodeFailure(f"timed out after {timeout_s:g} s{silent} waiting for {waiting_for}")
                 if now > next_log:
                     self.get_logger().info(f"waiting for {waiting_for}")
                     next_log = now + 5.0
                 next_check = now + 0.05
             self.spin_executor.spin_once(timeout_sec=min(0.05, max(deadline - now, 0.0)))
+
+    def flush_budget_s(self, base_s: float) -> float:
+        """How long to wait for acknowledgements: ``base_s`` plus 0.1 ms per message published (a subscriber
+        that keeps up takes ~25 us each), so the wait scales with the work instead of cutting off a big run."""
+        return base_s + 1e-4 * sum(getattr(self, "published", {}).values())
 
     def flush_publishers(self, timeout_s: float, skip=()) -> bool:
         """Wait until every reliable subscriber has acknowledged everything this node published."""

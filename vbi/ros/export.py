@@ -9,8 +9,6 @@ force, N, downwards). Times are the header stamps (simulation time).
 from __future__ import annotations
 
 import csv
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -25,21 +23,6 @@ from vbi_common.files import atomic_output
 _MAGIC = b"\x89MCAP0\r\n"
 _EXPORTED = ("geometry_msgs/msg/Vector3Stamped", "geometry_msgs/msg/TwistStamped", "sensor_msgs/msg/Imu",
              "sensor_msgs/msg/JointState")
-
-
-def check_output_folder(folder: Path, option: str) -> None:
-    """InputError naming option unless folder is an existing directory this process can create files in."""
-    if not folder.is_dir():
-        problem = "is not a folder" if folder.exists() else "does not exist"
-        raise InputError(f"{option}: folder {str(folder)!r} {problem}")
-    if not os.access(folder, os.W_OK | os.X_OK):
-        raise InputError(f"{option}: folder {str(folder)!r} is not writable")
-    try:
-        handle, probe = tempfile.mkstemp(dir=folder, prefix=".vbi-probe-")
-    except OSError as error:
-        raise InputError(f"{option}: cannot write in folder {str(folder)!r} ({error.strerror})") from None
-    os.close(handle)
-    os.unlink(probe)
 
 
 @dataclass

@@ -8,6 +8,7 @@ log and exits 0. On SIGINT/SIGTERM or any failure it still closes the log, so th
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from pathlib import Path
@@ -17,7 +18,6 @@ from std_msgs.msg import String
 from vbi.ros.common import (
     NodeFailure,
     VbiNode,
-    declare,
     message_class,
     resolve_config_path,
     ros_qos,
@@ -27,8 +27,10 @@ from vbi.ros.common import (
 )
 from vbi.ros.lockstep import decode_status
 from vbi.ros.mcap_log import McapLog
+from vbi.ros.parameters import declare_from_table
 from vbi_common.conventions import TopicSpec, load_conventions
 from vbi_common.errors import InputError
+from vbi_common.files import OutputLock, check_output_file, incomplete_path, recording_path
 from vbi_common.scenario import load_scenario
 
 
@@ -37,18 +39,15 @@ class RecorderNode(VbiNode):
 
     def __init__(self):
         super().__init__("recorder_node")
-        self.output = declare(self, "output", "bags/run.mcap", "MCAP file to write")
-        scenario_path = declare(self, "scenario", "paper_three_span.yaml", "scenario (its sensor points name the topics)")
-        topics = declare(self, "topics", [""], "topics to record (empty: every committed stream of the suite)")
-        chunk_size = declare(self, "chunk_size_bytes", 262144, "MCAP chunk size: at most this much is lost if killed", 4096, 64 * 2**20)
-        self.finish_timeout_s = declare(self, "finish_timeout_s", 10.0, "after both nodes finished, longest silence before missing messages are an error", 0.1, 600.0)
-        self.idle_timeout_s = declare(self, "idle_timeout_s", 0.0, "stop after this long without any message or status (0: never)", 0.0, 86400.0)
-        self.summary_path = declare(self, "summary_path", "", "write a JSON summary here")
+        self.output = declare_from_table(self, "recorder_node", "output")
+        scenario_path = declare_from_table(self, "recorder_node", "scenario")
+        topics = declare_from_table(self, "recorder_node", "topics")
+        chunk_size = declare_from_table(self, "recorder_node", "chunk_size_bytes")
+        self.finish_timeout_s = declare_from_table(self, "recorder_node", "finish_timeout_s")
+        self.idle_timeout_s = declare_from_table(self, "recorder_node", "idle_timeout_s")
+        self.summary_path = declare_from_table(self, "recorder_node", "summary_path")
         output = Path(self.output)
-        if output.suffix != ".mcap":
-            raise InputError(f"parameter output must end in .mcap, got {self.output!r}")
-        if not output.parent.is_dir():
-            raise InputError(f"parameter output: folder {str(output.parent)!r} does not exist")
+        check_output_file(output, ".mcap", "parameter output")
         conventions = load_conventions()
         scenario = load_scenario(resolve_config_path(scenario_path))
         known = {spec.topic: spec for spec in conventions.recorded_topics([p.id for p in scenario.sensor_points])}
@@ -59,7 +58,9 @@ class RecorderNode(VbiNode):
             raise InputError(f"parameter topics: not topics of the suite: {', '.join(unknown)}")
         self.specs: list[TopicSpec] = [known[t] for t in wanted] if wanted else conventions.recorded_topics(
             [p.id for p in scenario.sensor_points])
-        self.log = McapLog(output, chunk_size_bytes=chunk_size)
+        self.output_path = output
+        self.output_lock = OutputLock(output, "parameter output")
+        self.log = McapLog(recording_path(output), chunk_size_bytes=chunk_size)
         for spec in self.specs:
             qos = conventions.qos(spec)
             self.log.add_channel(spec.topic, spec.type, qos)
@@ -69,7 +70,9 @@ class RecorderNode(VbiNode):
         self.finished: dict[str, dict] = {}
         self.last_activity = time.monotonic()
         self.state = "recording"
-        self.get_logger().info(f"recording {len(self.specs)} topics to {output}")
+        self.final_path: Path | None = None
+        self.get_logger().info(f"recording {len(self.specs)} topics to {self.log.path}; renamed to {output} when "
+                               f"complete, to {incomplete_path(output).name} if the run does not finish")
 
     def _writer(self, topic: str):
         def write(data: bytes) -> None:
@@ -131,11 +134,19 @@ class RecorderNode(VbiNode):
         return 1
 
     def close(self) -> None:
+        """Close the log and give it its name: the output path if the run finished and every message arrived,
+        else the incomplete path (an existing output is never replaced by an incomplete log)."""
         self.log.close()
+        complete = self.state == "finished"
+        self.final_path = self.output_path if complete else incomplete_path(self.output_path)
+        os.replace(self.log.path, self.final_path)
+        self.output_lock.release()
         total = sum(self.log.message_counts.values())
-        self.get_logger().info(f"closed {self.log.path}: {total} messages")
-        write_summary(self.summary_path, {"node": "recorder", "state": self.state, "output": str(self.log.path),
-                                          "messages": total, "per_topic": self.log.message_counts})
+        what = "complete log" if complete else "incomplete log (the run did not finish)"
+        self.get_logger().info(f"closed the {what} {self.final_path}: {total} messages")
+        write_summary(self.summary_path, {"node": "recorder", "state": self.state, "output": str(self.final_path),
+                                          "complete": complete, "messages": total,
+                                          "per_topic": self.log.message_counts})
 
 
 def main(args=None) -> int:

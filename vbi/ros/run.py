@@ -4,6 +4,12 @@ Unless the user set them, the children get a free ROS_DOMAIN_ID (leased, so conc
 and ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST. The recorder starts first and the bridge waits for its
 subscriptions, so nothing committed is missed. If any child fails, the others are stopped with SIGINT (the
 recorder then closes a valid log) and the run names the failure; SIGINT/SIGTERM to ``vbi run`` do the same.
+
+The ``--bag`` path is locked for the whole run (a second run on it is refused at once) and only ever receives a
+complete log: the recorder writes a run-specific file beside it, renamed to the bag when the run finished, else
+to ``NAME.incomplete.mcap`` (a log the killed recorder could not close is first repaired into it). The children
+reach the scenario and the bag's folder through links in the run's work folder, so any path works, whatever
+bytes its name holds.
 """
 
 from __future__ import annotations
@@ -20,7 +26,8 @@ import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from vbi_common.errors import InputError, VbiError
+from vbi_common.errors import VbiError
+from vbi_common.files import OutputLock, check_output_file, incomplete_path, recording_path
 from vbi_common.ros_env import DomainLease, localhost_environment
 
 NODES = ("recorder_node", "bridge_node", "vehicle_node")
@@ -30,9 +37,10 @@ _STOP_GRACE_S = 10.0
 class RunFailure(VbiError, RuntimeError):
     """A child node failed or the run was interrupted; the message names it."""
 
-    def __init__(self, message: str, exit_code: int = 1):
+    def __init__(self, message: str, exit_code: int = 1, log_note: str = ""):
         super().__init__(message)
         self.exit_code = exit_code
+        self.log_note = log_note
 
 
 @dataclass
@@ -73,6 +81,10 @@ class SuiteRun:
         self.signal_received: int | None = None
         self.work = Path(tempfile.mkdtemp(prefix="vbi-run-"))
         self.lease = None
+        self.run_id = uuid.uuid4().hex[:12]
+        (self.work / "scenario.yaml").symlink_to(request.scenario)
+        (self.work / "bag_folder").symlink_to(request.bag.parent)
+        self.recorder_output = self.work / "bag_folder" / f".{self.run_id}.mcap"
 
     def environment(self) -> dict[str, str]:
         environment = dict(os.environ)
@@ -86,10 +98,10 @@ class SuiteRun:
     def parameters(self) -> dict[str, dict]:
         r = self.request
         summaries = {node: str(self.work / f"{node}.json") for node in NODES}
-        common = {"scenario": str(r.scenario)}
-        run_id = uuid.uuid4().hex[:12]
+        common = {"scenario": str(self.work / "scenario.yaml")}
+        run_id = self.run_id
         parameters = {
-            "recorder_node": {**common, "output": str(r.bag), "chunk_size_bytes": r.chunk_size_bytes,
+            "recorder_node": {**common, "output": str(self.recorder_output), "chunk_size_bytes": r.chunk_size_bytes,
                               "summary_path": summaries["recorder_node"]},
             "bridge_node": {**common, "run_id": run_id, "wait_for_subscribers": 1, "real_time_factor": r.real_time_factor,
                             "step_timeout_s": r.step_timeout_s, "startup_timeout_s": r.startup_timeout_s,
@@ -120,18 +132,31 @@ class SuiteRun:
         errors = [line for line in lines if "error" in line.lower()]
         return (errors or lines or ["(no output)"])[-1]
 
+    def _activity(self) -> tuple:
+        """What shows the children still at work: the size of every node log and of the recorder's open file."""
+        recorder = self.children.get("recorder_node")
+        paths = list(self.logs.values())
+        if recorder is not None:
+            paths.append(recording_path(self.recorder_output, recorder.pid))
+        return tuple(path.stat().st_size if path.exists() else -1 for path in paths)
+
     def stop_all(self) -> None:
-        """SIGINT to every running child (the recorder closes its log), SIGKILL after a grace period."""
+        """SIGINT to every running child (each flushes what it published, the recorder closes its log); SIGKILL
+        to those still running after a grace period in which neither the node logs nor the log file grew."""
         for child in self.children.values():
             if child.poll() is None:
                 child.send_signal(signal.SIGINT)
-        deadline = time.monotonic() + _STOP_GRACE_S
-        for child in self.children.values():
-            try:
-                child.wait(timeout=max(deadline - time.monotonic(), 0.1))
-            except subprocess.TimeoutExpired:
-                child.kill()
-                child.wait()
+        activity, deadline = self._activity(), time.monotonic() + _STOP_GRACE_S
+        while any(child.poll() is None for child in self.children.values()):
+            if self._activity() != activity:
+                activity, deadline = self._activity(), time.monotonic() + _STOP_GRACE_S
+            if time.monotonic() > deadline:
+                for child in self.children.values():
+                    if child.poll() is None:
+                        child.kill()
+                        child.wait()
+                break
+            time.sleep(0.05)
 
     def watch(self) -> None:
         """Wait for bridge and vehicle to finish and the recorder to close the log; raise on the first failure."""
@@ -139,7 +164,7 @@ class SuiteRun:
             if self.signal_received is not None:
                 self.stop_all()
                 name = signal.Signals(self.signal_received).name
-                raise RunFailure(f"interrupted by {name}; every node stopped, the log is closed",
+                raise RunFailure(f"interrupted by {name}; every node stopped",
                                  128 + self.signal_received)
             codes = {node: child.poll() for node, child in self.children.items()}
             failed = [node for node, code in codes.items() if code not in (None, 0)]
@@ -176,6 +201,35 @@ class SuiteRun:
                 found[node] = json.loads(path.read_text())
         return found
 
+    def deliver_log(self) -> tuple[bool, str]:
+        """Give the recorder's log its place: the bag if the run finished, else the bag's incomplete path (the
+        recorder's unclosed file repaired into it if the recorder could not close it). Returns whether the bag
+        holds a complete log, and a sentence that says what the user now has."""
+        bag, output = self.request.bag, self.recorder_output
+        if output.exists():
+            os.replace(output, bag)
+            return True, f"{bag}"
+        target = incomplete_path(bag)
+        if incomplete_path(output).exists():
+            os.replace(incomplete_path(output), target)
+            return False, f"the log of what was committed is {target} ({_describe(target)}); {bag} was not changed"
+        recorder = self.children.get("recorder_node")
+        unclosed = recording_path(output, recorder.pid) if recorder is not None else None
+        if unclosed is None or not unclosed.exists():
+            return False, f"no log was written; {bag} was not changed"
+        from vbi.ros.mcap_log import repair
+
+        try:
+            repair(unclosed, target)
+        except Exception as error:  # noqa: BLE001 - whatever is wrong with the file, say where it is
+            kept = bag.with_name(f"{bag.stem}.unclosed{bag.suffix}")
+            os.replace(unclosed, kept)
+            return False, f"the recorder did not close its log and nothing could be recovered ({error}); the raw " \
+                          f"file is {kept}; {bag} was not changed"
+        unclosed.unlink()
+        return False, f"the recorder did not close its log; what it had written was recovered into {target} " \
+                      f"({_describe(target)}); {bag} was not changed"
+
     def close(self, keep_logs: bool) -> None:
         for child in self.children.values():
             if child.poll() is None:
@@ -188,17 +242,35 @@ class SuiteRun:
 
 
 def validate(request: RunRequest) -> None:
-    if request.bag.suffix != ".mcap":
-        raise InputError(f"--bag: file name must end in .mcap, got {str(request.bag)!r}")
-    if not request.bag.parent.is_dir():
-        raise InputError(f"--bag: folder {str(request.bag.parent)!r} does not exist")
-    if request.bag.is_dir():
-        raise InputError(f"--bag: {str(request.bag)!r} is a directory")
+    check_output_file(request.bag, ".mcap", "--bag")
+
+
+def _describe(path: Path) -> str:
+    """'valid MCAP, N messages' or why it is not."""
+    from mcap.reader import make_reader
+
+    try:
+        with open(path, "rb") as stream:
+            summary = make_reader(stream).get_summary()
+    except Exception as error:  # noqa: BLE001 - the sentence says what is wrong instead
+        return f"NOT a readable MCAP: {error}"
+    if summary is None or summary.statistics is None:
+        return "NOT a valid MCAP: no summary"
+    return f"valid MCAP, {summary.statistics.message_count} messages"
 
 
 def run_suite(request: RunRequest) -> tuple[dict[str, dict], float]:
-    """Run the suite; return the nodes' summaries and the wall time. RunFailure on any failure."""
+    """Run the suite; return the nodes' summaries and the wall time. RunFailure (with a note on the log) on any
+    failure; InputError, before anything starts, if the bag is not a writable path or another run holds it."""
     validate(request)
+    lock = OutputLock(request.bag, "--bag")
+    try:
+        return _run_locked(request)
+    finally:
+        lock.release()
+
+
+def _run_locked(request: RunRequest) -> tuple[dict[str, dict], float]:
     suite = SuiteRun(request)
     previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
 
@@ -211,12 +283,21 @@ def run_suite(request: RunRequest) -> tuple[dict[str, dict], float]:
     succeeded = False
     try:
         suite.start()
-        suite.watch()
+        failure = None
+        try:
+            suite.watch()
+        except RunFailure as caught:
+            failure = caught
+        suite.stop_all()
+        complete, note = suite.deliver_log()
+        if failure is not None:
+            raise RunFailure(f"{failure} (node logs in {suite.work})", failure.exit_code, note) from None
+        if not complete:
+            raise RunFailure(f"every node exited 0 but the recorder did not close a complete log (node logs in "
+                             f"{suite.work})", 1, note)
         summaries = suite.summaries()
         succeeded = True
         return summaries, time.monotonic() - started
-    except RunFailure as failure:
-        raise RunFailure(f"{failure} (node logs in {suite.work})", failure.exit_code) from None
     finally:
         suite.close(keep_logs=not succeeded)
         for sig, handler in previous.items():

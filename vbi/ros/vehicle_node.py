@@ -18,7 +18,7 @@ from std_msgs.msg import String
 
 from vbi.coupling import WindowedCoupler, crossing_windows, pipeline_part_steps
 from vbi.ros.batch_serializer import BatchSerializer, CommittedBatch, publish_samples
-from vbi.ros.common import NodeFailure, VbiNode, declare, resolve_config_path, ros_qos, run_node, write_summary
+from vbi.ros.common import NodeFailure, VbiNode, resolve_config_path, ros_qos, run_node, write_summary
 from vbi.ros.lockstep import (
     RawJointState,
     WindowData,
@@ -28,12 +28,13 @@ from vbi.ros.lockstep import (
     encode_window,
     status_message,
 )
+from vbi.ros.parameters import declare_from_table
 from vbi_common.conventions import LockstepKey, load_conventions
 from vbi_common.crossing import check_time_step, crossing_step_count
 from vbi_common.errors import InputError
 from vbi_common.scenario import load_scenario, with_overrides
 from vehicle_sim.crossing import prepare_crossings
-from vehicle_sim.integrators import METHODS, VehicleIntegrator
+from vehicle_sim.integrators import VehicleIntegrator
 from vehicle_sim.models import vehicle_from_config
 from vehicle_sim.vehicle import GRAVITY_M_S2
 
@@ -100,7 +101,8 @@ class RosBridgeEndpoint:
         answers = self.answers[iteration]
         try:
             node.spin_until(lambda: len(answers) > part, node.step_timeout_s,
-                            f"the bridge node's answer to window {window} iteration {iteration} part {part}")
+                            f"the bridge node's answer to window {window} iteration {iteration} part {part}",
+                            progress=node.bridge_progress)
         except NodeFailure as failure:
             raise NodeFailure(f"lost the bridge node: {failure}") from None
         return answers[part].position[None], answers[part].velocity[None]
@@ -157,29 +159,22 @@ class VehicleNode(VbiNode):
 
     def __init__(self):
         super().__init__("vehicle_node")
-        scenario_path = declare(self, "scenario", "paper_three_span.yaml", "scenario YAML (or a name in msg_config/)")
-        speed = declare(self, "speed_m_s", 20.0, "vehicle speed V [m/s]", 0.01, 500.0)
-        road = declare(self, "road", "scenario", "road surface: scenario, smooth or rough")
-        seed = declare(self, "seed", -1, "road seed (-1: the scenario's)", -1, 2**31 - 1)
-        window_steps = declare(self, "window_steps", -1, "coupling window W (-1: the scenario's, 0: whole crossing)", -1, 10**9)
-        parts = declare(self, "parts", 2, "split each long window's iterations into this many parts, so the bridge solves "
-                        "one while this node integrates the next (1: one part)", 1, 64)
-        min_part_steps = declare(self, "min_part_steps", 500, "shortest part (a part's fixed cost outweighs the overlap "
-                                 "below ~500 steps)", 1, 10**9)
-        self.run_id = declare(self, "run_id", "", "run identifier (empty: a new random one)") or uuid.uuid4().hex[:12]
-        self.step_timeout_s = declare(self, "step_timeout_s", 10.0, "longest wait for the bridge node's answer", 0.05, 3600.0)
-        self.hold_low_latency(declare(self, "low_latency", True, "hold a 0 us CPU wake-up latency request while running (Linux PM QoS, "
-                                             "/dev/cpu_dma_latency, needs write access): the lockstep's waits resume on warm cores"))
-        self.startup_timeout_s = declare(self, "startup_timeout_s", 60.0, "longest wait for the bridge node to appear", 0.1, 3600.0)
-        method = declare(self, "integration_method", "exact", "vehicle integrator: exact or rk4")
-        damping_scale = declare(self, "vehicle_damping_scale", 1.0, "factor on every vehicle damper", 0.0, 10.0)
-        self.real_time_factor = declare(self, "real_time_factor", 0.0, "the bridge node's pacing (to size the final wait)", 0.0, 1000.0)
-        self.summary_path = declare(self, "summary_path", "", "write a JSON run summary here")
-        self.wait_for_subscribers = declare(self, "wait_for_subscribers", 0, "start only when every vehicle stream has this many subscribers", 0, 100)
-        if road not in ("scenario", "smooth", "rough"):
-            raise InputError(f"parameter road must be scenario, smooth or rough, got {road!r}")
-        if method not in METHODS:
-            raise InputError(f"parameter integration_method must be one of {METHODS}, got {method!r}")
+        scenario_path = declare_from_table(self, "vehicle_node", "scenario")
+        speed = declare_from_table(self, "vehicle_node", "speed_m_s")
+        road = declare_from_table(self, "vehicle_node", "road")
+        seed = declare_from_table(self, "vehicle_node", "seed")
+        window_steps = declare_from_table(self, "vehicle_node", "window_steps")
+        parts = declare_from_table(self, "vehicle_node", "parts")
+        min_part_steps = declare_from_table(self, "vehicle_node", "min_part_steps")
+        self.run_id = declare_from_table(self, "vehicle_node", "run_id") or uuid.uuid4().hex[:12]
+        self.step_timeout_s = declare_from_table(self, "vehicle_node", "step_timeout_s")
+        self.hold_low_latency(declare_from_table(self, "vehicle_node", "low_latency"))
+        self.startup_timeout_s = declare_from_table(self, "vehicle_node", "startup_timeout_s")
+        method = declare_from_table(self, "vehicle_node", "integration_method")
+        damping_scale = declare_from_table(self, "vehicle_node", "vehicle_damping_scale")
+        self.real_time_factor = declare_from_table(self, "vehicle_node", "real_time_factor")
+        self.summary_path = declare_from_table(self, "vehicle_node", "summary_path")
+        self.wait_for_subscribers = declare_from_table(self, "vehicle_node", "wait_for_subscribers")
         if "/" in self.run_id:
             raise InputError(f"parameter run_id must not contain '/', got {self.run_id!r}")
         scenario = load_scenario(resolve_config_path(scenario_path))
@@ -247,6 +242,11 @@ class VehicleNode(VbiNode):
             return
         self.bridge_state = status
 
+    def bridge_progress(self):
+        """What the bridge node last reported: its state and how much it has published (see its heartbeat)."""
+        status = self.bridge_state or {}
+        return status.get("state"), status.get("progress")
+
     def _hello(self) -> None:
         vehicle, plan = self.vehicle, self.plan
         self.status_pub.publish(status_message(
@@ -278,7 +278,8 @@ class VehicleNode(VbiNode):
     def run(self) -> int:
         self._hello()
         self.spin_until(self._matched, self.startup_timeout_s,
-                        "the bridge node (handshake and matched endpoints) and the stream subscribers")
+                        "the bridge node (handshake and matched endpoints) and the stream subscribers",
+                        progress=self.bridge_progress)
         self.state = "running"
         started = time.monotonic()
         self.history = self.coupler.run(on_commit=lambda *committed: self.endpoint.defer(committed))
@@ -286,11 +287,12 @@ class VehicleNode(VbiNode):
         solve_wall_s = time.monotonic() - started
         self.request_pub.publish(commit_message(LockstepKey(self.run_id, len(self.coupler.windows), "finish"), 0, 0, 0))
         remaining = self.plan.step_count * self.plan.time_step_s / self.real_time_factor if self.real_time_factor else 0.0
-        self.spin_until(lambda: self._bridge_is("finished"), self.step_timeout_s + remaining, "the bridge node to finish")
+        self.spin_until(lambda: self._bridge_is("finished"), self.step_timeout_s + remaining, "the bridge node to finish",
+                        progress=self.bridge_progress)
         self.state = "finished"
         self.status_pub.publish(status_message(node="vehicle", state="finished", run_id=self.run_id,
                                                published=self.published, dropped=self.dropped))
-        if not self.flush_publishers(self.step_timeout_s, skip=(self.request_pub,)):
+        if not self.flush_publishers(self.flush_budget_s(self.step_timeout_s), skip=(self.request_pub,)):
             self.get_logger().warning("some subscribers did not acknowledge every sample before the timeout")
         write_summary(self.summary_path, {**self.summary(), "solve_wall_s": solve_wall_s})
         return 0
@@ -312,7 +314,7 @@ class VehicleNode(VbiNode):
         self.status_pub.publish(status_message(node="vehicle", state="interrupted", run_id=self.run_id,
                                                reason=f"signal {number}", published=self.published,
                                                dropped=self.dropped))
-        self.flush_publishers(2.0, skip=(self.request_pub,))
+        self.flush_publishers(self.flush_budget_s(2.0), skip=(self.request_pub,))
         write_summary(self.summary_path, self.summary())
         return super().interrupted(number)
 
@@ -322,7 +324,7 @@ class VehicleNode(VbiNode):
         self.status_pub.publish(status_message(node="vehicle", state="failed", run_id=self.run_id, reason=reason,
                                                published=self.published, dropped=self.dropped))
         write_summary(self.summary_path, {**self.summary(), "reason": reason})
-        self.flush_publishers(1.0, skip=(self.request_pub,))
+        self.flush_publishers(self.flush_budget_s(1.0), skip=(self.request_pub,))
         return 1
 
     def publish_streams(self, committed: list[tuple]) -> None:

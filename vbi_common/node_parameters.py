@@ -1,0 +1,105 @@
+"""The one table of the nodes' ROS parameters: name, default, range or choices, description (no ROS import).
+
+The nodes declare their parameters from it (:func:`vbi.ros.parameters.declare_from_table`), ``vbi run`` checks
+every value it will pass with :func:`check_parameter` before any process starts, and the shipped params file
+(``msg_config/vbi_nodes.params.yaml``) is tested against it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from vbi_common.errors import InputError
+
+#: Largest road or noise seed anywhere (scenario, command line, ROS parameter).
+MAX_SEED = 2**32 - 1
+LOW_LATENCY = ("hold a 0 us CPU wake-up latency request while running (Linux PM QoS, /dev/cpu_dma_latency, needs "
+               "write access): the lockstep's waits resume on warm cores")
+
+
+@dataclass(frozen=True)
+class NodeParameter:
+    name: str
+    default: object
+    description: str
+    low: float | None = None
+    high: float | None = None
+    choices: tuple[str, ...] = ()
+
+    def check(self, value, option: str) -> None:
+        """InputError naming ``option`` and the allowed range or choices if ``value`` is not allowed."""
+        if isinstance(self.default, bool) or not isinstance(self.default, (int, float)):
+            if self.choices and value not in self.choices:
+                raise InputError(f"{option}: must be one of {', '.join(self.choices)}, got {value!r}")
+            return
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or \
+                (isinstance(self.default, int) and not isinstance(value, int)):
+            kind = "an integer" if isinstance(self.default, int) else "a number"
+            raise InputError(f"{option}: must be {kind}, got {value!r}")
+        if self.low is not None and not (self.low <= value <= self.high):
+            raise InputError(f"{option}: must be in [{self.low:g}, {self.high:g}], got {value:g}")
+
+
+def _table(*parameters: NodeParameter) -> dict[str, NodeParameter]:
+    return {parameter.name: parameter for parameter in parameters}
+
+
+_SCENARIO = NodeParameter("scenario", "paper_three_span.yaml", "scenario YAML (or a name in msg_config/)")
+_SUMMARY = NodeParameter("summary_path", "", "write a JSON run summary here")
+_REAL_TIME = NodeParameter("real_time_factor", 0.0, "0: as fast as possible; 1: paced to the wall clock", 0.0, 1000.0)
+
+NODE_PARAMETERS: dict[str, dict[str, NodeParameter]] = {
+    "bridge_node": _table(
+        _SCENARIO,
+        NodeParameter("bridge_model", "plate", "deck model: plate (Rayleigh-Ritz) or beam", choices=("plate", "beam")),
+        _REAL_TIME,
+        NodeParameter("step_timeout_s", 10.0, "longest wait for the vehicle node during a run", 0.05, 3600.0),
+        NodeParameter("startup_timeout_s", 60.0, "longest wait for the vehicle node to appear", 0.1, 3600.0),
+        NodeParameter("wait_for_subscribers", 0, "start only when every sensor topic has this many subscribers "
+                      "(and /clock one)", 0, 100),
+        NodeParameter("low_latency", True, LOW_LATENCY),
+        NodeParameter("accelerometer_includes_gravity", True, "Imu z = a + g, as accelerometers report"),
+        _SUMMARY,
+        NodeParameter("run_id", "", "accept only this run (empty: the first vehicle that says hello)"),
+    ),
+    "vehicle_node": _table(
+        _SCENARIO,
+        NodeParameter("speed_m_s", 20.0, "vehicle speed V [m/s]", 0.01, 500.0),
+        NodeParameter("road", "scenario", "road surface: scenario, smooth or rough",
+                      choices=("scenario", "smooth", "rough")),
+        NodeParameter("seed", -1, "road seed (-1: the scenario's)", -1, MAX_SEED),
+        NodeParameter("window_steps", -1, "coupling window W (-1: the scenario's, 0: whole crossing)", -1, 10**9),
+        NodeParameter("parts", 2, "split each long window's iterations into this many parts, so the bridge solves "
+                      "one while this node integrates the next (1: one part)", 1, 64),
+        NodeParameter("min_part_steps", 500, "shortest part (a part's fixed cost outweighs the overlap below ~500 "
+                      "steps)", 1, 10**9),
+        NodeParameter("run_id", "", "run identifier (empty: a new random one)"),
+        NodeParameter("step_timeout_s", 10.0, "longest wait for the bridge node's answer", 0.05, 3600.0),
+        NodeParameter("low_latency", True, LOW_LATENCY),
+        NodeParameter("startup_timeout_s", 60.0, "longest wait for the bridge node to appear", 0.1, 3600.0),
+        NodeParameter("integration_method", "exact", "vehicle integrator: exact or rk4", choices=("exact", "rk4")),
+        NodeParameter("vehicle_damping_scale", 1.0, "factor on every vehicle damper", 0.0, 10.0),
+        _REAL_TIME,
+        _SUMMARY,
+        NodeParameter("wait_for_subscribers", 0, "start only when every vehicle stream has this many subscribers",
+                      0, 100),
+    ),
+    "recorder_node": _table(
+        NodeParameter("scenario", "paper_three_span.yaml", "scenario (its sensor points name the topics)"),
+        NodeParameter("output", "bags/run.mcap", "MCAP file to write (only a complete log gets this name; an "
+                      "incomplete one is NAME.incomplete.mcap)"),
+        NodeParameter("topics", [""], "topics to record (empty: every committed stream of the suite)"),
+        NodeParameter("chunk_size_bytes", 262144, "MCAP chunk size: at most this much is lost if killed",
+                      4096, 64 * 2**20),
+        NodeParameter("finish_timeout_s", 10.0, "after both nodes finished, longest silence before missing "
+                      "messages are an error", 0.1, 600.0),
+        NodeParameter("idle_timeout_s", 0.0, "stop after this long without any message or status (0: never)",
+                      0.0, 86400.0),
+        _SUMMARY,
+    ),
+}
+
+
+def check_parameter(node: str, name: str, value, option: str | None = None) -> None:
+    """Refuse a value ``node`` would refuse, naming ``option`` (default: the command-line flag of ``name``)."""
+    NODE_PARAMETERS[node][name].check(value, option or "--" + name.replace("_", "-"))
