@@ -142,6 +142,12 @@ def plate_modal_model(bridge: Bridge, terms: tuple[int, int] | None = None) -> P
     mass = 0.5 * (mass + mass.T)
     modes = min(basis.modes, count_x * count_y)
     eigenvalues, vectors = scipy.linalg.eigh(stiffness, mass, subset_by_index=[0, modes - 1])
+    if not (np.all(np.isfinite(eigenvalues)) and eigenvalues[0] > 0):
+        raise ValueError(
+            f"bridge.span_lengths_m: the plate eigenproblem (eq 13) is numerically singular for a deck of length "
+            f"{length:g} m and width {width:g} m (L/b = {aspect:.3g}): its eigenvalues are not all positive; "
+            "use the beam model for so slender a deck"
+        )
     rigidity = bridge.flexural_rigidity_n_m
     density = bridge.mass_per_area_kg_m2
     omegas = np.sqrt(eigenvalues * rigidity / (density * length**4))

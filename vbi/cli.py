@@ -49,14 +49,11 @@ def _scenario_with_terms(args: argparse.Namespace) -> Scenario:
 
 def command_modes(args: argparse.Namespace) -> int:
     """vbi modes: natural frequencies, damping ratios and kinds of the deck (Table 1, Figure 7)."""
-    from bridge_sim.modal import bridge_modal_model
+    from vbi.preflight import checked_modal_model
 
     plot_path = _output_path(args.plot, ".png") if args.plot else None
     scenario = _scenario_with_terms(args)
-    try:
-        model = bridge_modal_model(scenario.bridge, args.model)
-    except ValueError as error:
-        raise InputError(str(error)) from None
+    model = checked_modal_model(scenario, args.scenario, args.model)
     frequencies = model.modal_frequencies_hz.tolist()
     ratios = model.damping_ratios.tolist()
     if args.json:
@@ -132,6 +129,15 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _seed(text: str) -> int:
+    from vbi_common.node_parameters import MAX_SEED
+
+    value = _non_negative_int(text)
+    if value > MAX_SEED:
+        raise argparse.ArgumentTypeError(f"must be 0 to {MAX_SEED}, got {value}")
+    return value
+
+
 def _non_negative_int(text: str) -> int:
     try:
         value = int(text)
@@ -200,12 +206,15 @@ def _window_steps(text: str) -> int:
 
 
 def _speed(text: str) -> float:
+    from vbi_common.node_parameters import NODE_PARAMETERS
+
+    speed = NODE_PARAMETERS["vehicle_node"]["speed_m_s"]
     try:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"must be a speed in m/s, got {text!r}")
-    if not (0 < value < float("inf")):
-        raise argparse.ArgumentTypeError(f"must be positive and finite, got {text!r}")
+    if not (speed.low <= value <= speed.high):
+        raise argparse.ArgumentTypeError(f"must be {speed.low:g} to {speed.high:g} m/s, got {text!r}")
     return value
 
 
@@ -232,12 +241,13 @@ def _print_points(points: list[dict]) -> None:
 def command_simulate(args: argparse.Namespace) -> int:
     """vbi simulate: one crossing by the iterative procedure of Figure 4; AF per point."""
     from bridge_sim.response import static_deflection_history
-    from vbi.coupling import build_crossing_model, solve_crossings
+    from vbi.coupling import solve_crossings
+    from vbi.preflight import checked_crossing_model
     from vbi.studies import simulate_summary
 
     plot_path = _output_path(args.plot, ".png") if args.plot else None
     scenario = _scenario_for_run(args)
-    model = build_crossing_model(scenario, args.model)
+    model = checked_crossing_model(scenario, args.scenario, [args.speed_m_s], args.model)
     ids = [point.id for point in model.points]
     if args.point not in ids:
         raise InputError(f"--point: must be one of the sensor points {ids}, got {args.point}")
@@ -319,9 +329,12 @@ def command_campaign(args: argparse.Namespace) -> int:
 
 def command_run(args: argparse.Namespace) -> int:
     """vbi run: bridge, vehicle and recorder nodes as separate processes for one crossing."""
-    from vbi.ros.run import RunFailure, RunRequest, run_suite
+    from vbi.preflight import checked_crossing_model
+    from vbi.ros.run import RunFailure, RunRequest, run_suite, validate
 
-    scenario = load_scenario(args.scenario)
+    scenario = _scenario_for_run(args)
+    if args.window_steps is not None:
+        scenario = with_overrides(scenario, solver={"window_steps": args.window_steps})
     request = RunRequest(
         scenario=Path(args.scenario).resolve(), speed_m_s=args.speed_m_s, bag=Path(args.bag).resolve(),
         road=args.road or "scenario", seed=-1 if args.seed is None else args.seed,
@@ -332,6 +345,8 @@ def command_run(args: argparse.Namespace) -> int:
             "vehicle_node": {"low_latency": args.low_latency, "parts": args.parts, "min_part_steps": args.min_part_steps},
         },
     )
+    validate(request)
+    checked_crossing_model(scenario, args.scenario, [args.speed_m_s])
     try:
         summaries, wall_s = run_suite(request)
     except RunFailure as failure:
@@ -429,7 +444,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     road.add_argument("scenario", help="scenario YAML file (road section, vehicle trackwidth)")
     road.add_argument("--length-m", type=_positive("length"), required=True, help="profile length [m]")
-    road.add_argument("--seed", type=_non_negative_int, default=0, help="random seed (default 0)")
+    road.add_argument("--seed", type=_seed, default=0, help="random seed (default 0)")
     road.add_argument("--out", required=True, metavar="FILE.csv", help="output CSV")
     road.add_argument(
         "--class", dest="road_class", choices=("good", "ordinary", "damaged", *"ABCDEFGH"),
@@ -446,7 +461,7 @@ def build_parser() -> argparse.ArgumentParser:
     simulate.add_argument("scenario", help="scenario YAML file")
     simulate.add_argument("--speed-m-s", type=_speed, required=True, help="vehicle speed V [m/s]")
     simulate.add_argument("--road", choices=("smooth", "rough"), help="road surface (default: the scenario's)")
-    simulate.add_argument("--seed", type=_non_negative_int, help="road profile seed (default: the scenario's)")
+    simulate.add_argument("--seed", type=_seed, help="road profile seed (default: the scenario's)")
     simulate.add_argument("--window-steps", type=_window_steps,
                           help="coupling window W in steps (1 = step by step; default: the scenario's, 0 = whole crossing)")
     simulate.add_argument("--model", choices=("plate", "beam"), default="plate", help="bridge model (default plate)")
@@ -467,7 +482,7 @@ def build_parser() -> argparse.ArgumentParser:
                           help="start:stop:step (stop included) or a,b,c; at most 10,000 speeds")
     campaign.add_argument("--road", choices=("smooth", "rough"), help="road surface (default: the scenario's)")
     campaign.add_argument("--profiles", type=int, default=20, help="road profiles on a rough road (default 20)")
-    campaign.add_argument("--seed", type=_non_negative_int, help="seed of the first profile (default: the scenario's)")
+    campaign.add_argument("--seed", type=_seed, help="seed of the first profile (default: the scenario's)")
     campaign.add_argument("--vehicle-damping-scale", type=float, default=1.0,
                           help="factor on every vehicle damper (Figure 15(c) uses 0.1)")
     campaign.add_argument("--out", required=True, metavar="DIR", help="output folder")
@@ -483,7 +498,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("scenario", help="scenario YAML file")
     run.add_argument("--speed-m-s", type=_speed, required=True, help="vehicle speed V [m/s]")
     run.add_argument("--road", choices=("smooth", "rough"), help="road surface (default: the scenario's)")
-    run.add_argument("--seed", type=_non_negative_int, help="road profile seed (default: the scenario's)")
+    run.add_argument("--seed", type=_seed, help="road profile seed (default: the scenario's)")
     run.add_argument("--window-steps", type=_window_steps, help="coupling window W (default: the scenario's)")
     run.add_argument("--parts", type=_int_in(1, 64), default=2, metavar="N",
                      help="send each long window's iterations to the bridge in N parts, so the two nodes work at once "

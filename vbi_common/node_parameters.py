@@ -37,7 +37,8 @@ class NodeParameter:
             kind = "an integer" if isinstance(self.default, int) else "a number"
             raise InputError(f"{option}: must be {kind}, got {value!r}")
         if self.low is not None and not (self.low <= value <= self.high):
-            raise InputError(f"{option}: must be in [{self.low:g}, {self.high:g}], got {value:g}")
+            shown = (str if isinstance(self.default, int) else "{:g}".format)
+            raise InputError(f"{option}: must be in [{shown(self.low)}, {shown(self.high)}], got {shown(value)}")
 
 
 def _table(*parameters: NodeParameter) -> dict[str, NodeParameter]:

@@ -372,6 +372,9 @@ class BridgeNode(VbiNode):
                     values = values + noise[index]
                 if quantity == "acceleration":
                     values = values + gravity
+                if not np.all(np.isfinite(values)):
+                    raise NodeFailure(f"non-finite {quantity} at point {point.id} from t = {times[0] / 1e9:g} s; "
+                                      "nothing of it was published")
                 publisher, topic, serializer = self.sensor_streams[(point.id, quantity)]
                 streams.append((publisher, topic, serializer.serialize(times, values)))
         streams.append((self.clock_pub, self.conventions.clock.topic, self.clock_serializer.serialize(times, [])))

@@ -26,8 +26,9 @@ import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from vbi_common.errors import VbiError
-from vbi_common.files import OutputLock, check_output_file, incomplete_path, recording_path
+from vbi_common.errors import InputError, VbiError
+from vbi_common.files import OutputLock, check_output_file, incomplete_path, lock_path, recording_path
+from vbi_common.node_parameters import check_parameter
 from vbi_common.ros_env import DomainLease, localhost_environment
 
 NODES = ("recorder_node", "bridge_node", "vehicle_node")
@@ -206,6 +207,8 @@ class SuiteRun:
         recorder's unclosed file repaired into it if the recorder could not close it). Returns whether the bag
         holds a complete log, and a sentence that says what the user now has."""
         bag, output = self.request.bag, self.recorder_output
+        if lock_path(output).exists():
+            OutputLock(output).release()  # a killed recorder's: free now, so taken and removed
         if output.exists():
             os.replace(output, bag)
             return True, f"{bag}"
@@ -272,6 +275,13 @@ def run_suite(request: RunRequest) -> tuple[dict[str, dict], float]:
 
 def _run_locked(request: RunRequest) -> tuple[dict[str, dict], float]:
     suite = SuiteRun(request)
+    try:
+        for node, values in suite.parameters().items():
+            for name, value in values.items():
+                check_parameter(node, name, value)
+    except InputError:
+        suite.close(keep_logs=False)
+        raise
     previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
 
     def on_signal(number, frame):

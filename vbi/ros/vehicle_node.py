@@ -344,6 +344,8 @@ class VehicleNode(VbiNode):
         samples, states, accelerations, contact, contact_rate, loads = (np.concatenate(v) for v in parts.values())
         if samples.size == 0:
             return
+        if not all(np.all(np.isfinite(values)) for values in (states, accelerations, contact, contact_rate, loads)):
+            raise NodeFailure(f"non-finite vehicle response from sample {samples[0]}; nothing of it was published")
         times = samples * self.dt_ns
         n, names = self.vehicle.dof_count, self.vehicle.dof_names
         zeros = np.zeros(samples.size)

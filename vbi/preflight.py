@@ -1,0 +1,153 @@
+"""One validation path for every command: what the model and the size of the work allow, checked before any work.
+
+:func:`checked_crossing_model` builds a scenario's crossing model (modal model, vehicle, sensor shapes, static
+envelope) after :func:`check_crossing_size` has estimated the memory and the road of the slowest crossing, and
+reports every failure as a :class:`ScenarioError` naming the file and the field. ``vbi modes``, ``simulate``,
+``campaign`` and ``run`` call it, so the same bad scenario gets the same line from each.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+from vbi_common.crossing import crossing_step_count
+from vbi_common.errors import InputError, ScenarioError
+from vbi_common.scenario import Scenario, with_overrides
+
+#: Memory of a coupled crossing per solver step (measured with tracemalloc on the paper scenario, W = whole and
+#: W = 1, 13 to 45 modes, with a factor 1.5 for what tracemalloc does not see): a fixed part, per mode, per point.
+BYTES_PER_STEP = 1800
+BYTES_PER_MODE_STEP = 180
+BYTES_PER_POINT_STEP = 72
+#: Memory of the approach run-in per step (vehicle states, road under the tyres).
+BYTES_PER_APPROACH_STEP = 400
+#: Most road stations a crossing may generate (2**24: 0.27 GB per track for the FFT of eq 18).
+MAX_ROAD_STATIONS = 2**24
+
+
+def memory_limit_bytes() -> int:
+    """Half of this machine's physical memory: what one crossing may take."""
+    return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") // 2
+
+
+@dataclass(frozen=True)
+class CrossingSize:
+    steps: int
+    approach_steps: int
+    road_stations: int
+    memory_bytes: float
+
+
+def crossing_size(scenario: Scenario, speed_m_s: float, tyre_x_offsets_m: np.ndarray) -> CrossingSize:
+    """Steps, approach steps, road stations and estimated memory of one crossing at ``speed_m_s``."""
+    offsets = np.asarray(tyre_x_offsets_m, dtype=float)
+    dt = scenario.solver.time_step_s
+    steps = crossing_step_count(scenario, speed_m_s, offsets)
+    approach = scenario.crossing.approach_length_m
+    approach_steps = int(np.ceil(approach / (speed_m_s * dt)))
+    modes = scenario.bridge.modal_basis.modes
+    points = len(scenario.sensor_points)
+    per_step = BYTES_PER_STEP + BYTES_PER_MODE_STEP * modes + BYTES_PER_POINT_STEP * points
+    road_length = approach + scenario.bridge.length_m + 2 * (offsets.max() - offsets.min()) + \
+        speed_m_s * scenario.crossing.free_vibration_tail_s
+    stations = 0 if scenario.road.surface == "csv" else int(road_length / scenario.road.sample_spacing_m) + 1
+    return CrossingSize(steps, approach_steps, stations,
+                        float(steps) * per_step + float(approach_steps) * BYTES_PER_APPROACH_STEP)
+
+
+#: The fields a crossing's size grows with, and the value the paper uses for each (to name the one to blame).
+_SIZE_FIELDS = {
+    "solver.time_step_s": ("solver", "time_step_s", 0.001),
+    "crossing.free_vibration_tail_s": ("crossing", "free_vibration_tail_s", 1.0),
+    "crossing.approach_length_m": ("crossing", "approach_length_m", 0.0),
+    "road.sample_spacing_m": ("road", "sample_spacing_m", 0.02),
+    "bridge.modal_basis.modes": ("bridge.modal_basis", "modes", 13),
+}
+
+
+def _culprit(scenario: Scenario, speed_m_s: float, offsets, speed_option: str, measure) -> str:
+    """The field (or the speed option) whose paper value shrinks ``measure`` the most."""
+    best, best_value = speed_option, measure(scenario, max(speed_m_s, 20.0))
+    for name, (section, key, paper) in _SIZE_FIELDS.items():
+        try:
+            reset = with_overrides(scenario, **{section: {key: paper}})
+        except ScenarioError:
+            continue
+        value = measure(reset, speed_m_s)
+        if value < best_value:
+            best, best_value = name, value
+    return best
+
+
+def _field_value(scenario: Scenario, name: str):
+    target = scenario
+    for part in name.split("."):
+        target = getattr(target, part)
+    return target
+
+
+def check_crossing_size(scenario: Scenario, speeds_m_s, tyre_x_offsets_m, source: str,
+                        speed_option: str = "--speed-m-s") -> CrossingSize:
+    """Refuse a crossing whose estimated memory exceeds :func:`memory_limit_bytes` or whose road exceeds
+    :data:`MAX_ROAD_STATIONS`, naming the field most to blame (or the speed), the estimate and the limit."""
+    slowest = float(np.min(speeds_m_s))
+    size = crossing_size(scenario, slowest, tyre_x_offsets_m)
+    limit = memory_limit_bytes()
+
+    def blame(measure) -> str:
+        name = _culprit(scenario, slowest, tyre_x_offsets_m, speed_option, measure)
+        if name == speed_option:
+            return f"{speed_option} = {slowest:g}"
+        return f"{source}: {name} = {_field_value(scenario, name):g}"
+
+    if size.memory_bytes > limit:
+        where = blame(lambda s, v: crossing_size(s, v, tyre_x_offsets_m).memory_bytes)
+        raise ScenarioError(
+            f"{where}: a crossing at {slowest:g} m/s takes {size.steps + size.approach_steps:,} steps and about "
+            f"{size.memory_bytes / 1e9:.3g} GB, more than the {limit / 1e9:.3g} GB allowed (half this machine's "
+            "memory)")
+    if size.road_stations > MAX_ROAD_STATIONS:
+        where = blame(lambda s, v: crossing_size(s, v, tyre_x_offsets_m).road_stations)
+        raise ScenarioError(
+            f"{where}: the crossing's road needs {size.road_stations:,} stations, more than the "
+            f"{MAX_ROAD_STATIONS:,} allowed")
+    return size
+
+
+def _model_error(error: Exception, source: str) -> ScenarioError:
+    message = str(error).strip() or type(error).__name__
+    return ScenarioError(message if message.startswith(source) else f"{source}: {message}")
+
+
+def checked_modal_model(scenario: Scenario, source: str, bridge_model: str = "plate"):
+    """The deck's modal model, any failure of it a ScenarioError naming the file."""
+    from bridge_sim.modal import bridge_modal_model
+
+    try:
+        return bridge_modal_model(scenario.bridge, bridge_model)
+    except (ValueError, ArithmeticError, np.linalg.LinAlgError) as error:
+        raise _model_error(error, source) from None
+
+
+def checked_crossing_model(scenario: Scenario, source: str, speeds_m_s, bridge_model: str = "plate",
+                           damping_scale: float = 1.0, integration_method: str = "exact",
+                           speed_option: str = "--speed-m-s"):
+    """:func:`vbi.coupling.build_crossing_model` after the size check of the slowest of ``speeds_m_s``; every
+    failure (sizes, the time step against the modes, a singular model) a ScenarioError naming the file."""
+    from vbi.coupling import build_crossing_model
+    from vehicle_sim.models import vehicle_from_config
+
+    try:
+        vehicle = vehicle_from_config(scenario.vehicle, damping_scale)
+    except ValueError as error:
+        raise _model_error(error, source) from None
+    check_crossing_size(scenario, speeds_m_s, vehicle.tyre_x_offsets_m, source, speed_option)
+    try:
+        return build_crossing_model(scenario, bridge_model, damping_scale, integration_method)
+    except ScenarioError:
+        raise
+    except (InputError, ValueError, ArithmeticError, np.linalg.LinAlgError) as error:
+        raise _model_error(error, source) from None
