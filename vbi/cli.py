@@ -151,11 +151,13 @@ def _non_negative_int(text: str) -> int:
 def command_road(args: argparse.Namespace) -> int:
     """vbi road: a seeded rough-road profile pair (eqs 16, 18-19) to CSV, with an optional check plot."""
     from vehicle_sim.road import (
+        MIN_WELCH_SEGMENT_SAMPLES,
         estimate_spectra,
         generate_profile,
         isotropic_coherence,
         roughness_coefficient,
         roughness_psd,
+        station_count,
     )
 
     out_path = _output_path(args.out, ".csv", "--out")
@@ -167,13 +169,22 @@ def command_road(args: argparse.Namespace) -> int:
         changes["roughness_coefficient_m_cycle"] = None
     scenario = with_overrides(scenario, road=changes)
     road = scenario.road
+    station_count(args.length_m, road.sample_spacing_m, "--length-m")
+    shortest_segment_m = MIN_WELCH_SEGMENT_SAMPLES * road.sample_spacing_m
+    segment_m = min(max(80.0, shortest_segment_m), args.length_m / 4)
+    if plot_path and args.length_m < 4 * shortest_segment_m:
+        raise InputError(
+            f"--length-m: {args.length_m:g} m is too short for --plot, whose Welch estimate takes segments of a "
+            f"quarter of the length holding at least {MIN_WELCH_SEGMENT_SAMPLES} stations {road.sample_spacing_m:g} m "
+            f"apart; must be at least {4 * shortest_segment_m:g} m"
+        )
     track_width = scenario.vehicle.track_width_m
     profile = generate_profile(road, args.length_m, track_width, seed=args.seed)
     coefficient = roughness_coefficient(road)
     if plot_path:
         from vbi.plots import plot_road
 
-        spectra = estimate_spectra([profile], segment_m=min(80.0, args.length_m / 4))
+        spectra = estimate_spectra([profile], segment_m=segment_m)
         plot_road(
             profile,
             spectra,
@@ -253,6 +264,10 @@ def command_simulate(args: argparse.Namespace) -> int:
         raise InputError(f"--point: must be one of the sensor points {ids}, got {args.point}")
     (result,) = solve_crossings(model, [args.speed_m_s], window_steps=args.window_steps)
     summary = simulate_summary(result)
+    if result.contact_loss is not None:
+        tyre, time_s = result.contact_loss
+        print(f"vbi: warning: tyre {tyre} leaves the road at t = {time_s:.3f} s (its load turns upward); the linear "
+              "model cannot represent contact loss, so the results after that are not physical", file=sys.stderr)
     if args.json:
         print(json.dumps(summary))
     else:
@@ -311,6 +326,10 @@ def command_campaign(args: argparse.Namespace) -> int:
     result = run_campaign(scenario, speeds, args.profiles, seed, road, args.vehicle_damping_scale,
                           progress=not args.quiet, af_csv=out_dir / "af.csv")
     written = write_campaign(result, out_dir, scenario.name)
+    if result.contact_loss_crossings:
+        print(f"vbi: warning: in {result.contact_loss_crossings} of {result.crossings} crossings a tyre leaves the "
+              "road (its load turns upward); the linear model cannot represent contact loss, so their results are "
+              "not physical (summary.json: contact_loss_crossings per speed)", file=sys.stderr)
     if not result.complete:
         print(f"vbi: interrupted after {result.crossings} of {len(seeds) * speeds.size} crossings, written to "
               f"{', '.join(str(path) for path in written)}", file=sys.stderr)
@@ -331,6 +350,7 @@ def command_run(args: argparse.Namespace) -> int:
     """vbi run: bridge, vehicle and recorder nodes as separate processes for one crossing."""
     from vbi.preflight import checked_crossing_model
     from vbi.ros.run import RunFailure, RunRequest, run_suite, validate
+    from vbi_common.node_parameters import check_suite_points
 
     scenario = _scenario_for_run(args)
     if args.window_steps is not None:
@@ -346,6 +366,7 @@ def command_run(args: argparse.Namespace) -> int:
         },
     )
     validate(request)
+    check_suite_points(len(scenario.sensor_points), args.scenario)
     checked_crossing_model(scenario, args.scenario, [args.speed_m_s])
     try:
         summaries, wall_s = run_suite(request)

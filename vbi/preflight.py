@@ -60,6 +60,7 @@ def crossing_size(scenario: Scenario, speed_m_s: float, tyre_x_offsets_m: np.nda
 
 #: The fields a crossing's size grows with, and the value the paper uses for each (to name the one to blame).
 _SIZE_FIELDS = {
+    "bridge.span_lengths_m": ("bridge", "span_lengths_m", [26.4, 26.4, 26.4]),
     "solver.time_step_s": ("solver", "time_step_s", 0.001),
     "crossing.free_vibration_tail_s": ("crossing", "free_vibration_tail_s", 1.0),
     "crossing.approach_length_m": ("crossing", "approach_length_m", 0.0),
@@ -69,8 +70,11 @@ _SIZE_FIELDS = {
 
 
 def _culprit(scenario: Scenario, speed_m_s: float, offsets, speed_option: str, measure) -> str:
-    """The field (or the speed option) whose paper value shrinks ``measure`` the most."""
+    """The field (or the speed option, if slower than the paper's 20 m/s) whose paper value shrinks ``measure``
+    the most."""
     best, best_value = speed_option, measure(scenario, max(speed_m_s, 20.0))
+    if speed_m_s >= 20.0:
+        best_value = np.inf
     for name, (section, key, paper) in _SIZE_FIELDS.items():
         try:
             reset = with_overrides(scenario, **{section: {key: paper}})
@@ -101,7 +105,9 @@ def check_crossing_size(scenario: Scenario, speeds_m_s, tyre_x_offsets_m, source
         name = _culprit(scenario, slowest, tyre_x_offsets_m, speed_option, measure)
         if name == speed_option:
             return f"{speed_option} = {slowest:g}"
-        return f"{source}: {name} = {_field_value(scenario, name):g}"
+        value = _field_value(scenario, name)
+        shown = f"{value:g}" if isinstance(value, (int, float)) else str(value)
+        return f"{source}: {name} = {shown}"
 
     if size.memory_bytes > limit:
         where = blame(lambda s, v: crossing_size(s, v, tyre_x_offsets_m).memory_bytes)

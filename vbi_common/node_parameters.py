@@ -13,6 +13,9 @@ from vbi_common.errors import InputError
 
 #: Largest road or noise seed anywhere (scenario, command line, ROS parameter).
 MAX_SEED = 2**32 - 1
+#: Most sensor points the node suite publishes (3 topics each): measured here, 1,000 points (3,005 topics, 1.9
+#: million messages of a crossing at 40 m/s) record completely in 90 s; larger arrays belong to vbi simulate.
+MAX_SUITE_SENSOR_POINTS = 1000
 LOW_LATENCY = ("hold a 0 us CPU wake-up latency request while running (Linux PM QoS, /dev/cpu_dma_latency, needs "
                "write access): the lockstep's waits resume on warm cores")
 
@@ -104,3 +107,10 @@ NODE_PARAMETERS: dict[str, dict[str, NodeParameter]] = {
 def check_parameter(node: str, name: str, value, option: str | None = None) -> None:
     """Refuse a value ``node`` would refuse, naming ``option`` (default: the command-line flag of ``name``)."""
     NODE_PARAMETERS[node][name].check(value, option or "--" + name.replace("_", "-"))
+
+
+def check_suite_points(point_count: int, source: str) -> None:
+    """Refuse more sensor points than the node suite publishes (:data:`MAX_SUITE_SENSOR_POINTS`)."""
+    if point_count > MAX_SUITE_SENSOR_POINTS:
+        raise InputError(f"{source}: sensors.points: the node suite publishes 3 topics per point, at most "
+                         f"{MAX_SUITE_SENSOR_POINTS:,} points, got {point_count:,}; use vbi simulate for larger arrays")

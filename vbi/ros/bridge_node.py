@@ -45,6 +45,7 @@ from vbi.ros.lockstep import (
 from vbi.ros.parameters import declare_from_table
 from vbi_common.conventions import SENSOR_QUANTITIES, LockstepKey, load_conventions
 from vbi_common.crossing import check_time_step, plan_crossing
+from vbi_common.node_parameters import check_suite_points
 from vbi_common.scenario import load_scenario
 from vehicle_sim.vehicle import GRAVITY_M_S2
 
@@ -70,6 +71,7 @@ class BridgeNode(VbiNode):
         self.summary_path = declare_from_table(self, "bridge_node", "summary_path")
         self.expected_run_id = declare_from_table(self, "bridge_node", "run_id")
         self.scenario = load_scenario(resolve_config_path(self.scenario_path))
+        check_suite_points(len(self.scenario.sensor_points), self.scenario_path)
         self.scenario_hash = self.scenario.content_hash()
         self.model = bridge_modal_model(self.scenario.bridge, self.bridge_model)
         check_time_step(self.scenario.solver.time_step_s, self.model.modal_frequencies_hz, "the bridge")

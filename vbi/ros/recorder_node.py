@@ -31,6 +31,7 @@ from vbi.ros.parameters import declare_from_table
 from vbi_common.conventions import TopicSpec, load_conventions
 from vbi_common.errors import InputError
 from vbi_common.files import OutputLock, check_output_file, incomplete_path, recording_path
+from vbi_common.node_parameters import check_suite_points
 from vbi_common.scenario import load_scenario
 
 
@@ -50,6 +51,7 @@ class RecorderNode(VbiNode):
         check_output_file(output, ".mcap", "parameter output")
         conventions = load_conventions()
         scenario = load_scenario(resolve_config_path(scenario_path))
+        check_suite_points(len(scenario.sensor_points), scenario_path)
         known = {spec.topic: spec for spec in conventions.recorded_topics([p.id for p in scenario.sensor_points])}
         known.update({spec.topic: spec for spec in conventions.lockstep.__dict__.values()})
         wanted = [topic for topic in topics if topic]
