@@ -358,6 +358,18 @@ class CrossingResult:
         """AF per point = max downward dynamic / max downward static deflection (§3.2)."""
         return self.max_dynamic_deflection_m / self.model.static_max_deflection_m
 
+    @property
+    def contact_loss(self) -> tuple[str, float] | None:
+        """The first tyre (name) and time t (s) whose load P_l = -N_l (positive upwards, eq 8) turns upward: the
+        tyre would pull the deck up, i.e. it has left the surface, which the linear model cannot represent; None
+        while every tyre presses on the road."""
+        upward = self.tyre_loads_n > 0.0
+        samples = np.flatnonzero(upward.any(axis=1))
+        if samples.size == 0:
+            return None
+        tyre = int(np.argmax(upward[samples[0]]))
+        return self.model.vehicle.tyres[tyre].name, float(self.times_s[samples[0]])
+
 
 def solve_crossings(
     model: CrossingModel,

@@ -100,7 +100,7 @@ def plot_af_vs_speed(result, path: Path, title: str = "") -> None:
     panels = [ids[i : i + 3] for i in range(0, len(ids), 3)]
     figure, axes = plt.subplots(len(panels), 1, figsize=(9, 3.2 * len(panels)), squeeze=False)
     stats = result.statistics()
-    rough = result.amplification_factors.shape[0] > 1
+    rough = len(result.seeds) > 1
     for axis, group in zip(axes[:, 0], panels):
         for point in group:
             column = ids.index(point)

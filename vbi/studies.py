@@ -13,7 +13,6 @@ import json
 import multiprocessing
 import os
 import signal
-import tempfile
 import threading
 from collections import deque
 from dataclasses import dataclass
@@ -76,10 +75,12 @@ def simulate_summary(result: CrossingResult) -> dict:
     """The JSON document of ``vbi simulate`` (deflections downward, positive)."""
     dynamic = result.max_dynamic_deflection_m
     static = result.model.static_max_deflection_m
+    contact_loss = result.contact_loss
     return {
         "speed_m_s": result.plan.speed_m_s,
         "iterations": result.iterations,
         "residual": result.residual,
+        "contact_loss": None if contact_loss is None else {"tyre": contact_loss[0], "time_s": contact_loss[1]},
         "points": [
             {
                 "id": point.id,
@@ -114,13 +115,13 @@ def _pool_worker_start(settings: CampaignSettings) -> None:
     _WORKER_MODEL = build_crossing_model(settings.scenario, settings.bridge_model, settings.damping_scale)
 
 
-def _solve_crossing(task: tuple[int, float, str], model: CrossingModel | None = None) -> tuple[np.ndarray, int]:
-    """AF per point and iterations of one (road seed, speed) crossing (on the worker's model unless given); its
-    road and histories are dropped here. Single crossings keep the arrays cache-sized, about twice as fast per
-    step as one batch of all profiles."""
+def _solve_crossing(task: tuple[int, float, str], model: CrossingModel | None = None) -> tuple[np.ndarray, int, bool]:
+    """AF per point, iterations and whether a tyre lost contact, of one (road seed, speed) crossing (on the
+    worker's model unless given); its road and histories are dropped here. Single crossings keep the arrays
+    cache-sized, about twice as fast per step as one batch of all profiles."""
     seed, speed, surface = task
     result = solve_crossings(_WORKER_MODEL if model is None else model, [speed], seeds=[seed], road_surface=surface)[0]
-    return result.amplification_factors, result.iterations
+    return result.amplification_factors, result.iterations, result.contact_loss is not None
 
 
 @contextlib.contextmanager
@@ -147,7 +148,7 @@ def _sigint_deferred():
 
 
 def _crossing_outcomes(settings: CampaignSettings, model: CrossingModel, tasks: Iterator,
-                       workers: int) -> Iterator[tuple[np.ndarray, int]]:
+                       workers: int) -> Iterator[tuple[np.ndarray, int, bool]]:
     """:func:`_solve_crossing` of each task, in task order: in this process on ``model`` for one worker, else on a
     pool with at most :data:`TASKS_IN_FLIGHT_PER_WORKER` tasks per worker submitted ahead, terminated on exit."""
     if workers == 1:
@@ -197,14 +198,14 @@ class RunningAfStatistics:
 
 @dataclass
 class CampaignResult:
-    """Statistics of the AF of a campaign's crossings and what produced them; the AF of every crossing,
-    AF[profile, speed, point] (zero where not solved), is in a file-backed array and in af.csv, not in memory."""
+    """Statistics of the AF of a campaign's crossings and what produced them (the AF of every crossing is in
+    af.csv, not in memory), and per speed the crossings in which a tyre left the road."""
 
     speeds_m_s: np.ndarray
     seeds: range
     point_ids: list[int]
-    amplification_factors: np.ndarray
     running_statistics: RunningAfStatistics
+    contact_losses: np.ndarray
     road_surface: str
     damping_scale: float
     first_frequency_hz: float
@@ -212,6 +213,11 @@ class CampaignResult:
     iterations: int
     crossings: int
     af_csv: Path | None
+
+    @property
+    def contact_loss_crossings(self) -> int:
+        """Crossings in which a tyre load turned upward (the tyre left the road; see CrossingResult.contact_loss)."""
+        return int(self.contact_losses.sum())
 
     @property
     def complete(self) -> bool:
@@ -259,10 +265,9 @@ def run_campaign(
     total = len(seeds) * speeds.size
     workers = workers or min(os.cpu_count() or 1, total)
     statistics = RunningAfStatistics(speeds.size, len(point_ids))
+    contact_losses = np.zeros(speeds.size, dtype=int)
     if af_csv is not None:
         af_csv.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryFile(dir=None if af_csv is None else af_csv.parent) as backing:
-        af = np.memmap(backing, dtype=float, mode="w+", shape=(len(seeds), speeds.size, len(point_ids)))
     iterations = crossings = 0
     with contextlib.ExitStack() as stack:
         rows = None
@@ -274,10 +279,10 @@ def run_campaign(
         tasks = ((road_seed, float(speed), road_surface) for road_seed in seeds for speed in speeds)
         outcomes = stack.enter_context(contextlib.closing(_crossing_outcomes(settings, model, tasks, workers)))
         with contextlib.suppress(KeyboardInterrupt):  # Ctrl-C: keep the crossings finished so far
-            for (profile, speed_index), (values, count) in zip(np.ndindex(len(seeds), speeds.size), outcomes):
+            for (profile, speed_index), (values, count, lost) in zip(np.ndindex(len(seeds), speeds.size), outcomes):
                 with _sigint_deferred():
-                    af[profile, speed_index] = values
                     statistics.add(speed_index, values)
+                    contact_losses[speed_index] += lost
                     if rows is not None:
                         speed = f"{speeds[speed_index]:.6g}"
                         rows.writerows([seeds[profile], speed, point, f"{value:.9g}"]
@@ -290,8 +295,8 @@ def run_campaign(
         speeds_m_s=speeds,
         seeds=seeds,
         point_ids=point_ids,
-        amplification_factors=af,
         running_statistics=statistics,
+        contact_losses=contact_losses,
         road_surface=road_surface,
         damping_scale=damping_scale,
         first_frequency_hz=float(model.modal_model.modal_frequencies_hz[0]),
@@ -320,12 +325,14 @@ def write_campaign(result: CampaignResult, out_dir: Path, scenario_name: str) ->
         "first_frequency_hz": result.first_frequency_hz,
         "iterations": result.iterations,
         "crossings": result.crossings,
+        "contact_loss_crossings": result.contact_loss_crossings,
         "complete": result.complete,
         "speeds": [
             {
                 "speed_m_s": float(speed),
                 "speed_parameter": float(speed_parameter(speed, result.span_length_m, result.first_frequency_hz)),
                 "crossings": int(counts[s_index]),
+                "contact_loss_crossings": int(result.contact_losses[s_index]),
                 "points": [
                     {
                         "point": point,

@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from vbi_common.crossing import CrossingPlan, crossing_step_count, plan_crossing
+from vbi_common.errors import ScenarioError
 from vbi_common.scenario import Road, Scenario
 from vehicle_sim.integrators import VehicleIntegrator, VehicleResponse
 from vehicle_sim.road import RoadProfile, road_profile
@@ -18,11 +19,32 @@ from vehicle_sim.road import RoadProfile, road_profile
 ROAD_MARGIN_M = 5.0
 
 
+def tyre_range_m(plan: CrossingPlan, step_count: int) -> tuple[float, float]:
+    """The stretch of road the tyres run over from the start of the approach to sample ``step_count``."""
+    approach_s = approach_steps(plan) * plan.time_step_s
+    start = plan.reference_x_m(-approach_s) + plan.tyre_x_offsets_m.min()
+    end = plan.reference_x_m(step_count * plan.time_step_s) + plan.tyre_x_offsets_m.max()
+    return float(start), float(end)
+
+
 def road_extent_m(plan: CrossingPlan) -> tuple[float, float]:
     """The stretch of road a crossing touches, approach and tail included (plus a margin)."""
     start = plan.reference_start_m - plan.approach_length_m + plan.tyre_x_offsets_m.min() - ROAD_MARGIN_M
     end = plan.reference_x_m(plan.times_s[-1]) + plan.tyre_x_offsets_m.max() + ROAD_MARGIN_M
     return float(start), float(end)
+
+
+def check_profile_covers(profile: RoadProfile, plan: CrossingPlan, step_count: int, road: Road) -> None:
+    """A measured profile must cover every station the tyres run over (beyond it the road would be taken as
+    flat), else ScenarioError naming road.profile_csv, the covered and the needed range."""
+    start, end = tyre_range_m(plan, step_count)
+    if profile.x_m[0] <= start and profile.x_m[-1] >= end:
+        return
+    raise ScenarioError(
+        f"{road.profile_csv}: road.profile_csv: covers x = {profile.x_m[0]:g} to {profile.x_m[-1]:g} m, the crossing "
+        f"at {plan.speed_m_s:g} m/s runs its tyres over x = {start:.4g} to {end:.4g} m (approach, deck and "
+        "free-vibration tail); the profile must cover that range"
+    )
 
 
 def road_input(profile: RoadProfile, plan: CrossingPlan, times_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -83,12 +105,17 @@ class VehicleHalf:
         self.state = response.final_state.copy()
 
 
+def approach_steps(plan: CrossingPlan) -> int:
+    """Steps driven over the approach length before t = 0."""
+    return int(np.ceil(plan.approach_length_m / (plan.speed_m_s * plan.time_step_s)))
+
+
 def approach_state(integrator: VehicleIntegrator, profile: RoadProfile, plan: CrossingPlan) -> np.ndarray:
     """State at t = 0 after driving the approach length on the road from static equilibrium (1, 2n)."""
     start = integrator.initial_state(1)
     if plan.approach_length_m <= 0 or integrator.vehicle.state_size == 0:
         return start
-    steps = int(np.ceil(plan.approach_length_m / (plan.speed_m_s * plan.time_step_s)))
+    steps = approach_steps(plan)
     times = plan.time_step_s * np.arange(-steps, 1)
     elevation, rate = road_input(profile, plan, times)
     return integrator.simulate(elevation, rate, initial_state=start).final_state
@@ -108,5 +135,8 @@ def prepare_crossings(
     for plan, seed in zip(plans, seeds):
         start, end = road_extent_m(plan)
         profiles.append(road_profile(road, end - start, vehicle.track_width_m, start_m=start, seed=seed))
+        if road.surface == "csv":
+            own_steps = crossing_step_count(scenario, plan.speed_m_s, vehicle.tyre_x_offsets_m)
+            check_profile_covers(profiles[-1], plan, own_steps, road)
     tyre_x = np.stack([plan.tyre_x_m() for plan in plans])
     return plans, VehicleHalf.for_crossings(integrator, plans, profiles), tyre_x

@@ -14,6 +14,7 @@
 from __future__ import annotations
 
 import csv
+import io
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
@@ -25,7 +26,7 @@ import scipy.special
 
 from vbi_common.errors import InputError
 from vbi_common.files import atomic_output
-from vbi_common.scenario import Road
+from vbi_common.scenario import Road, read_input_file
 
 #: Default coefficient a (m^2 cycles/m, i.e. S in m^2/(cycles/m) times gamma^2) per class of §2.4: the middle of
 #: each range (good: a < 0.4e-6; ordinary 0.4e-6..0.64e-6; damaged 0.64e-6..1e-6).
@@ -34,6 +35,12 @@ PAPER_CLASS_RANGES = {"good": (0.0, 0.4e-6), "ordinary": (0.4e-6, 0.64e-6), "dam
 ISO_REFERENCE_FREQUENCY_CYCLES_M = 0.1
 #: ISO 8608 geometric-mean Gd(n0) in m^3 for classes A..H (16e-6 * 4^k).
 ISO_CLASS_GD_N0 = {name: 16e-6 * 4.0**index for index, name in enumerate("ABCDEFGH")}
+#: Most stations of a generated profile (335 km at the default 0.02 m; about 9 s and 1.4 GB to generate).
+MAX_ROAD_STATIONS = 2**24
+#: Largest road profile CSV read (about 800,000 stations, 16 km at 0.02 m; about 2 s and 350 MB to parse).
+MAX_PROFILE_CSV_BYTES = 32 * 2**20
+#: Fewest samples per segment of a Welch estimate (:func:`estimate_spectra`).
+MIN_WELCH_SEGMENT_SAMPLES = 64
 
 
 def roughness_coefficient(road: Road) -> float:
@@ -109,8 +116,20 @@ class RoadProfile:
             )
 
 
+def station_count(length_m: float, spacing_m: float, option: str = "road length") -> int:
+    """Stations of a profile covering ``length_m`` every ``spacing_m`` (both ends included); InputError naming
+    ``option`` beyond :data:`MAX_ROAD_STATIONS`, before anything is allocated."""
+    stations = np.ceil(length_m / spacing_m) + 1
+    if not stations <= MAX_ROAD_STATIONS:
+        raise InputError(
+            f"{option}: {length_m:g} m at road.sample_spacing_m = {spacing_m:g} m is {stations:.3g} road stations, "
+            f"at most {MAX_ROAD_STATIONS:,} ({(MAX_ROAD_STATIONS - 1) * spacing_m / 1e3:.4g} km) allowed"
+        )
+    return int(stations)
+
+
 def smooth_profile(start_m: float, length_m: float, spacing_m: float) -> RoadProfile:
-    x = start_m + spacing_m * np.arange(int(np.ceil(length_m / spacing_m)) + 1)
+    x = start_m + spacing_m * np.arange(station_count(length_m, spacing_m))
     return RoadProfile(x, np.zeros_like(x), np.zeros_like(x))
 
 
@@ -123,7 +142,7 @@ def generate_profile(
     if not (track_width_m >= 0 and np.isfinite(track_width_m)):
         raise InputError(f"trackwidth must be zero (one track) or positive, got {track_width_m}")
     spacing = road.sample_spacing_m
-    count = int(np.ceil(length_m / spacing)) + 1
+    count = station_count(length_m, spacing)
     samples = 1 << int(np.ceil(np.log2(max(count, 2))))
     generator = np.random.default_rng(road.seed if seed is None else seed)
     frequency = np.fft.rfftfreq(samples, d=spacing)
@@ -143,17 +162,19 @@ def generate_profile(
 
 
 def load_profile_csv(path: str | Path) -> RoadProfile:
-    """A measured profile: CSV with header x_m,left_m,right_m, x strictly increasing and evenly spaced."""
+    """A measured profile: CSV with header x_m,left_m,right_m, x strictly increasing and evenly spaced; a regular
+    file of at most :data:`MAX_PROFILE_CSV_BYTES`."""
     path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: road profile CSV does not exist")
+    content = read_input_file(path, MAX_PROFILE_CSV_BYTES, "road profile CSV (road.profile_csv)", InputError)
     try:
-        with open(path, newline="") as handle:
-            reader = csv.reader(handle)
-            header = [name.strip() for name in next(reader, [])]
-            rows = [row for row in reader if row]
-        if header != ["x_m", "left_m", "right_m"]:
-            raise InputError(f"{path}: header must be x_m,left_m,right_m, got {','.join(header)}")
+        reader = csv.reader(io.StringIO(content.decode("utf-8"), newline=""))
+        header = [name.strip() for name in next(reader, [])]
+        rows = [row for row in reader if row]
+    except (UnicodeDecodeError, csv.Error) as error:
+        raise InputError(f"{path}: road profile CSV is not UTF-8 text in CSV form ({error})") from None
+    if header != ["x_m", "left_m", "right_m"]:
+        raise InputError(f"{path}: header must be x_m,left_m,right_m, got {','.join(header)}")
+    try:
         data = np.array(rows, dtype=float)
     except ValueError as error:
         raise InputError(f"{path}: road profile values must be numbers ({error})") from None
@@ -180,7 +201,13 @@ def road_profile(road: Road, length_m: float, track_width_m: float, start_m: flo
 def estimate_spectra(profiles: list[RoadProfile], segment_m: float = 80.0) -> dict[str, np.ndarray]:
     """Welch estimates averaged over profiles: PSD of each track and the coherence |S_lr| / sqrt(S_ll S_rr)."""
     spacing = profiles[0].spacing_m
-    segment = 1 << int(round(np.log2(segment_m / spacing)))
+    per_segment = segment_m / spacing
+    if not per_segment >= MIN_WELCH_SEGMENT_SAMPLES * (1 - 1e-9):
+        raise InputError(
+            f"Welch segment of {segment_m:g} m holds {per_segment:.3g} stations {spacing:g} m apart, at least "
+            f"{MIN_WELCH_SEGMENT_SAMPLES} ({MIN_WELCH_SEGMENT_SAMPLES * spacing:g} m) needed"
+        )
+    segment = 1 << int(round(np.log2(per_segment)))
     options = dict(fs=1.0 / spacing, nperseg=segment, window="hann", detrend=False)
     left = right = cross = 0.0
     for profile in profiles:
