@@ -51,6 +51,14 @@ CORPUS = [
     ("yaml_syntax", PAPER.replace("bridge:", "bridge: [unclosed", 1), "YAML syntax error"),
     ("yaml_list", "- just\n- a list\n", "must be a YAML mapping"),
     ("empty_file", "", "must be a YAML mapping"),
+    ("road_seed_huge", replaced("  seed: 0\n", f"  seed: {2**32}\n"), "road.seed"),
+    ("road_seed_negative", replaced("  seed: 0\n", "  seed: -1\n"), "road.seed"),
+    ("noise_density_huge", replaced("  sample_rate_hz: 200.0", "  sample_rate_hz: 200.0\n  noise: {displacement: {density: 1.0e308}}"),
+     "sensors.noise.displacement.density"),
+    ("noise_bias_huge", replaced("  sample_rate_hz: 200.0", "  sample_rate_hz: 200.0\n  noise: {velocity: {bias: -1.0e300}}"),
+     "sensors.noise.velocity.bias"),
+    ("noise_seed_huge", replaced("  sample_rate_hz: 200.0", f"  sample_rate_hz: 200.0\n  noise: {{seed: {2**40}}}"),
+     "sensors.noise.seed"),
 ]
 
 COMMANDS = {
@@ -102,3 +110,117 @@ def test_unreadable_scenario_path(command, kind, tmp_path, capsys):
     assert code == 2
     assert ("does not exist" if kind == "missing" else "is a directory") in stderr
     assert str(target) in stderr and list(out.iterdir()) == []
+
+
+#: Sizes the schema allows but no machine holds: refused before any work by every command that solves a crossing,
+#: naming the field to blame (issue 16, case 4).
+SIZE_CORPUS = [
+    ("time_step_tiny", replaced("time_step_s: 0.001", "time_step_s: 1.0e-7"), "solver.time_step_s = 1e-07"),
+    ("tail_huge", replaced("free_vibration_tail_s: 1.0", "free_vibration_tail_s: 1.0e6"),
+     "crossing.free_vibration_tail_s = 1e+06"),
+    ("approach_huge", replaced("approach_length_m: 0.0", "approach_length_m: 1.0e6"),
+     "crossing.approach_length_m = 1e+06"),
+    ("road_spacing_tiny", replaced("sample_spacing_m: 0.02", "sample_spacing_m: 1.0e-7"), "road.sample_spacing_m = 1e-07"),
+]
+
+#: Scenarios the schema accepts whose model cannot be built: the same line from every command that builds it
+#: (issue 16, case 8).
+MODEL_CORPUS = [
+    ("spans_1000_m", replaced("[26.4, 26.4, 26.4]", "[1000.0, 1000.0]"), "bridge.damping: the Rayleigh fit"),
+]
+#: ... and one that only a command solving a crossing meets (vbi modes does not use the time step).
+MODEL_CORPUS_SOLVING = [
+    ("mode_too_fast", replaced("time_step_s: 0.001", "time_step_s: 0.05").replace("sample_rate_hz: 200.0", "sample_rate_hz: 20.0"),
+     "solver.time_step_s = 0.05 s is above the period of the bridge mode"),
+]
+
+SOLVING = {name: COMMANDS[name] for name in ("simulate", "campaign", "run")}
+
+
+def assert_one_line(argv, field, scenario, out, capsys, in_line=True):
+    code, _, stderr = run_cli(argv, capsys)
+    assert code == 2, stderr
+    lines = stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in stderr, stderr
+    assert field in lines[0] and (not in_line or str(scenario) in lines[0]), lines[0]
+    assert list(out.iterdir()) == []
+
+
+@pytest.mark.parametrize("name, content, field", SIZE_CORPUS, ids=[case[0] for case in SIZE_CORPUS])
+@pytest.mark.parametrize("command", list(SOLVING))
+def test_a_crossing_too_big_is_refused_before_any_work(name, content, field, command, tmp_path, capsys):
+    scenario = tmp_path / f"{name}.yaml"
+    scenario.write_text(content)
+    out = tmp_path / "out"
+    out.mkdir()
+    argv = [part.format(file=scenario, out=out) for part in SOLVING[command]]
+    assert_one_line(argv, field, scenario, out, capsys)
+
+
+@pytest.mark.parametrize("command", list(SOLVING))
+def test_a_speed_too_slow_for_memory_names_the_speed(command, tmp_path, capsys):
+    out = tmp_path / "out"
+    out.mkdir()
+    argv = [part.format(file=PAPER_SCENARIO, out=out) for part in SOLVING[command]]
+    option = "--speeds-m-s" if command == "campaign" else "--speed-m-s"
+    argv[argv.index(option) + 1] = "0.01"
+    assert_one_line(argv, f"{option} = 0.01: a crossing at 0.01 m/s takes 8,394,000 steps", PAPER_SCENARIO, out,
+                    capsys, in_line=False)
+
+
+@pytest.mark.parametrize("name, content, field, command", [
+    *[(*case, command) for case in MODEL_CORPUS for command in ["modes", *SOLVING]],
+    *[(*case, command) for case in MODEL_CORPUS_SOLVING for command in SOLVING],
+], ids=lambda value: value if isinstance(value, str) and len(value) < 20 else "")
+def test_a_model_that_cannot_be_built_is_one_line_everywhere(name, content, field, command, tmp_path, capsys):
+    scenario = tmp_path / f"{name}.yaml"
+    scenario.write_text(content)
+    out = tmp_path / "out"
+    out.mkdir()
+    argv = [part.format(file=scenario, out=out) for part in COMMANDS[command]]
+    assert_one_line(argv, field, scenario, out, capsys)
+
+
+def test_a_singular_plate_names_the_spans(tmp_path, capsys):
+    scenario = tmp_path / "long.yaml"
+    scenario.write_text(replaced("[26.4, 26.4, 26.4]", "[1.0e5, 1.0e5]"))
+    out = tmp_path / "out"
+    out.mkdir()
+    assert_one_line(["modes", str(scenario)], "bridge.span_lengths_m: the plate eigenproblem (eq 13) is numerically "
+                    "singular", scenario, out, capsys)
+    assert_one_line(["simulate", str(scenario), "--speed-m-s", "20"], "bridge.span_lengths_m = [100000.0, 100000.0]: "
+                    "a crossing at 20 m/s takes 10,001,237 steps", scenario, out, capsys)
+
+
+@pytest.mark.parametrize("command, option, value, allowed", [
+    ("simulate", "--speed-m-s", "1e-300", "must be 0.01 to 500 m/s"),
+    ("simulate", "--speed-m-s", "600", "must be 0.01 to 500 m/s"),
+    ("run", "--speed-m-s", "nan", "must be 0.01 to 500 m/s"),
+    ("simulate", "--seed", str(2**63), "must be 0 to 4294967295"),
+    ("road", "--seed", str(2**32), "must be 0 to 4294967295"),
+    ("campaign", "--seed", str(2**63), "must be 0 to 4294967295"),
+    ("run", "--seed", str(2**63), "must be 0 to 4294967295"),
+])
+def test_command_line_values_are_bounded(command, option, value, allowed, tmp_path, capsys):
+    out = tmp_path / "out"
+    out.mkdir()
+    argv = [part.format(file=PAPER_SCENARIO, out=out) for part in COMMANDS[command]]
+    if option in argv:
+        argv[argv.index(option) + 1] = value
+    else:
+        argv += [option, value]
+    code, _, stderr = run_cli(argv, capsys)
+    assert code == 2 and f"argument {option}: {allowed}" in stderr and "Traceback" not in stderr
+    assert list(out.iterdir()) == []
+
+
+def test_the_node_suite_refuses_more_sensor_points_than_it_publishes(tmp_path, capsys):
+    points = "\n".join(f"    - {{id: {index + 1}, x_m: {1.0 + index % 78:.1f}, y_m: {0.01 * (index // 78):.2f}}}"
+                       for index in range(1001))
+    scenario = tmp_path / "points.yaml"
+    scenario.write_text(PAPER.replace("sensors:\n", f"sensors:\n  points:\n{points}\n", 1))
+    out = tmp_path / "out"
+    out.mkdir()
+    assert_one_line(["run", str(scenario), "--speed-m-s", "20", "--bag", str(out / "run.mcap")],
+                    "sensors.points: the node suite publishes 3 topics per point, at most 1,000 points, got 1,001",
+                    scenario, out, capsys)

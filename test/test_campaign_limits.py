@@ -131,7 +131,7 @@ def test_absurd_campaign_size_is_one_line(argv, message, tmp_path):
 def test_speed_count_is_known_before_the_speeds_exist():
     with pytest.raises(InputError, match="at most 10,000 allowed"):
         studies.parse_speed_range("1:1e300:1e-300")
-    assert studies.parse_speed_range("1:10000:1").size == studies.MAX_SPEEDS
+    assert studies.parse_speed_range("0.04:400:0.04").size == studies.MAX_SPEEDS
 
 
 def test_ctrl_c_keeps_the_finished_crossings(tmp_path):

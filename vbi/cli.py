@@ -297,9 +297,9 @@ def command_simulate(args: argparse.Namespace) -> int:
 def command_campaign(args: argparse.Namespace) -> int:
     """vbi campaign: AF for every (profile, speed), statistics and plots (Figures 8-10, 15-17). Ctrl-C keeps the
     finished crossings (af.csv, summary.json) and exits 130."""
-    import tempfile
-
+    from vbi.preflight import checked_crossing_model
     from vbi.studies import campaign_seeds, parse_speed_range, run_campaign, write_campaign
+    from vbi_common.files import check_output_folder
 
     speeds = parse_speed_range(args.speeds_m_s)
     if not args.out:
@@ -307,14 +307,7 @@ def command_campaign(args: argparse.Namespace) -> int:
     out_dir = Path(args.out)
     if out_dir.exists() and not out_dir.is_dir():
         raise InputError(f"--out: {args.out!r} exists and is not a directory")
-    if not out_dir.parent.is_dir():
-        problem = "is not a directory" if out_dir.parent.exists() else "does not exist"
-        raise InputError(f"--out: folder {str(out_dir.parent)!r} {problem}")
-    folder = out_dir if out_dir.is_dir() else out_dir.parent
-    try:
-        tempfile.TemporaryFile(dir=folder).close()
-    except OSError as error:
-        raise InputError(f"--out: cannot write in folder {str(folder)!r} ({error.strerror or error})") from None
+    check_output_folder(out_dir if out_dir.is_dir() else out_dir.parent, "--out")
     if not (0.0 <= args.vehicle_damping_scale <= 10.0):
         raise InputError(f"--vehicle-damping-scale: must be in [0, 10], got {args.vehicle_damping_scale:g}")
     scenario = load_scenario(args.scenario)
@@ -323,6 +316,8 @@ def command_campaign(args: argparse.Namespace) -> int:
         raise InputError("--road: a campaign needs smooth or rough roads (the scenario's road is a CSV profile)")
     seed = scenario.road.seed if args.seed is None else args.seed
     seeds = campaign_seeds(args.profiles, seed, road, speeds.size)
+    checked_crossing_model(with_overrides(scenario, road={"surface": road}), args.scenario, speeds,
+                           damping_scale=args.vehicle_damping_scale, speed_option="--speeds-m-s")
     result = run_campaign(scenario, speeds, args.profiles, seed, road, args.vehicle_damping_scale,
                           progress=not args.quiet, af_csv=out_dir / "af.csv")
     written = write_campaign(result, out_dir, scenario.name)

@@ -24,6 +24,7 @@ import numpy as np
 from vbi.coupling import CrossingModel, CrossingResult, build_crossing_model, solve_crossings
 from vbi_common.errors import InputError
 from vbi_common.files import atomic_output
+from vbi_common.node_parameters import MAX_SEED, NODE_PARAMETERS
 from vbi_common.scenario import Scenario
 from vbi_common.threads import single_threaded_blas
 
@@ -61,8 +62,9 @@ def parse_speed_range(text: str) -> np.ndarray:
         raise InputError(f"--speeds-m-s: {speeds.size:,} speeds given, at most {MAX_SPEEDS:,} allowed")
     if speeds.size == 0:
         raise InputError(f"--speeds-m-s: the range {text!r} holds no speed")
-    if not np.all(np.isfinite(speeds)) or np.any(speeds <= 0):
-        raise InputError(f"--speeds-m-s: speeds must be positive and finite, got {text!r}")
+    allowed = NODE_PARAMETERS["vehicle_node"]["speed_m_s"]
+    if not np.all((speeds >= allowed.low) & (speeds <= allowed.high)):
+        raise InputError(f"--speeds-m-s: speeds must be {allowed.low:g} to {allowed.high:g} m/s, got {text!r}")
     return speeds
 
 
@@ -234,6 +236,8 @@ def campaign_seeds(profiles: int, seed: int, road_surface: str, speed_count: int
     if profiles < 1:
         raise InputError(f"--profiles must be at least 1, got {profiles}")
     seeds = range(seed, seed + profiles) if road_surface == "rough" else range(seed, seed + 1)
+    if seeds[-1] > MAX_SEED:
+        raise InputError(f"--seed: the last profile's seed {seeds[-1]:,} (seed + profiles - 1) is above {MAX_SEED:,}")
     crossings = len(seeds) * speed_count
     if crossings > MAX_CROSSINGS:
         raise InputError(f"--profiles: {len(seeds):,} profile(s) x {speed_count:,} speeds is {crossings:,} crossings, "

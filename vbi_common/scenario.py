@@ -27,11 +27,13 @@ from pydantic import (
 )
 
 from vbi_common.errors import ScenarioError
+from vbi_common.node_parameters import MAX_SEED
 
 PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 NonNegativeFloat = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
 
+MAX_NOISE = 1.0e3
 MAX_LONGITUDINAL_TERMS = 60
 MAX_TRANSVERSE_TERMS = 30
 
@@ -223,7 +225,7 @@ class Road(_Strict):
     cutoff_low_cycles_m: PositiveFloat = 0.015
     cutoff_high_cycles_m: PositiveFloat = 10.0
     sample_spacing_m: PositiveFloat = 0.02
-    seed: int = Field(0, ge=0)
+    seed: int = Field(0, ge=0, le=MAX_SEED)
     profile_csv: str | None = None
 
     @model_validator(mode="after")
@@ -253,16 +255,17 @@ class SensorPoint(_Strict):
 
 
 class NoiseSpec(_Strict):
-    """White noise of a virtual sensor: density in units/sqrt(Hz) (sigma = density sqrt(rate / 2)) and a bias."""
+    """White noise of a virtual sensor: density in units/sqrt(Hz) (sigma = density sqrt(rate / 2)) and a bias, both
+    at most 1e3 units (SI: m, m/s, m/s^2), so that every noisy sample stays finite."""
 
-    density: NonNegativeFloat = 0.0
-    bias: FiniteFloat = 0.0
+    density: float = Field(0.0, ge=0, le=MAX_NOISE, allow_inf_nan=False)
+    bias: float = Field(0.0, ge=-MAX_NOISE, le=MAX_NOISE, allow_inf_nan=False)
 
 
 class SensorNoise(_Strict):
     """Seeded sensor noise per quantity (the same seed gives the same noise, whatever the window size)."""
 
-    seed: int = Field(0, ge=0)
+    seed: int = Field(0, ge=0, le=MAX_SEED)
     displacement: NoiseSpec = NoiseSpec()
     velocity: NoiseSpec = NoiseSpec()
     acceleration: NoiseSpec = NoiseSpec()
