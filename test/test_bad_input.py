@@ -4,7 +4,7 @@ file and the field, writes nothing, and shows no traceback."""
 import pytest
 
 from test.conftest import PAPER_SCENARIO
-from vbi.cli import main
+from test.cli_support import run_cli
 
 PAPER = PAPER_SCENARIO.read_text()
 
@@ -71,13 +71,6 @@ COMMANDS = {
 }
 
 
-def run_cli(argv, capsys):
-    try:
-        code = main(argv)
-    except SystemExit as exit_:
-        code = exit_.code
-    captured = capsys.readouterr()
-    return code, captured.out, captured.err
 
 
 @pytest.mark.parametrize("name, content, field", CORPUS, ids=[case[0] for case in CORPUS])
@@ -224,3 +217,10 @@ def test_the_node_suite_refuses_more_sensor_points_than_it_publishes(tmp_path, c
     assert_one_line(["run", str(scenario), "--speed-m-s", "20", "--bag", str(out / "run.mcap")],
                     "sensors.points: the node suite publishes 3 topics per point, at most 1,000 points, got 1,001",
                     scenario, out, capsys)
+
+
+def test_a_huge_bad_value_is_shown_shortened(tmp_path, capsys):
+    scenario = tmp_path / "list.yaml"
+    scenario.write_text(replaced("thickness_m: 0.95", f"thickness_m: {list(range(50_000))}"))
+    code, _, stderr = run_cli(["modes", str(scenario)], capsys)
+    assert code == 2 and "bridge.thickness_m" in stderr and len(stderr) < 400

@@ -1,7 +1,6 @@
 """`vbi campaign` at scale: memory flat in the number of crossings, absurd sizes refused, Ctrl-C keeps what was
 finished, and the output folder checked before any work (issue 16, cases 5 and 7)."""
 
-import contextlib
 import csv
 import json
 import os
@@ -15,8 +14,8 @@ import numpy as np
 import pytest
 
 from test.conftest import PAPER_SCENARIO
+from test.cli_support import run_cli, run_vbi
 from vbi import studies
-from vbi.cli import main
 from vbi.coupling import solve_crossings
 from vbi_common.errors import InputError
 from vbi_common.scenario import with_overrides
@@ -37,24 +36,8 @@ def small_scenario(paper_scenario):
     )
 
 
-def run_cli(argv, capsys):
-    try:
-        code = main(argv)
-    except SystemExit as exit_:
-        code = exit_.code
-    return code, capsys.readouterr().err
 
 
-def run_vbi(*argv):
-    """``vbi`` in a session of its own, every process of which is killed should it outlive WAIT_S."""
-    process = subprocess.Popen([sys.executable, "-m", "vbi.cli", *argv], stdout=subprocess.PIPE,
-                               stderr=subprocess.PIPE, text=True, start_new_session=True)
-    try:
-        _, stderr = process.communicate(timeout=WAIT_S)
-    finally:
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(process.pid, signal.SIGKILL)
-    return process.returncode, stderr
 
 
 def wait_for(condition, what):
@@ -122,7 +105,7 @@ def test_largest_campaign_starts_at_once(small_scenario, monkeypatch, tmp_path):
 )
 def test_absurd_campaign_size_is_one_line(argv, message, tmp_path):
     out = tmp_path / "out"
-    code, stderr = run_vbi("campaign", str(PAPER_SCENARIO), *argv, "--out", str(out), "--quiet")
+    code, stderr = run_vbi("campaign", str(PAPER_SCENARIO), *argv, "--out", str(out), "--quiet", timeout_s=WAIT_S)
     assert code == 2
     assert stderr.strip().splitlines() == [stderr.strip()] and message in stderr
     assert not out.exists()
@@ -194,7 +177,7 @@ def test_output_location_checked_before_any_work(case, tmp_path, monkeypatch, ca
         raise AssertionError("the campaign started")
 
     monkeypatch.setattr(studies, "run_campaign", no_work)
-    code, stderr = run_cli(["campaign", str(PAPER_SCENARIO), "--speeds-m-s", "20", "--out", out, "--quiet"], capsys)
+    code, _, stderr = run_cli(["campaign", str(PAPER_SCENARIO), "--speeds-m-s", "20", "--out", out, "--quiet"], capsys)
     assert code == 2
     assert len(stderr.strip().splitlines()) == 1 and stderr.startswith("vbi: error: --out"), stderr
     expected = ["locked", "notes.txt"] if case == "read_only_folder" else ["notes.txt"]

@@ -6,10 +6,7 @@ or, for contact loss, one warning line."""
 import contextlib
 import json
 import os
-import signal
 import socket
-import subprocess
-import sys
 import tempfile
 import tracemalloc
 
@@ -18,8 +15,8 @@ import pytest
 import yaml
 
 from test.conftest import PAPER_SCENARIO
+from test.cli_support import run_cli, run_vbi
 from vbi import studies
-from vbi.cli import main
 from vbi.coupling import build_crossing_model, solve_crossings
 from vbi_common.errors import InputError, ScenarioError
 from vbi_common.scenario import (
@@ -44,25 +41,8 @@ PAPER = PAPER_SCENARIO.read_text()
 WAIT_S = 60.0
 
 
-def run_cli(argv, capsys):
-    try:
-        code = main([str(part) for part in argv])
-    except SystemExit as exit_:
-        code = exit_.code
-    captured = capsys.readouterr()
-    return code, captured.out, captured.err
 
 
-def run_vbi(*argv):
-    """``vbi`` in a session of its own, killed should it outlive WAIT_S (the old code blocked on a FIFO)."""
-    process = subprocess.Popen([sys.executable, "-m", "vbi.cli", *map(str, argv)], stdout=subprocess.PIPE,
-                               stderr=subprocess.PIPE, text=True, start_new_session=True)
-    try:
-        _, stderr = process.communicate(timeout=WAIT_S)
-    finally:
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(process.pid, signal.SIGKILL)
-    return process.returncode, stderr
 
 
 def one_line(stderr: str) -> str:
@@ -100,7 +80,7 @@ def special_file(kind, folder):
 @pytest.mark.parametrize("kind", ["FIFO", "character device", "socket"])
 def test_scenario_that_is_not_a_regular_file_is_one_line(kind):
     with tempfile.TemporaryDirectory(dir="/tmp") as folder, special_file(kind, folder) as path:
-        code, stderr = run_vbi("vehicle-modes", path)
+        code, stderr = run_vbi("vehicle-modes", path, timeout_s=WAIT_S)
     assert code == 2
     assert one_line(stderr) == f"vbi: error: {path}: is a {kind}, not a regular file; expected a scenario YAML file"
 

@@ -13,7 +13,7 @@ from mcap.reader import make_reader
 from mcap.writer import Writer
 
 from test.conftest import ROOT
-from vbi.cli import main
+from test.cli_support import run_cli
 
 SAMPLE = ROOT / "bags" / "paper_three_span_20ms.mcap"
 TOPICS = ["/clock", "/bridge/sensors/p5/displacement", "/bridge/sensors/p5/acceleration", "/vehicle/tyre_loads"]
@@ -68,13 +68,6 @@ def only_json(path: Path) -> None:
         writer.finish()
 
 
-def run_cli(argv, capsys):
-    try:
-        code = main([str(part) for part in argv])
-    except SystemExit as exit_:
-        code = exit_.code
-    captured = capsys.readouterr()
-    return code, captured.out, captured.err
 
 
 def one_error_line(stderr: str) -> str:

@@ -182,3 +182,16 @@ def test_recorder_by_hand_names_its_files(ros_environment, tmp_path):
         stop(recorder)
     assert not bag.exists() and not lock_path(bag).exists()
     assert message_count(incomplete_path(bag)) == 0
+
+
+def test_vbi_run_says_when_a_tyre_leaves_the_road(ros_environment, tmp_path):
+    """ISO class H at 20 m/s lifts a tyre off the road (its load turns upward, which the linear model cannot
+    represent): the run completes and says so, as vbi simulate does."""
+    scenario = tmp_path / "class_h.yaml"
+    scenario.write_text(PAPER_SCENARIO.read_text().replace("roughness_class: damaged", "roughness_class: H"))
+    bag = tmp_path / "h.mcap"
+    result = vbi(ros_environment, "run", str(scenario), "--speed-m-s", "20", "--road", "rough", "--bag", str(bag))
+    assert result.returncode == 0, result.stderr
+    simulated = vbi(ros_environment, "simulate", str(scenario), "--speed-m-s", "20", "--road", "rough")
+    warning = [line for line in simulated.stderr.splitlines() if "leaves the road" in line]
+    assert len(warning) == 1 and warning[0] in result.stderr.splitlines()

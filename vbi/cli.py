@@ -249,6 +249,11 @@ def _print_points(points: list[dict]) -> None:
         )
 
 
+def _warn_contact_loss(tyre: str, time_s: float) -> None:
+    print(f"vbi: warning: tyre {tyre} leaves the road at t = {time_s:.3f} s (its load turns upward); the linear "
+          "model cannot represent contact loss, so the results after that are not physical", file=sys.stderr)
+
+
 def command_simulate(args: argparse.Namespace) -> int:
     """vbi simulate: one crossing by the iterative procedure of Figure 4; AF per point."""
     from bridge_sim.response import static_deflection_history
@@ -265,9 +270,7 @@ def command_simulate(args: argparse.Namespace) -> int:
     (result,) = solve_crossings(model, [args.speed_m_s], window_steps=args.window_steps)
     summary = simulate_summary(result)
     if result.contact_loss is not None:
-        tyre, time_s = result.contact_loss
-        print(f"vbi: warning: tyre {tyre} leaves the road at t = {time_s:.3f} s (its load turns upward); the linear "
-              "model cannot represent contact loss, so the results after that are not physical", file=sys.stderr)
+        _warn_contact_loss(*result.contact_loss)
     if args.json:
         print(json.dumps(summary))
     else:
@@ -375,6 +378,8 @@ def command_run(args: argparse.Namespace) -> int:
         f"{vehicle.get('iterations')} iterations, residual {vehicle.get('residual', 0):.2e}, wall time {wall_s:.1f} s"
     )
     _print_points(bridge.get("points", []))
+    if vehicle.get("contact_loss"):
+        _warn_contact_loss(vehicle["contact_loss"]["tyre"], vehicle["contact_loss"]["time_s"])
     dropped = {**bridge.get("dropped", {}), **{f"vehicle {k}": v for k, v in vehicle.get("dropped", {}).items()}}
     print(f"recorded {recorder.get('messages', 0)} messages on {len(recorder.get('per_topic', {}))} topics to {request.bag}"
           + (f"; dropped lockstep messages: {dropped}" if dropped else ""))

@@ -504,7 +504,8 @@ def _format_error(error: dict) -> str:
     elif error["type"] == "missing":
         message = "required field is missing"
     elif "input" in error and error["type"] not in ("value_error",):
-        message = f"{message}, got {error['input']!r}"
+        shown = repr(error["input"])
+        message = f"{message}, got {shown if len(shown) <= 80 else shown[:77] + '...'}"
     return message if location == "(top level)" else f"{location}: {message}"
 
 

@@ -232,6 +232,7 @@ class VehicleNode(VbiNode):
         self.published: dict[str, int] = {}
         self.stream_publish_s = 0.0
         self.history = None
+        self.contact_loss: dict | None = None
         self.state = "hello"
 
     def on_status(self, message: String) -> None:
@@ -306,6 +307,7 @@ class VehicleNode(VbiNode):
             "max_window_iterations": history.max_window_iterations if history else None,
             "residual": history.max_residual if history else None,
             "published": self.published, "dropped": self.dropped, "stream_publish_s": self.stream_publish_s,
+            "contact_loss": self.contact_loss,
         }
 
     def interrupted(self, number: int) -> int:
@@ -327,11 +329,20 @@ class VehicleNode(VbiNode):
         self.flush_publishers(self.flush_budget_s(1.0), skip=(self.request_pub,))
         return 1
 
+    def _note_contact_loss(self, start: int, tyre_loads_n: np.ndarray) -> None:
+        """Keep the first committed sample where a tyre load P = -N (positive upwards, eq 8) turns upward: the tyre
+        has left the surface, which the linear model cannot represent."""
+        upward = np.flatnonzero((tyre_loads_n > 0.0).any(axis=1))
+        if self.contact_loss is None and upward.size:
+            tyre = int(np.argmax(tyre_loads_n[upward[0]] > 0.0))
+            self.contact_loss = {"tyre": self.tyre_names[tyre], "time_s": (start + int(upward[0])) * self.dt_ns / 1e9}
+
     def publish_streams(self, committed: list[tuple]) -> None:
         """Committed windows' samples at the sensor rate: Imu per body/axle, tyre loads with the contact
         displacement and velocity. ``committed``: (window, start, stop, response, deflection, rate) each."""
         parts = {"samples": [], "states": [], "accelerations": [], "contact": [], "contact_rate": [], "loads": []}
         for window, start, stop, response, deflection, rate in committed:
+            self._note_contact_loss(start, response.tyre_loads_n[0])
             first = 0 if window == 0 else 1
             samples = np.arange(start + first, stop + 1)
             rows = first + np.flatnonzero((samples % self.scenario.sensor_decimation == 0) & (samples <= self.own_steps))
