@@ -224,3 +224,35 @@ def test_a_huge_bad_value_is_shown_shortened(tmp_path, capsys):
     scenario.write_text(replaced("thickness_m: 0.95", f"thickness_m: {list(range(50_000))}"))
     code, _, stderr = run_cli(["modes", str(scenario)], capsys)
     assert code == 2 and "bridge.thickness_m" in stderr and len(stderr) < 400
+
+
+@pytest.mark.parametrize("command, option, target", [
+    ("road", "--out", "/proc/road.csv"),
+    ("road", "--out", ""),
+    ("road", "--out", "{out}"),
+    ("road", "--plot", "/proc/road.png"),
+    ("modes", "--plot", "/proc/modes.png"),
+    ("modes", "--plot", "{out}/sub/modes.png"),
+    ("simulate", "--plot", "/proc/th.png"),
+    ("simulate", "--plot", "{out}/folder.png"),
+    ("run", "--bag", "/proc/run.mcap"),
+    ("run", "--bag", "{out}/folder.mcap"),
+    ("run", "--bag", ""),
+])
+def test_an_output_location_that_cannot_be_written_is_refused_before_any_work(command, option, target, tmp_path,
+                                                                              capsys):
+    """Checked before any work (issue 16, case 7): root may write where permissions say no, so the probe is a file
+    created and removed in the folder; /proc refuses it even to root."""
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "folder.png").mkdir()
+    (out / "folder.mcap").mkdir()
+    argv = [part.format(file=PAPER_SCENARIO, out=out) for part in COMMANDS[command]]
+    if option in argv:
+        argv[argv.index(option) + 1] = target.format(out=out)
+    else:
+        argv += [option, target.format(out=out)]
+    code, stdout, stderr = run_cli(argv, capsys)
+    assert code == 2 and len(stderr.strip().splitlines()) == 1 and f"{option}:" in stderr, stderr
+    assert "Traceback" not in stderr and stdout == ""
+    assert sorted(path.name for path in out.iterdir()) == ["folder.mcap", "folder.png"]
