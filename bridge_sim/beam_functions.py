@@ -219,3 +219,21 @@ def overlap_integrals(
         for r in range(max_order + 1)
         for s in range(max_order + 1)
     }
+
+
+def interval_overlap_integrals(
+    functions: MultiSpanBeamFunctions | FreeFreeBeamFunctions, start: float, stop: float, max_order: int = 2
+) -> dict[tuple[int, int], np.ndarray]:
+    """The integrals of eq 14 over [start, stop] only (in [0, 1]): Gauss–Legendre on every piece between the
+    functions' own breakpoints (the supports), so that the integrand is smooth on each piece and a region edge
+    between quadrature points is not smeared."""
+    breakpoints = np.asarray(getattr(functions, "support_positions", [0.0, 1.0]))
+    edges = np.unique(np.concatenate(([start, stop], breakpoints[(breakpoints > start) & (breakpoints < stop)])))
+    parts = [_gauss_nodes(a, b) for a, b in zip(edges[:-1], edges[1:])]
+    nodes, weights = np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
+    derivatives = [functions.evaluate(nodes, order) for order in range(max_order + 1)]
+    return {
+        (r, s): (derivatives[r] * weights[:, None]).T @ derivatives[s]
+        for r in range(max_order + 1)
+        for s in range(max_order + 1)
+    }

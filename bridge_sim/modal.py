@@ -16,7 +16,12 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from bridge_sim.beam_functions import FreeFreeBeamFunctions, MultiSpanBeamFunctions, overlap_integrals
+from bridge_sim.beam_functions import (
+    FreeFreeBeamFunctions,
+    MultiSpanBeamFunctions,
+    interval_overlap_integrals,
+    overlap_integrals,
+)
 from vbi_common.scenario import Bridge, ExplicitDamping, RayleighDamping
 
 FLEXURAL = "flexural"
@@ -102,6 +107,7 @@ class ContinuousBeamModalModel(_ModalBase):
 
     x_functions: MultiSpanBeamFunctions
     mass_per_length_kg_m: float
+    coefficients: np.ndarray  # (I, modes): mode k = sum_i phi_i C_ik (the identity for a uniform beam)
 
     def shapes(self, x_m, y_m, x_order: int = 0, y_order: int = 0) -> np.ndarray:
         """Phi_k(x) / sqrt(m b L)-normalised beam modes, constant across the width; shape (points, modes)."""
@@ -109,19 +115,50 @@ class ContinuousBeamModalModel(_ModalBase):
         if y_order > 0:
             return np.zeros((x_m.size, self.mode_count))
         phi = self.x_functions.evaluate(x_m / self.length_m, x_order) / self.length_m**x_order
-        return phi * self._scale * self._on_deck(x_m)[:, None]
+        return (phi @ self.coefficients) * self._scale * self._on_deck(x_m)[:, None]
 
     @property
     def _scale(self) -> float:
         return 1.0 / np.sqrt(self.mass_per_length_kg_m * self.length_m)
 
     def path_coefficients(self, y_m: float) -> np.ndarray:
-        """C (I, modes) with Phi_k(x) = sum_i phi_i(x) C_ik: the normalised beam functions themselves."""
-        return np.eye(self.mode_count) * self._scale
+        """C (I, modes) with Phi_k(x) = sum_i phi_i(x) C_ik, normalised."""
+        return self.coefficients * self._scale
+
+
+def stiffness_cells(bridge: Bridge) -> list[tuple[float, float, float, float, float]]:
+    """The deck cut by every damage region's edges into cells (x0, x1, y0, y1, factor) of one stiffness factor
+    each (overlapping regions multiply); only the cells whose factor differs from 1."""
+    regions = bridge.damage
+    if not regions:
+        return []
+    xs = np.unique([edge for region in regions for edge in region.x_m])
+    ys = np.unique([edge for region in regions for edge in region.y_m])
+    cells = []
+    for x0, x1 in zip(xs[:-1], xs[1:]):
+        for y0, y1 in zip(ys[:-1], ys[1:]):
+            x, y = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
+            factor = float(np.prod([r.stiffness_factor for r in regions
+                                    if r.x_m[0] <= x <= r.x_m[1] and r.y_m[0] <= y <= r.y_m[1]]))
+            if factor != 1.0:
+                cells.append((float(x0), float(x1), float(y0), float(y1), factor))
+    return cells
+
+
+def _plate_stiffness(e: dict, f: dict, aspect: float, nu: float) -> np.ndarray:
+    """The strain-energy matrix of eq 13 (divided by D) from the integrals E, F of eq 14 over one region."""
+    return (
+        np.kron(e[2, 2], f[0, 0])
+        + aspect**4 * np.kron(e[0, 0], f[2, 2])
+        + nu * aspect**2 * (np.kron(e[0, 2], f[2, 0]) + np.kron(e[2, 0], f[0, 2]))
+        + 2.0 * (1.0 - nu) * aspect**2 * np.kron(e[1, 1], f[1, 1])
+    )
 
 
 def plate_modal_model(bridge: Bridge, terms: tuple[int, int] | None = None) -> PlateModalModel:
-    """Solve eq 13 for the scenario's plate with I x J terms (default: the scenario's modal basis)."""
+    """Solve eq 13 for the scenario's plate with I x J terms (default: the scenario's modal basis): D(x, y) is D
+    times the temperature's modulus factor, times each damage cell's factor on that cell (:func:`stiffness_cells`,
+    the eq 14 integrals over the cell, exact by Gauss–Legendre per piece)."""
     basis = bridge.modal_basis
     count_x, count_y = terms or (basis.longitudinal_terms, basis.transverse_terms)
     length, width = bridge.length_m, bridge.width_m
@@ -131,12 +168,11 @@ def plate_modal_model(bridge: Bridge, terms: tuple[int, int] | None = None) -> P
     f = overlap_integrals(y_functions)
     aspect = length / width
     nu = bridge.poisson_ratio
-    stiffness = (
-        np.kron(e[2, 2], f[0, 0])
-        + aspect**4 * np.kron(e[0, 0], f[2, 2])
-        + nu * aspect**2 * (np.kron(e[0, 2], f[2, 0]) + np.kron(e[2, 0], f[0, 2]))
-        + 2.0 * (1.0 - nu) * aspect**2 * np.kron(e[1, 1], f[1, 1])
-    )
+    stiffness = _plate_stiffness(e, f, aspect, nu)
+    for x_start, x_stop, y_start, y_stop, factor in stiffness_cells(bridge):
+        stiffness += (factor - 1.0) * _plate_stiffness(
+            interval_overlap_integrals(x_functions, x_start / length, x_stop / length),
+            interval_overlap_integrals(y_functions, y_start / width, y_stop / width), aspect, nu)
     mass = np.kron(e[0, 0], f[0, 0])
     stiffness = 0.5 * (stiffness + stiffness.T)
     mass = 0.5 * (mass + mass.T)
@@ -148,7 +184,7 @@ def plate_modal_model(bridge: Bridge, terms: tuple[int, int] | None = None) -> P
             f"{length:g} m and width {width:g} m (L/b = {aspect:.3g}): its eigenvalues are not all positive; "
             "use the beam model for so slender a deck"
         )
-    rigidity = bridge.flexural_rigidity_n_m
+    rigidity = bridge.flexural_rigidity_n_m * bridge.temperature.modulus_factor
     density = bridge.mass_per_area_kg_m2
     omegas = np.sqrt(eigenvalues * rigidity / (density * length**4))
     coefficients = vectors / np.sqrt(density * length * width)
@@ -168,18 +204,34 @@ def plate_modal_model(bridge: Bridge, terms: tuple[int, int] | None = None) -> P
     )
 
 
+#: Beam functions per mode of the Ritz basis of a damaged beam (a local loss needs many more than it has modes).
+DAMAGED_BEAM_TERMS_PER_MODE = 6
+
+
 def continuous_beam_modal_model(bridge: Bridge, modes: int | None = None) -> ContinuousBeamModalModel:
-    """The beam model of Table 1: omega_k = (k_k / L)^2 sqrt(EI / m b) with EI = E b h^3 / 12."""
+    """The beam model of Table 1: omega_k = (k_k / L)^2 sqrt(EI / m b) with EI = E b h^3 / 12 (times the
+    temperature's modulus factor). With damage, EI(x) is the width average of the damage cells' factors, and the
+    modes are the Ritz solution on the uniform beam's functions (K_ij = integral of EI phi_i'' phi_j'', eq 14)."""
     modes = modes or bridge.modal_basis.modes
     damping = bridge.damping
     solved = max(modes, damping.mode_a, damping.mode_b) if isinstance(damping, RayleighDamping) else modes
-    x_functions = MultiSpanBeamFunctions(bridge.span_lengths_m, solved)
-    bending_stiffness = bridge.youngs_modulus_pa * bridge.width_m * bridge.thickness_m**3 / 12.0
+    bending_stiffness = (bridge.youngs_modulus_pa * bridge.temperature.modulus_factor * bridge.width_m
+                         * bridge.thickness_m**3 / 12.0)
     mass_per_length = bridge.mass_per_area_kg_m2 * bridge.width_m
-    omegas = (x_functions.wavenumbers / bridge.length_m) ** 2 * np.sqrt(bending_stiffness / mass_per_length)
+    cells = stiffness_cells(bridge)
+    terms = solved * DAMAGED_BEAM_TERMS_PER_MODE if cells else solved
+    x_functions = MultiSpanBeamFunctions(bridge.span_lengths_m, terms)
+    eigenvalues = x_functions.wavenumbers**4
+    coefficients = np.eye(terms)
+    if cells:
+        stiffness = np.diag(eigenvalues) + sum(
+            (factor - 1.0) * (y1 - y0) / bridge.width_m * interval_overlap_integrals(
+                x_functions, x0 / bridge.length_m, x1 / bridge.length_m)[2, 2]
+            for x0, x1, y0, y1, factor in cells)
+        eigenvalues, coefficients = scipy.linalg.eigh(0.5 * (stiffness + stiffness.T), overlap_integrals(
+            x_functions, 0)[0, 0], subset_by_index=[0, solved - 1])
+    omegas = np.sqrt(eigenvalues[:solved]) / bridge.length_m**2 * np.sqrt(bending_stiffness / mass_per_length)
     ratios = modal_damping_ratios(damping, omegas)
-    if solved > modes:
-        x_functions = MultiSpanBeamFunctions(bridge.span_lengths_m, modes)
     return ContinuousBeamModalModel(
         length_m=bridge.length_m,
         width_m=bridge.width_m,
@@ -188,6 +240,7 @@ def continuous_beam_modal_model(bridge: Bridge, modes: int | None = None) -> Con
         kinds=(FLEXURAL,) * modes,
         x_functions=x_functions,
         mass_per_length_kg_m=mass_per_length,
+        coefficients=coefficients[:, :modes],
     )
 
 

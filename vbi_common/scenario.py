@@ -34,6 +34,7 @@ NonNegativeFloat = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
 
 MAX_NOISE = 1.0e3
+MAX_DAMAGE_REGIONS = 50
 MAX_LONGITUDINAL_TERMS = 60
 MAX_TRANSVERSE_TERMS = 30
 
@@ -84,8 +85,46 @@ class ExplicitDamping(_Strict):
     ratios: list[Annotated[float, Field(ge=0, lt=1)]] = Field(min_length=1)
 
 
+class DamageRegion(_Strict):
+    """A rectangle of the deck whose flexural rigidity D (i.e. E) is multiplied by ``stiffness_factor`` (mass
+    unchanged): x along the deck from the first end support, y across it from the right border (y = 0)."""
+
+    x_m: list[FiniteFloat] = Field(min_length=2, max_length=2)
+    y_m: list[FiniteFloat] = Field(min_length=2, max_length=2)
+    stiffness_factor: float = Field(gt=0, le=1, allow_inf_nan=False)
+
+    @model_validator(mode="after")
+    def _ordered(self) -> "DamageRegion":
+        for name, (low, high) in (("x_m", self.x_m), ("y_m", self.y_m)):
+            if not low < high:
+                raise ValueError(f"{name} must be [low, high] with low < high, got [{low:g}, {high:g}]")
+        return self
+
+
+class Temperature(_Strict):
+    """A uniform deck temperature: E(T) = E (1 + modulus_coefficient_per_c (deck_c - reference_c)); the default
+    coefficient 0 changes nothing."""
+
+    reference_c: float = Field(20.0, ge=-100.0, le=100.0, allow_inf_nan=False)
+    deck_c: float = Field(20.0, ge=-100.0, le=100.0, allow_inf_nan=False)
+    modulus_coefficient_per_c: float = Field(0.0, ge=-0.05, le=0.05, allow_inf_nan=False)
+
+    @property
+    def modulus_factor(self) -> float:
+        """E(T) / E."""
+        return 1.0 + self.modulus_coefficient_per_c * (self.deck_c - self.reference_c)
+
+    @model_validator(mode="after")
+    def _positive_modulus(self) -> "Temperature":
+        if self.modulus_factor <= 0.0:
+            raise ValueError(f"1 + modulus_coefficient_per_c (deck_c - reference_c) must be positive, got "
+                             f"{self.modulus_factor:g}")
+        return self
+
+
 class Bridge(_Strict):
-    """N-span continuous isotropic Kirchhoff plate (§2.2, Figure 2; data of §3.1)."""
+    """N-span continuous isotropic Kirchhoff plate (§2.2, Figure 2; data of §3.1), in a state: regions of reduced
+    stiffness (``damage``, overlapping rectangles multiply) and a uniform temperature."""
 
     span_lengths_m: list[PositiveFloat] = Field(min_length=1, max_length=20)
     width_m: PositiveFloat
@@ -95,6 +134,8 @@ class Bridge(_Strict):
     mass_per_area_kg_m2: PositiveFloat
     modal_basis: ModalBasis = ModalBasis()
     damping: Annotated[RayleighDamping | ExplicitDamping, Field(discriminator="kind")] = RayleighDamping()
+    damage: list[DamageRegion] = Field(default_factory=list, max_length=MAX_DAMAGE_REGIONS)
+    temperature: Temperature = Temperature()
 
     @property
     def length_m(self) -> float:
@@ -112,6 +153,15 @@ class Bridge(_Strict):
     def flexural_rigidity_n_m(self) -> float:
         """Plate flexural stiffness D = E h^3 / 12(1 - nu^2) (eq 9)."""
         return self.youngs_modulus_pa * self.thickness_m**3 / (12.0 * (1.0 - self.poisson_ratio**2))
+
+    @model_validator(mode="after")
+    def _damage_on_deck(self) -> "Bridge":
+        length, width = self.length_m, self.width_m
+        for index, region in enumerate(self.damage):
+            for name, (low, high), limit in (("x_m", region.x_m, length), ("y_m", region.y_m, width)):
+                if low < 0.0 or high > limit * (1 + 1e-12):
+                    raise ValueError(f"damage[{index}].{name} must lie in [0, {limit:g}] m, got [{low:g}, {high:g}]")
+        return self
 
     @model_validator(mode="after")
     def _damping_covers_modes(self) -> "Bridge":
