@@ -253,3 +253,37 @@ def bridge_modal_model(
     if model == "beam":
         return continuous_beam_modal_model(bridge)
     raise ValueError(f"model must be 'plate' or 'beam', got {model!r}")
+
+
+def modal_assurance(shapes_a: np.ndarray, shapes_b: np.ndarray) -> np.ndarray:
+    """MAC_kl = |a_k . b_l|^2 / ((a_k . a_k)(b_l . b_l)) of the columns of two shape matrices (points, modes)."""
+    cross = shapes_a.T @ shapes_b
+    return cross**2 / np.outer(np.sum(shapes_a**2, axis=0), np.sum(shapes_b**2, axis=0))
+
+
+def inspection_grid(model, points_x: int = 61, points_y: int = 11) -> tuple[np.ndarray, np.ndarray]:
+    """A dense grid over the deck (x, y flattened) on which mode shapes are compared."""
+    grid_x, grid_y = np.meshgrid(np.linspace(0.0, model.length_m, points_x), np.linspace(0.0, model.width_m, points_y))
+    return grid_x.ravel(), grid_y.ravel()
+
+
+@dataclass(frozen=True)
+class ModePairing:
+    """Each mode of a state paired with the baseline mode of highest MAC on a dense grid."""
+
+    baseline_index: np.ndarray  # (modes,) 0-based
+    mac_grid: np.ndarray  # MAC of the pair on the dense grid
+    mac_points: np.ndarray  # MAC of the pair at the sensor points
+    frequency_change: np.ndarray  # f / f_baseline - 1
+
+
+def pair_modes(model, baseline, points_x_m, points_y_m) -> ModePairing:
+    """Pair every mode of ``model`` with the ``baseline`` mode whose shape on a dense grid matches it best (MAC),
+    and report the MAC at the sensor points and the relative frequency change."""
+    grid = inspection_grid(model)
+    mac = modal_assurance(model.shapes(*grid), baseline.shapes(*grid))
+    index = np.argmax(mac, axis=1)
+    at_points = modal_assurance(model.shapes(points_x_m, points_y_m), baseline.shapes(points_x_m, points_y_m))
+    rows = np.arange(model.mode_count)
+    return ModePairing(index, mac[rows, index], at_points[rows, index],
+                       model.modal_frequencies_hz / baseline.modal_frequencies_hz[index] - 1.0)

@@ -29,8 +29,8 @@ def _output_path(text: str, suffix: str, option: str = "--plot") -> Path:
     return check_output_file(text, suffix, option)
 
 
-def _scenario_with_terms(args: argparse.Namespace) -> Scenario:
-    scenario = load_scenario(args.scenario)
+def _scenario_with_terms(args: argparse.Namespace, path: str | None = None) -> Scenario:
+    scenario = load_scenario(path or args.scenario)
     if args.terms is None:
         return scenario
     longitudinal, transverse = args.terms
@@ -54,10 +54,35 @@ def command_modes(args: argparse.Namespace) -> int:
     plot_path = _output_path(args.plot, ".png") if args.plot else None
     scenario = _scenario_with_terms(args)
     model = checked_modal_model(scenario, args.scenario, args.model)
+    pairing = None
+    if args.baseline:
+        from bridge_sim.modal import pair_modes
+
+        baseline_scenario = _scenario_with_terms(args, args.baseline)
+        baseline = checked_modal_model(baseline_scenario, args.baseline, args.model)
+        points = scenario.sensor_points
+        pairing = pair_modes(model, baseline, [p.x_m for p in points], [p.y_m for p in points])
     frequencies = model.modal_frequencies_hz.tolist()
     ratios = model.damping_ratios.tolist()
     if args.json:
-        print(json.dumps({"frequencies_hz": frequencies, "damping_ratios": ratios, "kinds": list(model.kinds)}))
+        result = {"frequencies_hz": frequencies, "damping_ratios": ratios, "kinds": list(model.kinds)}
+        if pairing is not None:
+            result["baseline"] = {
+                "mode": (pairing.baseline_index + 1).tolist(),
+                "frequencies_hz": baseline.modal_frequencies_hz[pairing.baseline_index].tolist(),
+                "frequency_change_percent": (100.0 * pairing.frequency_change).tolist(),
+                "mac_grid": pairing.mac_grid.tolist(), "mac_points": pairing.mac_points.tolist(),
+            }
+        print(json.dumps(result))
+    elif pairing is not None:
+        print(f"{scenario.name} against {baseline_scenario.name} ({args.baseline}), modes paired by MAC on a dense grid")
+        print(f"{'mode':>4}  {'frequency_hz':>12}  {'damping_ratio':>13}  {'kind':<9}  {'baseline':>8}  "
+              f"{'baseline_hz':>11}  {'change_%':>8}  {'MAC_grid':>8}  {'MAC_points':>10}")
+        for index, (frequency, ratio, kind) in enumerate(zip(frequencies, ratios, model.kinds)):
+            other = pairing.baseline_index[index]
+            print(f"{index + 1:>4}  {frequency:>12.3f}  {ratio:>13.4f}  {kind:<9}  {other + 1:>8}  "
+                  f"{baseline.modal_frequencies_hz[other]:>11.3f}  {100 * pairing.frequency_change[index]:>8.3f}  "
+                  f"{pairing.mac_grid[index]:>8.4f}  {pairing.mac_points[index]:>10.4f}")
     else:
         basis = scenario.bridge.modal_basis
         label = (
@@ -72,7 +97,7 @@ def command_modes(args: argparse.Namespace) -> int:
     if plot_path:
         from vbi.plots import plot_mode_shapes
 
-        plot_mode_shapes(model, plot_path, title=scenario.name)
+        plot_mode_shapes(model, plot_path, title=scenario.name, regions=scenario.bridge.damage)
         if not args.json:
             print(f"mode shapes plotted to {plot_path}")
     return 0
@@ -444,7 +469,11 @@ def build_parser() -> argparse.ArgumentParser:
     modes.add_argument("--terms", type=_terms, help="Rayleigh–Ritz terms IxJ of eq 12 (default: the scenario's)")
     modes.add_argument("--model", choices=("plate", "beam"), default="plate", help="bridge model (default plate)")
     modes.add_argument("--json", action="store_true", help="print JSON instead of a table")
-    modes.add_argument("--plot", metavar="FILE.png", help="draw the first eight mode shapes (Figure 7)")
+    modes.add_argument("--baseline", metavar="HEALTHY.yaml",
+                       help="pair each mode with this scenario's by MAC (dense grid and sensor points); report the "
+                       "frequency change and MAC per mode")
+    modes.add_argument("--plot", metavar="FILE.png", help="draw the first eight mode shapes (Figure 7) and the "
+                       "damage regions")
     modes.set_defaults(handler=command_modes)
 
     vehicle_modes = commands.add_parser(

@@ -22,8 +22,9 @@ def save_figure(figure, path: Path) -> None:
         plt.close(figure)
 
 
-def plot_mode_shapes(model, path: Path, title: str = "", count: int = 8) -> None:
-    """The first modes as deflected surfaces over the deck plan, like Figure 7."""
+def plot_mode_shapes(model, path: Path, title: str = "", count: int = 8, regions=()) -> None:
+    """The first modes as deflected surfaces over the deck plan, like Figure 7; damage regions outlined on the
+    deck plane with their stiffness factors."""
     count = min(count, model.mode_count)
     x = np.linspace(0.0, model.length_m, 121)
     y = np.linspace(0.0, model.width_m, 21)
@@ -41,6 +42,11 @@ def plot_mode_shapes(model, path: Path, title: str = "", count: int = 8) -> None
         axis.set_zticks([])
         axis.set_yticks([0, model.width_m])
         axis.set_xlabel("x [m]", labelpad=-2)
+        for region in regions:
+            (x0, x1), (y0, y1) = region.x_m, region.y_m
+            axis.plot([x0, x1, x1, x0, x0], [y0, y0, y1, y1, y0], -1.0, color="black", lw=1.2)
+            if index == 0:
+                axis.text(0.5 * (x0 + x1), y1, -1.0, f"x{region.stiffness_factor:g}", fontsize=7)
         axis.view_init(elev=28, azim=-62)
         axis.set_title(
             f"({chr(97 + index)}) mode {index + 1}, f = {model.modal_frequencies_hz[index]:.2f} Hz, "
