@@ -145,8 +145,8 @@ def test_export_skips_a_json_channel_and_names_it(tmp_path, capsys):
     assert code == 0, stderr
     assert stderr.strip().splitlines() == ["vbi: skipped /foo (json encoding)"]
     assert "exported 3 streams" in stdout
-    assert tree(out) == ["bridge_sensors_p5_acceleration.csv", "bridge_sensors_p5_displacement.csv", "streams.npz",
-                         "vehicle_tyre_loads.csv"]
+    assert tree(out) == ["bridge_sensors_p5_acceleration.csv", "bridge_sensors_p5_displacement.csv", "metadata.json",
+                         "streams.npz", "vehicle_tyre_loads.csv"]
     arrays = np.load(out / "streams.npz")
     assert arrays["bridge_sensors_p5_displacement__values"].shape == (PER_TOPIC,)
     assert arrays["vehicle_tyre_loads__values"].shape == (PER_TOPIC, 4)

@@ -426,7 +426,7 @@ def command_export(args: argparse.Namespace) -> int:
     for topic, reason in sorted(result.skipped.items()):
         print(f"vbi: skipped {topic} ({reason})", file=sys.stderr)
     print(f"exported {len(result.counts)} streams ({sum(result.counts.values())} samples) to {out_dir}/ "
-          "(CSV per stream, streams.npz)")
+          "(CSV per stream, streams.npz, metadata.json: scenario, run, software, modal ground truth)")
     return 0
 
 

@@ -23,6 +23,7 @@ from std_msgs.msg import String
 from bridge_sim.modal import bridge_modal_model
 from bridge_sim.response import BridgeHalf, BridgeSystem, BridgeWindow, point_response, static_deflection_envelope
 from vbi.coupling import crossing_windows, part_bounds
+from vbi.ground_truth import modal_ground_truth
 from vbi.ros.batch_serializer import BatchSerializer, CommittedBatch, publish_samples
 from vbi.ros.common import (
     NodeFailure,
@@ -447,7 +448,8 @@ class BridgeNode(VbiNode):
             if self.state == "preparing" and self._subscribers_ready():
                 self.state = "accepted"
                 self.last_message = now
-                self._announce(run_id=self.active["run_id"])
+                self._announce(run_id=self.active["run_id"],
+                               ground_truth=modal_ground_truth(self.model, self.points, self.bridge_model))
             if self.state in ("waiting", "preparing") and now - started > self.startup_timeout_s:
                 waited = "vehicle node" if self.state == "waiting" else f"{self.wait_for_subscribers} subscriber(s) per stream"
                 raise NodeFailure(f"no {waited} within startup_timeout_s = {self.startup_timeout_s:g} s")

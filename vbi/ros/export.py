@@ -9,6 +9,7 @@ force, N, downwards). Times are the header stamps (simulation time).
 from __future__ import annotations
 
 import csv
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -16,6 +17,8 @@ import numpy as np
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
+from vbi.ground_truth import decoded
+from vbi.ros.mcap_log import read_metadata
 from vbi_common.errors import InputError
 from vbi_common.files import atomic_output
 
@@ -104,8 +107,9 @@ def _read_streams(path: Path) -> tuple[dict[str, dict], dict[str, str]]:
 
 
 def export_log(path: str | Path, out_dir: str | Path) -> Export:
-    """Write out_dir/<stream>.csv and out_dir/streams.npz from every channel that decodes; channels in another
-    encoding (e.g. JSON written by another tool) or that fail to decode are skipped and named."""
+    """Write out_dir/<stream>.csv and out_dir/streams.npz from every channel that decodes (channels in another
+    encoding, e.g. JSON written by another tool, or that fail to decode are skipped and named), and
+    out_dir/metadata.json: the log's Metadata records (scenario, run, software, modal ground truth) decoded."""
     path, out_dir = Path(path), Path(out_dir)
     if not path.is_file():
         raise InputError(f"{path}: no such MCAP file")
@@ -137,4 +141,6 @@ def export_log(path: str | Path, out_dir: str | Path) -> Export:
     with atomic_output(out_dir / "streams.npz") as temporary:
         with open(temporary, "wb") as handle:
             np.savez(handle, **arrays)
+    with atomic_output(out_dir / "metadata.json") as temporary:
+        temporary.write_text(json.dumps(decoded(read_metadata(path)), indent=1))
     return result

@@ -13,7 +13,7 @@ import os
 from pathlib import Path
 
 from mcap.reader import make_reader
-from mcap.records import Channel, Header, Message, Schema
+from mcap.records import Channel, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
@@ -119,6 +119,10 @@ class McapLog:
         self._sequence[topic] += 1
         self.message_counts[topic] += 1
 
+    def add_metadata(self, name: str, data: dict[str, str]) -> None:
+        """An MCAP Metadata record (the format's own key-value record, indexed in the summary)."""
+        self._writer.add_metadata(name, data)
+
     def close(self) -> None:
         """Write the open chunk, the indexes and the summary; safe to call twice."""
         if self.closed:
@@ -136,6 +140,12 @@ def read_messages(path: str | Path, topics: list[str] | None = None):
         reader = make_reader(stream)
         for schema, channel, message in reader.iter_messages(topics=topics, log_time_order=True):
             yield channel.topic, schema.name if schema else "", message.log_time, message.data
+
+
+def read_metadata(path: str | Path) -> dict[str, dict[str, str]]:
+    """name -> key-value data of every Metadata record of a log (the last of a name wins)."""
+    with open(path, "rb") as stream:
+        return {record.name: dict(record.metadata) for record in make_reader(stream).iter_metadata()}
 
 
 def channels(path: str | Path) -> dict[str, tuple[str, dict]]:
@@ -156,6 +166,7 @@ def repair(source: str | Path, target: str | Path) -> dict[str, int]:
     schemas: dict[int, Schema] = {}
     channel_records: dict[int, Channel] = {}
     messages: list[Message] = []
+    metadata: list[Metadata] = []
     with open(source, "rb") as stream:
         records = StreamReader(stream, skip_magic=False).records
         try:
@@ -172,6 +183,8 @@ def repair(source: str | Path, target: str | Path) -> dict[str, int]:
                     channel_records[record.id] = record
                 elif isinstance(record, Message):
                     messages.append(record)
+                elif isinstance(record, Metadata):
+                    metadata.append(record)
         except Exception:  # noqa: BLE001 - a truncated tail ends the readable part, whatever the reader says
             pass
     counts: dict[str, int] = {}
@@ -193,5 +206,7 @@ def repair(source: str | Path, target: str | Path) -> dict[str, int]:
                 writer.add_message(channel_ids[message.channel_id], message.log_time, message.data,
                                    message.publish_time, message.sequence)
                 counts[channel_records[message.channel_id].topic] += 1
+        for record in metadata:
+            writer.add_metadata(record.name, record.metadata)
         writer.finish()
     return counts

@@ -15,6 +15,7 @@ from pathlib import Path
 
 from std_msgs.msg import String
 
+from vbi.ground_truth import GROUND_TRUTH, RUN, SCENARIO, SOFTWARE, json_record, scenario_record, software_record
 from vbi.ros.common import (
     NodeFailure,
     VbiNode,
@@ -63,6 +64,9 @@ class RecorderNode(VbiNode):
         self.output_path = output
         self.output_lock = OutputLock(output, "parameter output")
         self.log = McapLog(recording_path(output), chunk_size_bytes=chunk_size)
+        self.log.add_metadata(SCENARIO, scenario_record(scenario))
+        self.log.add_metadata(SOFTWARE, software_record())
+        self.recorded_metadata: set[str] = set()
         for spec in self.specs:
             qos = conventions.qos(spec)
             self.log.add_channel(spec.topic, spec.type, qos)
@@ -87,8 +91,20 @@ class RecorderNode(VbiNode):
         if status is None:
             return
         self.last_activity = time.monotonic()
+        self._record_metadata(status)
         if status["state"] in ("finished", "failed"):
             self.finished[status["node"]] = status
+
+    def _record_metadata(self, status: dict) -> None:
+        """The run's parameters (the vehicle's hello) and the bridge state's modal ground truth (the bridge's
+        acceptance), each written once as an MCAP Metadata record."""
+        if status["node"] == "vehicle" and status["state"] == "hello" and RUN not in self.recorded_metadata:
+            keys = ("run_id", "speed_m_s", "time_step_s", "window_steps", "road", "tyre_names")
+            self.log.add_metadata(RUN, json_record({key: status.get(key) for key in keys}))
+            self.recorded_metadata.add(RUN)
+        if status["node"] == "bridge" and "ground_truth" in status and GROUND_TRUTH not in self.recorded_metadata:
+            self.log.add_metadata(GROUND_TRUTH, json_record(status["ground_truth"]))
+            self.recorded_metadata.add(GROUND_TRUTH)
 
     def _counts_reached(self) -> bool:
         expected: dict[str, int] = {}

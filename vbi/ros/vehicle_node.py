@@ -253,6 +253,7 @@ class VehicleNode(VbiNode):
         self.status_pub.publish(status_message(
             node="vehicle", state=self.state, run_id=self.run_id, scenario_hash=self.scenario_hash,
             speed_m_s=plan.speed_m_s, time_step_s=plan.time_step_s, step_count=plan.step_count,
+            road=self.scenario.road.model_dump(mode="json"),
             own_step_count=self.own_steps, window_steps=self.scenario.solver.window_steps, part_steps=self.part_steps,
             tyre_names=self.tyre_names, tyre_y_m=plan.tyre_y_m.tolist(),
             tyre_x_offsets_m=vehicle.tyre_x_offsets_m.tolist(),
