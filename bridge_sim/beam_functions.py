@@ -226,10 +226,11 @@ def interval_overlap_integrals(
 ) -> dict[tuple[int, int], np.ndarray]:
     """The integrals of eq 14 over [start, stop] only (in [0, 1]): Gauss–Legendre on every piece between the
     functions' own breakpoints (the supports), so that the integrand is smooth on each piece and a region edge
-    between quadrature points is not smeared."""
+    between quadrature points is not smeared; at least four points per function on each piece."""
     breakpoints = np.asarray(getattr(functions, "support_positions", [0.0, 1.0]))
     edges = np.unique(np.concatenate(([start, stop], breakpoints[(breakpoints > start) & (breakpoints < stop)])))
-    parts = [_gauss_nodes(a, b) for a, b in zip(edges[:-1], edges[1:])]
+    order = max(_QUADRATURE_POINTS, 4 * functions.count)
+    parts = [_gauss_nodes(a, b, order) for a, b in zip(edges[:-1], edges[1:])]
     nodes, weights = np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
     derivatives = [functions.evaluate(nodes, order) for order in range(max_order + 1)]
     return {

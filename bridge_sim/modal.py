@@ -205,13 +205,14 @@ def plate_modal_model(bridge: Bridge, terms: tuple[int, int] | None = None) -> P
 
 
 #: Beam functions per mode of the Ritz basis of a damaged beam (a local loss needs many more than it has modes).
-DAMAGED_BEAM_TERMS_PER_MODE = 6
+DAMAGED_BEAM_TERMS_PER_MODE = 12
 
 
 def continuous_beam_modal_model(bridge: Bridge, modes: int | None = None) -> ContinuousBeamModalModel:
     """The beam model of Table 1: omega_k = (k_k / L)^2 sqrt(EI / m b) with EI = E b h^3 / 12 (times the
     temperature's modulus factor). With damage, EI(x) is the width average of the damage cells' factors, and the
-    modes are the Ritz solution on the uniform beam's functions (K_ij = integral of EI phi_i'' phi_j'', eq 14)."""
+    modes are the Ritz solution on the uniform beam's functions, which are mass-orthonormal (M = I; K_ij = integral
+    of EI phi_i'' phi_j'', eq 14)."""
     modes = modes or bridge.modal_basis.modes
     damping = bridge.damping
     solved = max(modes, damping.mode_a, damping.mode_b) if isinstance(damping, RayleighDamping) else modes
@@ -228,8 +229,7 @@ def continuous_beam_modal_model(bridge: Bridge, modes: int | None = None) -> Con
             (factor - 1.0) * (y1 - y0) / bridge.width_m * interval_overlap_integrals(
                 x_functions, x0 / bridge.length_m, x1 / bridge.length_m)[2, 2]
             for x0, x1, y0, y1, factor in cells)
-        eigenvalues, coefficients = scipy.linalg.eigh(0.5 * (stiffness + stiffness.T), overlap_integrals(
-            x_functions, 0)[0, 0], subset_by_index=[0, solved - 1])
+        eigenvalues, coefficients = scipy.linalg.eigh(0.5 * (stiffness + stiffness.T), subset_by_index=[0, solved - 1])
     omegas = np.sqrt(eigenvalues[:solved]) / bridge.length_m**2 * np.sqrt(bending_stiffness / mass_per_length)
     ratios = modal_damping_ratios(damping, omegas)
     return ContinuousBeamModalModel(

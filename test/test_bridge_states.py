@@ -126,3 +126,24 @@ def test_every_command_accepts_a_damaged_cool_deck(tmp_path, ros_environment):
     assert truth[SCENARIO]["content_hash"] == loaded.content_hash()
     assert truth[SCENARIO]["yaml"]["bridge"]["damage"][0]["stiffness_factor"] == 0.7
     assert points[5]["amplification_factor"] > 0
+
+
+@pytest.mark.parametrize("region", [
+    {"x_m": [33.0, 46.2], "y_m": [0.0, 10.7], "stiffness_factor": 0.7},   # mid-span of span 2
+    {"x_m": [22.0, 31.0], "y_m": [0.0, 10.7], "stiffness_factor": 0.6},   # across interior support 1
+    {"x_m": [52.8, 79.2], "y_m": [0.0, 10.7], "stiffness_factor": 0.5},   # the whole of span 3
+], ids=["mid_span", "over_support", "whole_span"])
+def test_damaged_beam_ratios_match_the_exact_piecewise_beam(region, paper_scenario):
+    """The beam model with a full-width region is a continuous beam with a segment of reduced EI: its frequency
+    ratios damaged/healthy against the exact dynamic-stiffness solution (test/reference_beam.py)."""
+    from test.reference_beam import continuous_beam_frequencies_hz, piecewise_ei
+
+    bridge = paper_scenario.bridge
+    ei = bridge.youngs_modulus_pa * bridge.width_m * bridge.thickness_m**3 / 12.0
+    mass = bridge.mass_per_area_kg_m2 * bridge.width_m
+    segments = piecewise_ei(bridge.length_m, ei, [(*region["x_m"], region["stiffness_factor"])])
+    exact = (np.array(continuous_beam_frequencies_hz(bridge.span_lengths_m, segments, mass, 13))
+             / np.array(continuous_beam_frequencies_hz(bridge.span_lengths_m, piecewise_ei(bridge.length_m, ei), mass, 13)))
+    ritz = (bridge_modal_model(state(paper_scenario, damage=[region]).bridge, "beam").modal_frequencies_hz
+            / bridge_modal_model(bridge, "beam").modal_frequencies_hz)
+    np.testing.assert_allclose(ritz, exact, atol=1e-3)

@@ -23,6 +23,7 @@ from pydantic import (
     ConfigDict,
     Field,
     ValidationError,
+    field_validator,
     model_validator,
 )
 
@@ -60,6 +61,15 @@ class ModalBasis(_Strict):
                 f"modes must be at most longitudinal_terms x transverse_terms = {size}, got {self.modes}"
             )
         return self
+
+
+#: Named bases: the paper's (9 x 5 terms, 13 modes: its tables), and the smallest found to bring the point
+#: deflections under the paper's vehicle moving at 20 m/s within 0.5 % of a converged thin-plate solution
+#: (bench/convergence_study.py; README, "Basis and modes").
+MODAL_BASIS_PRESETS = {
+    "paper": {"longitudinal_terms": 9, "transverse_terms": 5, "modes": 13},
+    "converged": {"longitudinal_terms": 25, "transverse_terms": 17, "modes": 100},
+}
 
 
 class RayleighDamping(_Strict):
@@ -153,6 +163,16 @@ class Bridge(_Strict):
     def flexural_rigidity_n_m(self) -> float:
         """Plate flexural stiffness D = E h^3 / 12(1 - nu^2) (eq 9)."""
         return self.youngs_modulus_pa * self.thickness_m**3 / (12.0 * (1.0 - self.poisson_ratio**2))
+
+    @field_validator("modal_basis", mode="before")
+    @classmethod
+    def _named_basis(cls, value):
+        if isinstance(value, str):
+            if value not in MODAL_BASIS_PRESETS:
+                raise ValueError(f"a named basis must be one of {', '.join(MODAL_BASIS_PRESETS)}, or a mapping of "
+                                 f"longitudinal_terms, transverse_terms and modes; got {value!r}")
+            return MODAL_BASIS_PRESETS[value]
+        return value
 
     @model_validator(mode="after")
     def _damage_on_deck(self) -> "Bridge":
