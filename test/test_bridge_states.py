@@ -147,3 +147,58 @@ def test_damaged_beam_ratios_match_the_exact_piecewise_beam(region, paper_scenar
     ritz = (bridge_modal_model(state(paper_scenario, damage=[region]).bridge, "beam").modal_frequencies_hz
             / bridge_modal_model(bridge, "beam").modal_frequencies_hz)
     np.testing.assert_allclose(ritz, exact, atol=1e-3)
+
+
+FE_REGIONS = [
+    {"x_m": [33.0, 46.2], "y_m": [0.0, 10.7], "stiffness_factor": 0.7},   # span 2 middle, full width
+    {"x_m": [33.0, 46.2], "y_m": [0.0, 4.0], "stiffness_factor": 0.5},    # part width, under the right tyres
+    {"x_m": [22.0, 31.0], "y_m": [0.0, 10.7], "stiffness_factor": 0.6},   # across interior support 1
+]
+
+
+def fe_arguments(bridge):
+    return (bridge.span_lengths_m, bridge.width_m, bridge.thickness_m, bridge.youngs_modulus_pa, bridge.poisson_ratio,
+            bridge.mass_per_area_kg_m2)
+
+
+@pytest.fixture(scope="module")
+def fe_healthy_frequencies_hz():
+    from test.reference_plate_fe import plate_frequencies_hz
+
+    return np.array(plate_frequencies_hz(*fe_arguments(load_scenario(PAPER_SCENARIO).bridge), [], 5))
+
+
+@pytest.mark.parametrize("region", FE_REGIONS, ids=["full_width", "part_width", "over_support"])
+def test_damaged_plate_ratios_match_the_thin_plate_fe(region, paper_scenario, fe_healthy_frequencies_hz):
+    """At the basis the README recommends for damage studies (25 x 13), the ratios damaged/healthy of modes 1-5
+    (paired by MAC) are within 2e-3 of the Argyris thin-plate FE (test/reference_plate_fe.py); 9 x 5 is not."""
+    from test.reference_plate_fe import plate_frequencies_hz
+
+    fe = np.array(plate_frequencies_hz(*fe_arguments(paper_scenario.bridge), [region], 5)) / fe_healthy_frequencies_hz
+    basis = with_overrides(paper_scenario, **{"bridge.modal_basis": dict(longitudinal_terms=25, transverse_terms=13,
+                                                                         modes=13)})
+    healthy, damaged = (bridge_modal_model(s.bridge) for s in (basis, state(basis, damage=[region])))
+    points = paper_scenario.sensor_points
+    pairing = pair_modes(damaged, healthy, [p.x_m for p in points], [p.y_m for p in points])
+    np.testing.assert_allclose(1.0 + pairing.frequency_change[:5], fe, atol=2e-3)
+
+
+def test_damaged_static_deflection_matches_the_thin_plate_fe(paper_scenario):
+    """The vehicle's static loads with its rear axle at mid-span of a damaged span 2: the modal static deflection
+    (the AF's denominator) at the converged basis within 1 % of the FE's static solution at points 4-6."""
+    from bridge_sim.response import static_deflection_history
+    from test.reference_plate_fe import plate_static_deflection
+    from vehicle_sim.models import vehicle_from_config
+
+    damaged = state(with_overrides(paper_scenario, bridge={"modal_basis": "converged"}), damage=[FE_REGIONS[1]])
+    model = bridge_modal_model(damaged.bridge)
+    vehicle = vehicle_from_config(damaged.vehicle)
+    tyre_x = 39.6 + vehicle.tyre_x_offsets_m - vehicle.tyre_x_offsets_m.min()
+    tyre_y = damaged.crossing.right_tyre_offset_m + vehicle.tyre_y_offsets_m - vehicle.tyre_y_offsets_m.min()
+    points = [p for p in damaged.sensor_points if p.id in (4, 5, 6)]
+    shapes = model.shapes([p.x_m for p in points], [p.y_m for p in points])
+    modal = static_deflection_history(model, shapes, tyre_x[None], tyre_y, vehicle.static_tyre_loads_n)[0]
+    loads = [(x, y, abs(load)) for x, y, load in zip(tyre_x, tyre_y, vehicle.static_tyre_loads_n)]
+    fe = plate_static_deflection(*fe_arguments(damaged.bridge), [FE_REGIONS[1]], loads=loads,
+                                 points=[(p.x_m, p.y_m) for p in points])
+    np.testing.assert_allclose(modal, fe, rtol=0.01)

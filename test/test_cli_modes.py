@@ -48,3 +48,25 @@ def test_help():
     for args in (("--help",), ("modes", "--help")):
         result = vbi(*args)
         assert result.returncode == 0 and "usage: vbi" in result.stdout
+
+
+def test_modes_against_a_baseline(tmp_path):
+    """A deck cooled by 15 degrees C (E x 1.045): each mode pairs with its own twin (MAC 1 on the grid and at
+    the points) and every frequency changes by sqrt(1.045) - 1 exactly; a damaged span pairs by shape."""
+    cooled = tmp_path / "cooled.yaml"
+    cooled.write_text(PAPER_SCENARIO.read_text().replace(
+        "  modal_basis:", "  temperature: {deck_c: 5.0, modulus_coefficient_per_c: -0.003}\n  modal_basis:", 1))
+    result = vbi("modes", str(cooled), "--baseline", str(PAPER_SCENARIO), "--json")
+    assert result.returncode == 0, result.stderr
+    baseline = json.loads(result.stdout)["baseline"]
+    assert baseline["mode"] == list(range(1, 14))
+    assert all(abs(change - 100 * (1.045**0.5 - 1)) < 1e-9 for change in baseline["frequency_change_percent"])
+    assert min(baseline["mac_grid"]) > 1 - 1e-12 and min(baseline["mac_points"]) > 1 - 1e-12
+    damaged = tmp_path / "damaged.yaml"
+    damaged.write_text(PAPER_SCENARIO.read_text().replace(
+        "  modal_basis:", "  damage: [{x_m: [26.4, 52.8], y_m: [0.0, 10.7], stiffness_factor: 0.7}]\n  modal_basis:", 1))
+    table = vbi("modes", str(damaged), "--baseline", str(PAPER_SCENARIO), "--plot", str(tmp_path / "modes.png"))
+    assert table.returncode == 0, table.stderr
+    rows = [line.split() for line in table.stdout.splitlines()[2:15]]
+    assert [int(row[4]) for row in rows[:3]] == [1, 2, 3] and all(float(row[6]) < 0 for row in rows)
+    assert (tmp_path / "modes.png").stat().st_size > 10_000
