@@ -47,7 +47,7 @@ def with_basis(scenario, longitudinal: int, transverse: int, modes: int, explici
 
 def moving_static_loads(paper):
     vehicle = vehicle_from_config(paper.vehicle)
-    forces = [dict(x_offset_m=float(tyre.x_offset_m), y_offset_m=float(tyre.y_offset_m), load_n=float(-load))
+    forces = [dict(x_offset_m=float(tyre.x_offset_m), y_offset_m=float(tyre.y_offset_m), load_n=abs(float(load)))
               for tyre, load in zip(vehicle.tyres, vehicle.static_tyre_loads_n)]
     scenario = with_sections(paper, vehicle=dict(model="constant_forces", forces=forces))
     return with_overrides(scenario, solver={"time_step_s": 0.00025})

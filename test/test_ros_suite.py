@@ -13,8 +13,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
 
+from test.conftest import PAPER_SCENARIO
 from test.ros_support import sensor_series, vbi_run
 from vbi.coupling import build_crossing_model, solve_crossings
 from vbi_common.conventions import SENSOR_QUANTITIES, load_conventions
@@ -258,3 +260,26 @@ def test_shipped_sample_log():
     with AnyReader([bag]) as reader:
         topics = {connection.topic for connection in reader.connections}
     assert "/bridge/sensors/p5/acceleration" in topics and "/clock" in topics and "/vehicle/tyre_loads" in topics
+
+
+def test_the_foxglove_layout_names_recorded_topics_and_fields(whole_crossing_bag):
+    """msg_config/foxglove_layout.json plots p1-p9, the vehicle IMUs and the tyre loads: every topic it names is a
+    channel of a recorded log, and every field path exists in that channel's decoded message."""
+    layout = json.loads((PAPER_SCENARIO.parent / "foxglove_layout.json").read_text())
+    paths = [path["value"] for panel in layout["configById"].values() for path in panel["paths"]]
+    bag, _ = whole_crossing_bag
+    first = {}
+    with open(bag, "rb") as stream:
+        for _, channel, _, message in make_reader(stream, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+            first.setdefault(channel.topic, message)
+    assert len(paths) == 9 + 9 + 3 + 4
+    for path in paths:
+        topic, _, field = path.partition(".")
+        assert topic in first, path
+        value = first[topic]
+        for part in field.replace("]", "").split("."):
+            name, _, index = part.partition("[")
+            value = getattr(value, name)
+            if index:
+                value = value[int(index)]
+        assert isinstance(value, float), path
