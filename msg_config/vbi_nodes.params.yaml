@@ -7,7 +7,7 @@ bridge_node:
     real_time_factor: 0.0            # 0: as fast as possible; 1: paced to the wall clock
     step_timeout_s: 10.0
     startup_timeout_s: 60.0
-    wait_for_subscribers: 0          # e.g. 1 to wait for a recorder before the first commit
+    wait_for_subscribers: -1         # -1: wait for a running recorder's subscriptions (none: start at once); N: N each
     low_latency: true                # hold a 0 us CPU wake-up latency request (/dev/cpu_dma_latency) while running
     accelerometer_includes_gravity: true
     summary_path: ""
@@ -28,7 +28,7 @@ vehicle_node:
     integration_method: exact
     vehicle_damping_scale: 1.0
     real_time_factor: 0.0
-    wait_for_subscribers: 0
+    wait_for_subscribers: -1         # as the bridge's
     summary_path: ""
 
 recorder_node:

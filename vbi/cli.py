@@ -550,17 +550,22 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--road", choices=("smooth", "rough"), help="road surface (default: the scenario's)")
     run.add_argument("--seed", type=_seed, help="road profile seed (default: the scenario's)")
     run.add_argument("--window-steps", type=_window_steps, help="coupling window W (default: the scenario's)")
-    run.add_argument("--parts", type=_int_in(1, 64), default=2, metavar="N",
+    from vbi_common.run_nodes import default, run_node
+
+    run.add_argument("--parts", type=_int_in(1, 64), default=default("vehicle_node", "parts"), metavar="N",
                      help="send each long window's iterations to the bridge in N parts, so the two nodes work at once "
-                     "(default 2; 1: one part)")
-    run.add_argument("--min-part-steps", type=_positive_int, default=500, metavar="N",
-                     help="shortest part in steps (default 500)")
+                     "(default %(default)s; 1: one part)")
+    run.add_argument("--min-part-steps", type=_positive_int, default=default("vehicle_node", "min_part_steps"),
+                     metavar="N", help="shortest part in steps (default %(default)s)")
     run.add_argument("--no-low-latency", dest="low_latency", action="store_false",
                      help="do not hold the CPU wake-up latency request (/dev/cpu_dma_latency) while running")
     run.add_argument("--bag", required=True, metavar="FILE.mcap", help="MCAP log to write, e.g. bags/run.mcap")
-    run.add_argument("--real-time-factor", type=float, default=0.0, help="0: as fast as possible; 1: wall-clock pace")
-    run.add_argument("--step-timeout-s", type=_positive("timeout"), default=10.0, help="lost-peer timeout (default 10 s)")
-    run.add_argument("--wait-for-subscribers", type=_int_in(1, 100), default=1, metavar="N",
+    run.add_argument("--real-time-factor", type=float, default=default("vehicle_node", "real_time_factor"),
+                     help="0: as fast as possible; 1: wall-clock pace")
+    run.add_argument("--step-timeout-s", type=_positive("timeout"), default=default("bridge_node", "step_timeout_s"),
+                     help="lost-peer timeout (default %(default)g s)")
+    run.add_argument("--wait-for-subscribers", type=_int_in(1, 100),
+                     default=run_node("bridge_node").fixed["wait_for_subscribers"], metavar="N",
                      help="start when every sensor topic has N subscribers (1: the recorder; more for live "
                      "subscribers of your own)")
     run.set_defaults(handler=command_run)

@@ -18,6 +18,8 @@ MAX_SEED = 2**32 - 1
 MAX_SUITE_SENSOR_POINTS = 1000
 LOW_LATENCY = ("hold a 0 us CPU wake-up latency request while running (Linux PM QoS, /dev/cpu_dma_latency, needs "
                "write access): the lockstep's waits resume on warm cores")
+AUTO_WAIT = ("-1: one each on the topics a running recorder records (it announces itself on the status topic), none "
+             "without a recorder")
 
 
 @dataclass(frozen=True)
@@ -59,8 +61,8 @@ NODE_PARAMETERS: dict[str, dict[str, NodeParameter]] = {
         _REAL_TIME,
         NodeParameter("step_timeout_s", 10.0, "longest wait for the vehicle node during a run", 0.05, 3600.0),
         NodeParameter("startup_timeout_s", 60.0, "longest wait for the vehicle node to appear", 0.1, 3600.0),
-        NodeParameter("wait_for_subscribers", 0, "start only when every sensor topic has this many subscribers "
-                      "(and /clock one)", 0, 100),
+        NodeParameter("wait_for_subscribers", -1, "start only when every sensor topic has this many subscribers "
+                      f"(and /clock one); {AUTO_WAIT}", -1, 100),
         NodeParameter("low_latency", True, LOW_LATENCY),
         NodeParameter("accelerometer_includes_gravity", True, "Imu z = a + g, as accelerometers report"),
         _SUMMARY,
@@ -85,8 +87,8 @@ NODE_PARAMETERS: dict[str, dict[str, NodeParameter]] = {
         NodeParameter("vehicle_damping_scale", 1.0, "factor on every vehicle damper", 0.0, 10.0),
         _REAL_TIME,
         _SUMMARY,
-        NodeParameter("wait_for_subscribers", 0, "start only when every vehicle stream has this many subscribers",
-                      0, 100),
+        NodeParameter("wait_for_subscribers", -1, "start only when every vehicle stream has this many subscribers; "
+                      f"{AUTO_WAIT}", -1, 100),
     ),
     "recorder_node": _table(
         NodeParameter("scenario", "paper_three_span.yaml", "scenario (its sensor points name the topics)"),

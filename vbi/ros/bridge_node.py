@@ -52,6 +52,9 @@ from vehicle_sim.vehicle import GRAVITY_M_S2
 
 
 #: Message type and varying field of each sensor quantity (vertical, z up).
+#: With wait_for_subscribers -1, how long after its start the node looks for a recorder's status before it
+#: concludes there is none (discovery on this machine takes up to ~2 s).
+RECORDER_DISCOVERY_S = 3.0
 SENSOR_MESSAGES = {"displacement": (Vector3Stamped, "vector.z"), "velocity": (TwistStamped, "twist.linear.z"),
                    "acceleration": (Imu, "linear_acceleration.z")}
 
@@ -103,10 +106,12 @@ class BridgeNode(VbiNode):
                 )
         self.sensor_pubs = [publisher for publisher, _, _ in self.sensor_streams.values()]
         self.published: dict[str, int] = {}
+        self.recorder_topics: set[str] | None = None  # what a running recorder announced it records
+        self.awaited: list = []  # (publisher, subscribers) to wait for before accepting the run
         self.active = None
         self.state = "waiting"
         self.done = False
-        self.last_message = self.last_heartbeat = time.monotonic()
+        self.created = self.last_message = self.last_heartbeat = time.monotonic()
         self._announce()
 
     # --- handshake -------------------------------------------------------------------------------------
@@ -115,6 +120,8 @@ class BridgeNode(VbiNode):
 
     def on_status(self, message: String) -> None:
         status = decode_status(message)
+        if status is not None and status.get("node") == "recorder" and status.get("state") == "recording":
+            self.recorder_topics = set(status.get("topics", []))
         if status is None or status.get("node") != "vehicle":
             return
         if self.active is not None and status.get("run_id") == self.active["run_id"] and \
@@ -177,13 +184,34 @@ class BridgeNode(VbiNode):
         }
         self.state = "preparing"
         self.get_logger().info(f"run {hello['run_id']}: {steps} steps, {len(self.active['windows'])} window(s)")
+        self.awaited = None  # decided in the main loop (_decide_wait)
+
+    def _decide_wait(self, now: float) -> None:
+        """Decide what to wait for; with -1 and no recorder seen, not before RECORDER_DISCOVERY_S after this node
+        started (a recorder started just before it may not be discovered yet)."""
+        if self.wait_for_subscribers < 0 and self.recorder_topics is None and now - self.created < RECORDER_DISCOVERY_S:
+            return
+        self.awaited, waiting = self._awaited_subscribers()
+        self.get_logger().info(waiting)
+
+    def _awaited_subscribers(self) -> tuple[list, str]:
+        """The (publisher, subscriber count) pairs to wait for before the run starts, and a line saying so:
+        wait_for_subscribers per sensor topic and one on /clock; with -1, one on each topic a running recorder
+        announced, none without one."""
+        streams = [(publisher, topic) for publisher, topic, _ in self.sensor_streams.values()]
+        streams.append((self.clock_pub, self.conventions.clock.topic))
+        if self.wait_for_subscribers >= 0:
+            count = self.wait_for_subscribers
+            awaited = [(p, count if p is not self.clock_pub else min(count, 1)) for p, _ in streams] if count else []
+            return awaited, f"waiting for {count} subscriber(s) per stream" if count else "not waiting for subscribers"
+        if self.recorder_topics is None:
+            return [], "no recorder: not waiting"
+        awaited = [(publisher, 1) for publisher, topic in streams if topic in self.recorder_topics]
+        return awaited, f"waiting for the recorder's subscriptions ({len(awaited)} topics)"
 
     def _subscribers_ready(self) -> bool:
-        """Every sensor topic has wait_for_subscribers subscribers and /clock at least one (the recorder)."""
-        if not self.wait_for_subscribers:
-            return True
-        sensors = all(p.get_subscription_count() >= self.wait_for_subscribers for p in self.sensor_pubs)
-        return sensors and self.clock_pub.get_subscription_count() >= 1
+        """Every awaited publisher has its subscribers."""
+        return all(publisher.get_subscription_count() >= count for publisher, count in self.awaited)
 
     def _noise(self, count: int) -> dict:
         noise = self.scenario.sensors.noise
@@ -418,7 +446,11 @@ class BridgeNode(VbiNode):
         self._announce(run_id=run["run_id"], published=self.published, dropped=self.dropped)
         if not self.flush_publishers(self.flush_budget_s(self.step_timeout_s)):
             self.get_logger().warning("some subscribers did not acknowledge every sample before the timeout")
-        write_summary(self.summary_path, self.summary())
+        summary = self.summary()
+        write_summary(self.summary_path, summary)
+        self.get_logger().info("\n".join([
+            f"run {run['run_id']} finished: published {sum(self.published.values())} messages on "
+            f"{len(self.published)} topics", *points_table(summary["points"])]))
         self.done = True
 
     def summary(self) -> dict:
@@ -445,13 +477,15 @@ class BridgeNode(VbiNode):
                 waited = "the vehicle node" if self.state == "waiting" else "the recorder's subscriptions"
                 self.get_logger().info(f"waiting for {waited}")
                 next_log = now + 5.0
-            if self.state == "preparing" and self._subscribers_ready():
+            if self.state == "preparing" and self.awaited is None:
+                self._decide_wait(now)
+            if self.state == "preparing" and self.awaited is not None and self._subscribers_ready():
                 self.state = "accepted"
                 self.last_message = now
-                self._announce(run_id=self.active["run_id"],
+                self._announce(run_id=self.active["run_id"], recorder=self.recorder_topics is not None,
                                ground_truth=modal_ground_truth(self.model, self.points, self.bridge_model))
             if self.state in ("waiting", "preparing") and now - started > self.startup_timeout_s:
-                waited = "vehicle node" if self.state == "waiting" else f"{self.wait_for_subscribers} subscriber(s) per stream"
+                waited = "vehicle node" if self.state == "waiting" else "subscriber on every awaited stream"
                 raise NodeFailure(f"no {waited} within startup_timeout_s = {self.startup_timeout_s:g} s")
             if self.active is not None and self.active["idle"]:
                 self._publish_committed()
@@ -489,6 +523,16 @@ class BridgeNode(VbiNode):
         write_summary(self.summary_path, {**self.summary(), "reason": reason})
         self.flush_publishers(self.flush_budget_s(1.0))
         return 1
+
+
+def points_table(points: list[dict]) -> list[str]:
+    """The per-point lines of a summary, as ``vbi run`` prints them: static and dynamic maxima (mm, down), AF."""
+    lines = [f"{'point':>5}  {'x_m':>7}  {'y_m':>6}  {'static_mm':>9}  {'dynamic_mm':>10}  {'AF':>7}"]
+    for point in points:
+        lines.append(f"{point['id']:>5}  {point['x_m']:>7.2f}  {point['y_m']:>6.2f}  "
+                     f"{1e3 * point['max_static_deflection_m']:>9.4f}  {1e3 * point['max_dynamic_deflection_m']:>10.4f}  "
+                     f"{point['amplification_factor']:>7.4f}")
+    return lines
 
 
 def main(args=None) -> int:

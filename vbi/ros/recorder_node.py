@@ -3,7 +3,9 @@
 By default it records every committed stream of the suite (/clock, every sensor point's three topics, the
 vehicle's streams) and no lockstep traffic. It listens to the lockstep status topic: when both the bridge and
 the vehicle node report ``finished`` and every topic has delivered the count they published, it closes the
-log and exits 0. On SIGINT/SIGTERM or any failure it still closes the log, so the file is always valid.
+log and exits 0. On SIGINT/SIGTERM or any failure it still closes the log, so the file is always valid. It
+announces the topics it records on the status topic (transient local), so that producers started by hand wait
+for its subscriptions before they publish.
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ from vbi.ros.common import (
     stop_requested,
     write_summary,
 )
-from vbi.ros.lockstep import decode_status
+from vbi.ros.lockstep import decode_status, status_message
 from vbi.ros.mcap_log import McapLog
 from vbi.ros.parameters import declare_from_table
 from vbi_common.conventions import TopicSpec, load_conventions
@@ -73,6 +75,10 @@ class RecorderNode(VbiNode):
             self.create_subscription(message_class(spec.type), spec.topic, self._writer(spec.topic), ros_qos(qos), raw=True)
         status = conventions.lockstep.status
         self.create_subscription(String, status.topic, self.on_status, ros_qos(conventions.qos(status)))
+        # transient local: producers started later see it too, and wait for these subscriptions
+        self.status_pub = self.create_publisher(String, status.topic, ros_qos(conventions.qos(status)))
+        self.status_pub.publish(status_message(node="recorder", state="recording",
+                                               topics=[spec.topic for spec in self.specs]))
         self.finished: dict[str, dict] = {}
         self.last_activity = time.monotonic()
         self.state = "recording"
@@ -161,7 +167,8 @@ class RecorderNode(VbiNode):
         self.output_lock.release()
         total = sum(self.log.message_counts.values())
         what = "complete log" if complete else "incomplete log (the run did not finish)"
-        self.get_logger().info(f"closed the {what} {self.final_path}: {total} messages")
+        self.get_logger().info(f"recorded {total} messages on {len(self.log.message_counts)} topics; closed the {what} "
+                               f"{self.final_path}")
         write_summary(self.summary_path, {"node": "recorder", "state": self.state, "output": str(self.final_path),
                                           "complete": complete, "messages": total,
                                           "per_topic": self.log.message_counts})

@@ -30,8 +30,9 @@ from vbi_common.errors import InputError, VbiError
 from vbi_common.files import OutputLock, check_output_file, incomplete_path, lock_path, recording_path
 from vbi_common.node_parameters import check_parameter
 from vbi_common.ros_env import DomainLease, localhost_environment
+from vbi_common.run_nodes import RUN_NODES, default
 
-NODES = ("recorder_node", "bridge_node", "vehicle_node")
+NODES = tuple(node.executable for node in RUN_NODES)
 _STOP_GRACE_S = 10.0
 
 
@@ -49,13 +50,13 @@ class RunRequest:
     scenario: Path
     speed_m_s: float
     bag: Path
-    road: str = "scenario"
-    seed: int = -1
-    window_steps: int = -1
-    real_time_factor: float = 0.0
-    step_timeout_s: float = 10.0
-    startup_timeout_s: float = 60.0
-    chunk_size_bytes: int = 262144
+    road: str = default("vehicle_node", "road")
+    seed: int = default("vehicle_node", "seed")
+    window_steps: int = default("vehicle_node", "window_steps")
+    real_time_factor: float = default("vehicle_node", "real_time_factor")
+    step_timeout_s: float = default("bridge_node", "step_timeout_s")
+    startup_timeout_s: float = default("bridge_node", "startup_timeout_s")
+    chunk_size_bytes: int = default("recorder_node", "chunk_size_bytes")
     extra_parameters: dict = field(default_factory=dict)
 
 
@@ -97,23 +98,18 @@ class SuiteRun:
         return environment
 
     def parameters(self) -> dict[str, dict]:
+        """Each node's parameters: the run's description (:data:`RUN_NODES`), then the request's extras."""
         r = self.request
-        summaries = {node: str(self.work / f"{node}.json") for node in NODES}
-        common = {"scenario": str(self.work / "scenario.yaml")}
-        run_id = self.run_id
-        parameters = {
-            "recorder_node": {**common, "output": str(self.recorder_output), "chunk_size_bytes": r.chunk_size_bytes,
-                              "summary_path": summaries["recorder_node"]},
-            "bridge_node": {**common, "run_id": run_id, "wait_for_subscribers": 1, "real_time_factor": r.real_time_factor,
-                            "step_timeout_s": r.step_timeout_s, "startup_timeout_s": r.startup_timeout_s,
-                            "summary_path": summaries["bridge_node"]},
-            "vehicle_node": {**common, "run_id": run_id, "wait_for_subscribers": 1, "speed_m_s": r.speed_m_s, "road": r.road, "seed": r.seed,
-                             "window_steps": r.window_steps, "real_time_factor": r.real_time_factor,
-                             "step_timeout_s": r.step_timeout_s, "startup_timeout_s": r.startup_timeout_s,
-                             "summary_path": summaries["vehicle_node"]},
-        }
-        for node, values in r.extra_parameters.items():
-            parameters[node].update(values)
+        run_values = {"scenario": str(self.work / "scenario.yaml"), "output": str(self.recorder_output),
+                      "run_id": self.run_id, "speed_m_s": r.speed_m_s, "road": r.road, "seed": r.seed,
+                      "window_steps": r.window_steps, "real_time_factor": r.real_time_factor,
+                      "step_timeout_s": r.step_timeout_s, "startup_timeout_s": r.startup_timeout_s,
+                      "chunk_size_bytes": r.chunk_size_bytes}
+        parameters = {}
+        for node in RUN_NODES:
+            values = {**run_values, "summary_path": str(self.work / f"{node.executable}.json")}
+            parameters[node.executable] = {**node.fixed, **{name: values[name] for name in node.from_run},
+                                           **r.extra_parameters.get(node.executable, {})}
         return parameters
 
     def start(self) -> None:

@@ -229,6 +229,7 @@ class VehicleNode(VbiNode):
         self.coupler = WindowedCoupler(self.half, self.endpoint, self.tyre_x, solver.window_steps, solver.tolerance,
                                        solver.max_iterations, self.scenario.bridge.length_m, self.part_steps)
         self.bridge_state: dict | None = None
+        self.recorder_topics: set[str] | None = None  # what a running recorder announced it records
         self.published: dict[str, int] = {}
         self.stream_publish_s = 0.0
         self.history = None
@@ -237,6 +238,8 @@ class VehicleNode(VbiNode):
 
     def on_status(self, message: String) -> None:
         status = decode_status(message)
+        if status is not None and status.get("node") == "recorder" and status.get("state") == "recording":
+            self.recorder_topics = set(status.get("topics", []))
         if status is None or status.get("node") != "bridge":
             return
         if status.get("run_id") not in (None, self.run_id):
@@ -269,19 +272,38 @@ class VehicleNode(VbiNode):
         return status.get("state") in states and status.get("run_id") == self.run_id
 
     def _matched(self) -> bool:
-        streams = [publisher for publisher, *_ in [*self.stream_pubs.values(), self.loads_pub]]
         return (
             self.request_pub.get_subscription_count() >= 1
             and self.response_sub.get_publisher_count() >= 1
-            and all(p.get_subscription_count() >= self.wait_for_subscribers for p in streams)
             and self._bridge_is("accepted")
         )
 
+    def _awaited_subscribers(self) -> tuple[list, str]:
+        """The (publisher, subscriber count) pairs to wait for once the bridge accepted, and a line saying so:
+        wait_for_subscribers per stream; with -1, one on each stream the recorder the bridge waited for announced,
+        none without one."""
+        streams = [(publisher, topic) for publisher, topic, _ in [*self.stream_pubs.values(), self.loads_pub]]
+        if self.wait_for_subscribers >= 0:
+            count = self.wait_for_subscribers
+            awaited = [(publisher, count) for publisher, _ in streams] if count else []
+            return awaited, f"waiting for {count} subscriber(s) per stream" if count else "not waiting for subscribers"
+        if self.recorder_topics is None:
+            return [], "no recorder: not waiting"
+        awaited = [(publisher, 1) for publisher, topic in streams if topic in self.recorder_topics]
+        return awaited, f"waiting for the recorder's subscriptions ({len(awaited)} topics)"
+
     def run(self) -> int:
+        wall_start = time.monotonic()
         self._hello()
-        self.spin_until(self._matched, self.startup_timeout_s,
-                        "the bridge node (handshake and matched endpoints) and the stream subscribers",
+        self.spin_until(self._matched, self.startup_timeout_s, "the bridge node (handshake and matched endpoints)",
                         progress=self.bridge_progress)
+        if self.wait_for_subscribers < 0 and self.bridge_state.get("recorder"):
+            self.spin_until(lambda: self.recorder_topics is not None, self.startup_timeout_s,
+                            "the status of the recorder the bridge node waited for")
+        awaited, waiting = self._awaited_subscribers()
+        self.get_logger().info(waiting)
+        self.spin_until(lambda: all(p.get_subscription_count() >= count for p, count in awaited),
+                        self.startup_timeout_s, "the stream subscribers")
         self.state = "running"
         started = time.monotonic()
         self.history = self.coupler.run(on_commit=lambda *committed: self.endpoint.defer(committed))
@@ -296,7 +318,12 @@ class VehicleNode(VbiNode):
                                                published=self.published, dropped=self.dropped))
         if not self.flush_publishers(self.flush_budget_s(self.step_timeout_s), skip=(self.request_pub,)):
             self.get_logger().warning("some subscribers did not acknowledge every sample before the timeout")
-        write_summary(self.summary_path, {**self.summary(), "solve_wall_s": solve_wall_s})
+        summary = self.summary()
+        write_summary(self.summary_path, {**summary, "solve_wall_s": solve_wall_s})
+        self.get_logger().info(
+            f"run {self.run_id} finished: {summary['windows']} window(s), {summary['iterations']} iterations, residual "
+            f"{summary['residual']:.2e}, published {sum(self.published.values())} messages on {len(self.published)} "
+            f"topics, wall time {time.monotonic() - wall_start:.1f} s (solve {solve_wall_s:.2f} s)")
         return 0
 
     def summary(self) -> dict:
