@@ -14,11 +14,10 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
-import scipy.signal
 import scipy.sparse
 
 from vbi_common.crossing import join_samples
-from vbi_common.lti import apply_matrix
+from vbi_common.lti import apply_matrix, lfilter
 
 
 @dataclass(frozen=True)
@@ -257,8 +256,7 @@ class ModalOscillators:
         initial = np.stack([self._pole_sum * last - self._pole_product * before_last, -self._pole_product * last],
                            axis=-1)
         for index, pole_filter in enumerate(self._pole_filters):
-            filtered[:, index, 2:], _ = scipy.signal.lfilter([1.0], pole_filter, forces[:, index], axis=-1,
-                                                             zi=initial[:, index])
+            filtered[:, index, 2:], _ = lfilter([1.0], pole_filter, forces[:, index], zi=initial[:, index])
         current, previous, earlier = filtered[:, :, 2:], filtered[:, :, 1:-1], filtered[:, :, :-2]
         scratch = np.empty_like(current)
         outputs = []

@@ -93,6 +93,14 @@ def plot_road(
     save_figure(figure, path)
 
 
+def _fixed_layout(figure, rows: int, top_in: float, gap_in: float, bottom_in: float = 0.55) -> None:
+    """Margins in inches for a column of ``rows`` panels: the cost of tight_layout (a whole extra draw) saved."""
+    height = figure.get_figheight()
+    panel = (height - top_in - bottom_in - (rows - 1) * gap_in) / rows
+    figure.subplots_adjust(left=0.095, right=0.98, bottom=bottom_in / height, top=1.0 - top_in / height,
+                           hspace=gap_in / panel)
+
+
 def _speed_parameter_axis(axis, result) -> None:
     """Second x axis with sigma = V / 2 l f1 (eq 20)."""
     scale = 1.0 / (2.0 * result.span_length_m * result.first_frequency_hz)
@@ -123,7 +131,7 @@ def plot_af_vs_speed(result, path: Path, title: str = "") -> None:
     if result.damping_scale != 1.0:
         label += f", vehicle damping x{result.damping_scale:g}"
     figure.suptitle(f"{title}: amplification factor vs speed ({label})")
-    figure.tight_layout()
+    _fixed_layout(figure, len(panels), top_in=0.95, gap_in=1.05)
     save_figure(figure, path)
 
 
@@ -145,7 +153,7 @@ def plot_af_statistics(result, path: Path, title: str = "", point: int = 5) -> N
     bottom.grid(alpha=0.3)
     bottom.set_title("(b) ratio of standard deviation to mean")
     figure.suptitle(f"{title}: Monte Carlo statistics (cf. Figure 16)")
-    figure.tight_layout()
+    _fixed_layout(figure, 2, top_in=0.75, gap_in=0.45)
     save_figure(figure, path)
 
 

@@ -11,6 +11,7 @@ import contextlib
 import csv
 import json
 import multiprocessing
+import multiprocessing.pool
 import os
 import signal
 import threading
@@ -36,6 +37,9 @@ MAX_SPEEDS = 10_000
 MAX_CROSSINGS = 1_000_000
 #: Tasks in flight per worker: enough to keep every worker busy while results are taken in order.
 TASKS_IN_FLIGHT_PER_WORKER = 4
+#: Fewest crossings solved on a process pool: its start-up (each worker builds its model) pays from about 30
+#: crossings (bench/README.md); fewer run in this process and leave the other cores to the plot workers.
+MIN_POOL_CROSSINGS = 40
 
 
 def parse_speed_range(text: str) -> np.ndarray:
@@ -267,7 +271,7 @@ def run_campaign(
     model = build_crossing_model(scenario, settings.bridge_model, damping_scale)
     point_ids = [point.id for point in model.points]
     total = len(seeds) * speeds.size
-    workers = workers or min(os.cpu_count() or 1, total)
+    workers = workers or (1 if total < MIN_POOL_CROSSINGS else min(os.cpu_count() or 1, total))
     statistics = RunningAfStatistics(speeds.size, len(point_ids))
     contact_losses = np.zeros(speeds.size, dtype=int)
     if af_csv is not None:
@@ -311,11 +315,33 @@ def run_campaign(
     )
 
 
-def write_campaign(result: CampaignResult, out_dir: Path, scenario_name: str) -> list[Path]:
-    """summary.json (of the finished crossings) and, for a complete campaign, the plots into out_dir, each file
-    written atomically; returns them after the af.csv that :func:`run_campaign` wrote."""
-    from vbi.plots import plot_af_statistics, plot_af_vs_speed
+def _plot_worker_start() -> None:
+    """A plot worker: Ctrl-C left to the parent; matplotlib imported while the campaign runs."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    import vbi.plots  # noqa: F401
 
+
+def _draw(name: str, result: CampaignResult, path: Path, title: str) -> None:
+    """vbi.plots.<name>(result, path, title), by name so that the parent never imports matplotlib."""
+    import vbi.plots
+
+    getattr(vbi.plots, name)(result, path, title=title)
+
+
+@contextlib.contextmanager
+def plot_workers(count: int = 2) -> Iterator[multiprocessing.pool.Pool]:
+    """Processes that import matplotlib at once and draw a campaign's figures side by side; terminated on exit."""
+    with _sigint_handler(signal.SIG_IGN):
+        pool = multiprocessing.get_context("fork").Pool(count, initializer=_plot_worker_start)
+    with pool:
+        yield pool
+
+
+def write_campaign(result: CampaignResult, out_dir: Path, scenario_name: str,
+                   plotters: multiprocessing.pool.Pool | None = None) -> list[Path]:
+    """summary.json (of the finished crossings) and, for a complete campaign, the plots into out_dir (drawn by
+    ``plotters`` if given, else here), each file written atomically; returns them after the af.csv that
+    :func:`run_campaign` wrote."""
     out_dir.mkdir(parents=True, exist_ok=True)
     written = [] if result.af_csv is None else [result.af_csv]
     stats = result.statistics()
@@ -355,10 +381,12 @@ def write_campaign(result: CampaignResult, out_dir: Path, scenario_name: str) ->
     written.append(path)
     if not result.complete:
         return written
-    path = out_dir / "af_vs_speed.png"
-    plot_af_vs_speed(result, path, title=scenario_name)
-    written.append(path)
-    path = out_dir / "af_statistics.png"
-    plot_af_statistics(result, path, title=scenario_name)
-    written.append(path)
-    return written
+    figures = {"plot_af_vs_speed": out_dir / "af_vs_speed.png", "plot_af_statistics": out_dir / "af_statistics.png"}
+    if plotters is None:
+        for name, path in figures.items():
+            _draw(name, result, path, scenario_name)
+    else:
+        drawing = [plotters.apply_async(_draw, (name, result, path, scenario_name)) for name, path in figures.items()]
+        for figure in drawing:
+            figure.get()
+    return written + list(figures.values())

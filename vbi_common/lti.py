@@ -5,21 +5,50 @@ for piecewise-linear loads is the convolution of eq 8 with the impulse responses
 the time step). With w linear between samples, x_{k+1} = Phi x_k + G0 w_k + G1 (w_{k+1} - w_k) / dt, where
 Phi, G0 and G1 come from the matrix exponential of the augmented system (first-order hold).
 
-Long runs are propagated mode by mode with ``scipy.signal.lfilter`` (each complex-conjugate pair once);
-short windows (step-by-step coupling) by the direct recurrence, which has less overhead.
+Long runs are propagated mode by mode with :func:`lfilter` (each complex-conjugate pair once); short windows
+(step-by-step coupling) by the direct recurrence, which has less overhead.
 """
 
 from __future__ import annotations
 
+import importlib.machinery
+import importlib.util
 import math
+import sys
+from functools import cache
+from pathlib import Path
 
 import numpy as np
 import scipy.linalg
-import scipy.signal
 
 _MAX_EIGENVECTOR_CONDITION = 1e8
 _CHUNK_ELEMENTS = 1 << 24
 _DIRECT_RECURRENCE_MAX_STEPS = 64
+
+
+@cache
+def _linear_filter():
+    """scipy.signal's C filter, loaded without the scipy.signal package (whose import costs far more than a
+    crossing); scipy.signal.lfilter itself if the extension is not where scipy 1.17 keeps it."""
+    name = "scipy.signal._sigtools"
+    if name in sys.modules:
+        return sys.modules[name]._linear_filter
+    scipy_dir = Path(importlib.util.find_spec("scipy").submodule_search_locations[0])
+    for path in (scipy_dir / "signal").glob("_sigtools.*"):
+        loader = importlib.machinery.ExtensionFileLoader(name, str(path))
+        module = importlib.util.module_from_spec(importlib.util.spec_from_loader(name, loader))
+        loader.exec_module(module)
+        sys.modules.pop(name, None)  # not an import: scipy.signal, if imported later, loads it as its own
+        return module._linear_filter
+    from scipy.signal import lfilter as public
+
+    return lambda b, a, x, axis, zi: public(b, a, x, axis=axis, zi=zi)
+
+
+def lfilter(b: np.ndarray, a: np.ndarray, x: np.ndarray, zi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``scipy.signal.lfilter(b, a, x, axis=-1, zi=zi)`` for a denominator of two or more taps (the same C code,
+    so the same numbers)."""
+    return _linear_filter()(np.atleast_1d(b), np.atleast_1d(a), np.asarray(x), -1, np.asarray(zi))
 
 
 def apply_matrix(array: np.ndarray, matrix: np.ndarray) -> np.ndarray:
@@ -111,7 +140,7 @@ class DiscreteLTI:
 
     def trajectory(self, initial_state: np.ndarray, inputs: np.ndarray) -> Trajectory:
         """The propagation from initial_state (batch, n) at sample 0 under inputs (batch, steps, m): mode by
-        mode with ``lfilter`` for long runs, by the direct recurrence for short ones."""
+        mode with :func:`lfilter` for long runs, by the direct recurrence for short ones."""
         batch, steps = inputs.shape[0], inputs.shape[1]
         if self.state_size == 0:
             return Trajectory(states=np.zeros((batch, steps, 0)))
@@ -146,7 +175,6 @@ class DiscreteLTI:
         modal = np.empty((batch, count, steps), dtype=complex)
         modal[:, :, 0] = state @ inverse.T
         for index, eigenvalue in enumerate(eigenvalues):
-            modal[:, index, 1:], _ = scipy.signal.lfilter(
-                [1.0], [1.0, -eigenvalue], forcing[:, index], axis=-1, zi=eigenvalue * modal[:, index, :1],
-            )
+            modal[:, index, 1:], _ = lfilter([1.0], [1.0, -eigenvalue], forcing[:, index],
+                                             zi=eigenvalue * modal[:, index, :1])
         return modal

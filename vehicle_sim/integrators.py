@@ -5,7 +5,7 @@ t_k = k dt and taken as linear in between. Two integrators, both vectorised over
 
 * ``rk4`` — classical fourth-order Runge–Kutta, as in the paper;
 * ``exact`` — the exact discrete-time solution for piecewise-linear input (first-order hold through the
-  matrix exponential of the augmented system), with the recurrence run mode by mode by ``scipy.signal.lfilter``.
+  matrix exponential of the augmented system), with the recurrence run mode by mode by ``vbi_common.lti.lfilter``.
 
 Both return states at every sample and the tyre loads P_l on the bridge (positive upwards, eq 8).
 """

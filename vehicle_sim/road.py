@@ -20,9 +20,6 @@ from functools import cached_property
 from pathlib import Path
 
 import numpy as np
-import scipy.integrate
-import scipy.signal
-import scipy.special
 
 from vbi_common.errors import InputError
 from vbi_common.files import atomic_output
@@ -62,6 +59,8 @@ def roughness_psd(frequency_cycles_m, coefficient: float, cutoff_low: float, cut
 
 def isotropic_coherence(frequency_cycles_m, track_width_m: float) -> np.ndarray:
     """chi(gamma) of eq 19 in closed form: b K1(b) with b = 2 pi gamma d (1 at gamma = 0)."""
+    import scipy.special
+
     b = 2.0 * np.pi * np.asarray(frequency_cycles_m, dtype=float) * track_width_m
     with np.errstate(invalid="ignore", over="ignore"):
         value = b * scipy.special.k1(np.where(b > 0, b, 1.0))
@@ -73,6 +72,8 @@ def isotropic_coherence_integral(frequency_cycles_m: float, track_width_m: float
     b = 2.0 * np.pi * frequency_cycles_m * track_width_m
     if b == 0:
         return 1.0
+    import scipy.integrate
+
     value, _ = scipy.integrate.quad(lambda lam: (1.0 + lam**2) ** -1.5, 0.0, np.inf, weight="cos", wvar=b)
     return float(value)
 
@@ -200,6 +201,8 @@ def road_profile(road: Road, length_m: float, track_width_m: float, start_m: flo
 
 def estimate_spectra(profiles: list[RoadProfile], segment_m: float = 80.0) -> dict[str, np.ndarray]:
     """Welch estimates averaged over profiles: PSD of each track and the coherence |S_lr| / sqrt(S_ll S_rr)."""
+    import scipy.signal
+
     spacing = profiles[0].spacing_m
     per_segment = segment_m / spacing
     if not per_segment >= MIN_WELCH_SEGMENT_SAMPLES * (1 - 1e-9):
