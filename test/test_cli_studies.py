@@ -55,7 +55,7 @@ def test_campaign_outputs(tmp_path):
     [
         (("simulate", "--speed-m-s", "0"), "--speed-m-s"),
         (("simulate", "--speed-m-s", "-3"), "--speed-m-s"),
-        (("simulate", "--speed-m-s", "20", "--window-steps", "0"), "--window-steps"),
+        (("simulate", "--speed-m-s", "20", "--window-steps", "-1"), "--window-steps"),
         (("simulate", "--speed-m-s", "20", "--point", "42"), "--point"),
         (("campaign", "--speeds-m-s", "30:20:1", "--out", "OUT"), "holds no speed"),
         (("campaign", "--speeds-m-s", "10:20:0", "--out", "OUT"), "step must be positive"),

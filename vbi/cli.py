@@ -8,10 +8,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import signal
 import sys
 from pathlib import Path
 
 from vbi_common.errors import InputError, VbiError
+from vbi_common.node_parameters import MAX_SEED, NODE_PARAMETERS
 from vbi_common.scenario import Scenario, load_scenario, with_overrides
 
 
@@ -122,14 +125,17 @@ def command_vehicle_modes(args: argparse.Namespace) -> int:
     return 0
 
 
-def _positive(name: str):
+def _positive(name: str, limits: tuple[float, float] | None = None, unit: str = ""):
+    """A parser of a positive finite number, or of one within ``limits`` (inclusive) if given."""
     def parse(text: str) -> float:
         try:
             value = float(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"must be a number, got {text!r}")
-        if not (value > 0 and value < float("inf")):
+        if limits is None and not (value > 0 and value < float("inf")):
             raise argparse.ArgumentTypeError(f"must be positive and finite, got {text!r}")
+        if limits is not None and not limits[0] <= value <= limits[1]:
+            raise argparse.ArgumentTypeError(f"must be {limits[0]:g} to {limits[1]:g}{unit}, got {text!r}")
         return value
 
     parse.__name__ = name
@@ -155,8 +161,6 @@ def _positive_int(text: str) -> int:
 
 
 def _seed(text: str) -> int:
-    from vbi_common.node_parameters import MAX_SEED
-
     value = _non_negative_int(text)
     if value > MAX_SEED:
         raise argparse.ArgumentTypeError(f"must be 0 to {MAX_SEED}, got {value}")
@@ -231,27 +235,10 @@ def command_road(args: argparse.Namespace) -> int:
     return 0
 
 
-def _window_steps(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}")
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1 (omit it for the whole crossing in one window), got {value}")
-    return value
-
-
-def _speed(text: str) -> float:
-    from vbi_common.node_parameters import NODE_PARAMETERS
-
-    speed = NODE_PARAMETERS["vehicle_node"]["speed_m_s"]
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a speed in m/s, got {text!r}")
-    if not (speed.low <= value <= speed.high):
-        raise argparse.ArgumentTypeError(f"must be {speed.low:g} to {speed.high:g} m/s, got {text!r}")
-    return value
+#: The coupling window W in steps: 1 = step by step, 0 = the whole crossing in one window.
+_window_steps = _non_negative_int
+_SPEED = NODE_PARAMETERS["vehicle_node"]["speed_m_s"]
+_speed = _positive("speed", (_SPEED.low, _SPEED.high), " m/s")
 
 
 def _scenario_for_run(args: argparse.Namespace) -> Scenario:
@@ -326,7 +313,7 @@ def command_campaign(args: argparse.Namespace) -> int:
     """vbi campaign: AF for every (profile, speed), statistics and plots (Figures 8-10, 15-17). Ctrl-C keeps the
     finished crossings (af.csv, summary.json) and exits 130."""
     from vbi.preflight import checked_crossing_model
-    from vbi.studies import campaign_seeds, parse_speed_range, run_campaign, write_campaign
+    from vbi.studies import campaign_seeds, parse_speed_range, plot_workers, run_campaign, write_campaign
     from vbi_common.files import check_output_folder
 
     speeds = parse_speed_range(args.speeds_m_s)
@@ -346,9 +333,10 @@ def command_campaign(args: argparse.Namespace) -> int:
     seeds = campaign_seeds(args.profiles, seed, road, speeds.size)
     checked_crossing_model(with_overrides(scenario, road={"surface": road}), args.scenario, speeds,
                            damping_scale=args.vehicle_damping_scale, speed_option="--speeds-m-s")
-    result = run_campaign(scenario, speeds, args.profiles, seed, road, args.vehicle_damping_scale,
-                          progress=not args.quiet, af_csv=out_dir / "af.csv")
-    written = write_campaign(result, out_dir, scenario.name)
+    with plot_workers() as plotters:
+        result = run_campaign(scenario, speeds, args.profiles, seed, road, args.vehicle_damping_scale,
+                              progress=not args.quiet, af_csv=out_dir / "af.csv")
+        written = write_campaign(result, out_dir, scenario.name, plotters)
     if result.contact_loss_crossings:
         print(f"vbi: warning: in {result.contact_loss_crossings} of {result.crossings} crossings a tyre leaves the "
               "road (its load turns upward); the linear model cannot represent contact loss, so their results are "
@@ -597,13 +585,18 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     _blas_limit = single_threaded_blas()  # noqa: F841 (kept alive for the whole command)
     try:
-        return args.handler(args)
+        status = args.handler(args)
+        sys.stdout.flush()
+        return status
     except VbiError as error:
         print(f"vbi: error: {error}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("vbi: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # the reader left (vbi ... | head): end quietly with the status of death by SIGPIPE
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 128 + signal.SIGPIPE
 
 
 if __name__ == "__main__":
