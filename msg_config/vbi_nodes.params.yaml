@@ -11,6 +11,7 @@ bridge_node:
     low_latency: true                # hold a 0 us CPU wake-up latency request (/dev/cpu_dma_latency) while running
     accelerometer_includes_gravity: true
     summary_path: ""
+    run_id: ""                       # accept only this run (empty: the first vehicle that says hello)
 
 vehicle_node:
   ros__parameters:

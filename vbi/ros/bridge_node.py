@@ -121,6 +121,8 @@ class BridgeNode(VbiNode):
     def on_status(self, message: String) -> None:
         status = decode_status(message)
         if status is not None and status.get("node") == "recorder" and status.get("state") == "recording":
+            if self.recorder_topics is None:
+                self.get_logger().info(f"a recorder records {len(status.get('topics', []))} topics")
             self.recorder_topics = set(status.get("topics", []))
         if status is None or status.get("node") != "vehicle":
             return
