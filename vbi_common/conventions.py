@@ -19,6 +19,8 @@ from vbi_common.errors import ScenarioError
 from vbi_common.scenario import read_yaml
 
 PACKAGE = "vbi"
+#: Standard gravity [m/s^2]: the static loads, and what an accelerometer reading adds to a + g.
+GRAVITY_M_S2 = 9.81
 SENSOR_QUANTITIES = ("displacement", "velocity", "acceleration")
 VEHICLE_STREAMS = ("body", "front_axle", "rear_axle", "tyre_loads")
 

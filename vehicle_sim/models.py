@@ -5,8 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from vbi_common.conventions import GRAVITY_M_S2
 from vbi_common.scenario import ConstantForceVehicle, SevenDofVehicle, SprungMassVehicle
-from vehicle_sim.vehicle import GRAVITY_M_S2, LinearVehicle, Tyre, gravity_static_loads
+from vehicle_sim.vehicle import LinearVehicle, Tyre, gravity_static_loads
 
 SEVEN_DOF_NAMES = ("z", "theta", "phi", "z1", "phi1", "z2", "phi2")
 SEVEN_DOF_MODES = (

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-GRAVITY_M_S2 = 9.81
+from vbi_common.conventions import GRAVITY_M_S2
 
 
 @dataclass(frozen=True)

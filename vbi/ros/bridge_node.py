@@ -48,7 +48,7 @@ from vbi_common.conventions import SENSOR_QUANTITIES, LockstepKey, load_conventi
 from vbi_common.crossing import check_time_step, plan_crossing
 from vbi_common.node_parameters import check_suite_points
 from vbi_common.scenario import load_scenario
-from vehicle_sim.vehicle import GRAVITY_M_S2
+from vbi_common.conventions import GRAVITY_M_S2
 
 
 #: Message type and varying field of each sensor quantity (vertical, z up).
@@ -413,9 +413,6 @@ class BridgeNode(VbiNode):
         streams.append((self.clock_pub, self.conventions.clock.topic, self.clock_serializer.serialize(times, [])))
         publish_samples(streams, self.published, lambda sample: self._pace(int(times[sample])))
         self.last_message = time.monotonic()
-
-    def _count(self, topic: str) -> None:
-        self.published[topic] = self.published.get(topic, 0) + 1
 
     def _heartbeat(self, time_ns: int) -> None:
         """While publishing for long (slow subscribers, many topics), say so every 0.5 s on the status topic with

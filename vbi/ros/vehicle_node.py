@@ -36,7 +36,7 @@ from vbi_common.scenario import load_scenario, with_overrides
 from vehicle_sim.crossing import prepare_crossings
 from vehicle_sim.integrators import VehicleIntegrator
 from vehicle_sim.models import vehicle_from_config
-from vehicle_sim.vehicle import GRAVITY_M_S2
+from vbi_common.conventions import GRAVITY_M_S2
 
 #: The vehicle's Imu streams: (translation DOF, roll DOF, pitch DOF) by stream name.
 STREAM_DOFS = {"body": ("z", "phi", "theta"), "front_axle": ("z1", "phi1", None), "rear_axle": ("z2", "phi2", None)}
