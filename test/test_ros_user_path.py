@@ -21,13 +21,14 @@ from vbi_common.run_nodes import LAUNCH_ARGUMENTS, RUN_NODES, launch_parameters
 PARAMS = "msg_config/vbi_nodes.params.yaml"
 
 
-def start_by_hand(command: list[str], node: str, environment: dict, tmp_path: Path) -> tuple[subprocess.Popen, Path]:
-    """``command NODE --ros-args --params-file PARAMS`` plus the scenario, a summary and (recorder) the output."""
+def start_by_hand(command: list[str], node: str, environment: dict, tmp_path: Path, params: str = PARAMS,
+                  scenario: str = "msg_config/paper_three_span.yaml", cwd: Path = ROOT) -> tuple[subprocess.Popen, Path]:
+    """``command --ros-args --params-file PARAMS`` plus the scenario, a summary and (recorder) the output."""
     log = tmp_path / f"{node}.log"
-    extra = ["-p", "scenario:=msg_config/paper_three_span.yaml", "-p", f"summary_path:={tmp_path / node}.json"]
+    extra = ["-p", f"scenario:={scenario}", "-p", f"summary_path:={tmp_path / node}.json"]
     if node == "recorder_node":
         extra += ["-p", f"output:={tmp_path / 'run.mcap'}"]
-    process = subprocess.Popen([*command, "--ros-args", "--params-file", PARAMS, *extra], cwd=ROOT, env=environment,
+    process = subprocess.Popen([*command, "--ros-args", "--params-file", params, *extra], cwd=cwd, env=environment,
                                stdout=open(log, "w"), stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
     return process, log
 
@@ -39,12 +40,12 @@ def wait_for_line(log: Path, text: str, process: subprocess.Popen, timeout_s: fl
         time.sleep(0.05)
 
 
-def run_by_hand(command_of, environment: dict, tmp_path: Path) -> dict[str, str]:
+def run_by_hand(command_of, environment: dict, tmp_path: Path, **options) -> dict[str, str]:
     """Recorder, bridge, vehicle in the README's order, each started once the previous one is up (the recorder
     recording, the bridge having seen the recorder's status); every node must exit 0. Returns the logs."""
     processes, logs = {}, {}
     for node, ready in (("recorder_node", "recording"), ("bridge_node", "a recorder records"), ("vehicle_node", None)):
-        processes[node], logs[node] = start_by_hand(command_of(node), node, environment, tmp_path)
+        processes[node], logs[node] = start_by_hand(command_of(node), node, environment, tmp_path, **options)
         if ready:
             wait_for_line(logs[node], ready, processes[node])
     for node, process in processes.items():
