@@ -1,6 +1,7 @@
 """What every node shares: QoS from msg_config, typed parameters with ranges, time stamps, the main loop.
 
-Only APIs present in both rclpy 7 (Jazzy) and 9 (Kilted) are used; executors are spun with ``spin_once``.
+Written for ROS 2 Jazzy (rclpy 7, Fast DDS 2.14, the ros-jazzy-* wheels in requirements.txt); executors are
+spun with ``spin_once``.
 """
 
 from __future__ import annotations
@@ -167,15 +168,12 @@ def run_node(factory, args=None, label: str = "vbi node") -> int:
 
 def make_executor():
     """A persistent executor for one node. rclpy.spin_once(node) adds and removes the node on every call, which
-    costs more than a lockstep round trip; the events executor (rclpy 9) is faster still, driven by spin_once
-    (its spin() never runs callbacks in this build)."""
+    costs more than a lockstep round trip; rclpy's experimental events executor is faster still, driven by
+    spin_once like the single-threaded one (``VBI_EXECUTOR=single`` selects that)."""
     if os.environ.get("VBI_EXECUTOR", "events") == "events":
-        try:
-            from rclpy.experimental import EventsExecutor
+        from rclpy.experimental import EventsExecutor
 
-            return EventsExecutor()
-        except ImportError:
-            pass
+        return EventsExecutor()
     return SingleThreadedExecutor()
 
 
