@@ -165,9 +165,8 @@ def part_bounds(samples: int, part_steps: int) -> list[tuple[int, int]]:
 
 def pipeline_part_steps(windows: list[tuple[int, int]], parts: int, min_part_steps: int) -> int:
     """The ``part_steps`` that splits the longest window into ``parts`` parts of at least ``min_part_steps`` steps
-    (fewer parts when it is too short; 0: one part per window). Each part costs ~0.2 ms a side in the nodes, so few
-    parts suit them (paired at 20 m/s: two parts 1.6x and 1.86x the in-process solve, three 1.8x and 1.90x, four
-    2.2x, one 1.94x)."""
+    (fewer parts when it is too short; 0: one part per window). Each part has a fixed cost in the nodes, so few
+    parts suit them (bench/README.md)."""
     if parts < 1 or min_part_steps < 1:
         raise InputError(f"parts and min_part_steps must be >= 1, got {parts} and {min_part_steps}")
     longest = max((stop - start for start, stop in windows), default=0)

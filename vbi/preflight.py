@@ -17,8 +17,8 @@ from vbi_common.crossing import crossing_step_count
 from vbi_common.errors import InputError, ScenarioError
 from vbi_common.scenario import Scenario, with_overrides
 
-#: Memory of a coupled crossing per solver step (measured with tracemalloc on the paper scenario, W = whole and
-#: W = 1, 13 to 45 modes, with a factor 1.5 for what tracemalloc does not see): a fixed part, per mode, per point.
+#: Memory of a coupled crossing per solver step: a fixed part, per mode, per point (tracemalloc's peaks times 1.5
+#: for what it does not see; bench/README.md, "Memory of a crossing").
 BYTES_PER_STEP = 1800
 BYTES_PER_MODE_STEP = 180
 BYTES_PER_POINT_STEP = 72

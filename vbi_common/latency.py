@@ -2,9 +2,9 @@
 /dev/cpu_dma_latency (the interface real-time tuning uses, e.g. tuned's latency-performance profile).
 
 Over ROS each half waits for the other at every window (W = 1) or part (W = whole). A process that has blocked
-for as little as 0.2 ms resumes its next solve 1.6–2.4x slower on the machines here (virtual CPUs that halt when
-idle come back on cold caches); while a request for 0 us wake-up latency is held the kernel idles a CPU by polling
-instead, and W = 1 ran ~2x faster (bench/bench_ros.py). The request is system wide, lasts while the file stays
+for a fraction of a millisecond resumes its next solve markedly slower (virtual CPUs that halt when idle come back
+on cold caches); while a request for 0 us wake-up latency is held the kernel idles a CPU by polling instead
+(the figures: bench/README.md, bench/bench_ros.py). The request is system wide, lasts while the file stays
 open and ends with the process (the kernel closes the file on any exit, kill -9 included); idle CPUs spin meanwhile.
 """
 

@@ -13,8 +13,8 @@ from vbi_common.errors import InputError
 
 #: Largest road or noise seed anywhere (scenario, command line, ROS parameter).
 MAX_SEED = 2**32 - 1
-#: Most sensor points the node suite publishes (3 topics each): measured here, 1,000 points (3,005 topics, 1.9
-#: million messages of a crossing at 40 m/s) record completely in 90 s; larger arrays belong to vbi simulate.
+#: Most sensor points the node suite publishes (3 topics each), the largest array recorded completely
+#: (bench/README.md); larger arrays belong to vbi simulate.
 MAX_SUITE_SENSOR_POINTS = 1000
 LOW_LATENCY = ("hold a 0 us CPU wake-up latency request while running (Linux PM QoS, /dev/cpu_dma_latency, needs "
                "write access): the lockstep's waits resume on warm cores")

@@ -433,7 +433,7 @@ def default_sensor_points(bridge: Bridge) -> list[SensorPoint]:
 #: Largest scenario file read (the paper's is 3 KB; 10,000 sensor points take about 0.3 MiB).
 MAX_SCENARIO_BYTES = 4 * 2**20
 #: Most nodes of a YAML document, aliases counted at the size of the node they repeat (the paper's scenario has
-#: about 110; 10,000 sensor points take 70,000). Bounds the loading time (~6 µs per node) and an alias bomb.
+#: about 110; 10,000 sensor points take 70,000). Bounds the loading time (bench/README.md) and an alias bomb.
 MAX_YAML_NODES = 100_000
 
 _FILE_KINDS = (

@@ -32,9 +32,9 @@ PAPER_CLASS_RANGES = {"good": (0.0, 0.4e-6), "ordinary": (0.4e-6, 0.64e-6), "dam
 ISO_REFERENCE_FREQUENCY_CYCLES_M = 0.1
 #: ISO 8608 geometric-mean Gd(n0) in m^3 for classes A..H (16e-6 * 4^k).
 ISO_CLASS_GD_N0 = {name: 16e-6 * 4.0**index for index, name in enumerate("ABCDEFGH")}
-#: Most stations of a generated profile (335 km at the default 0.02 m; about 9 s and 1.4 GB to generate).
+#: Most stations of a generated profile (335 km at the default 0.02 m; its time and memory in bench/README.md).
 MAX_ROAD_STATIONS = 2**24
-#: Largest road profile CSV read (about 800,000 stations, 16 km at 0.02 m; about 2 s and 350 MB to parse).
+#: Largest road profile CSV read (about 800,000 stations, 16 km at 0.02 m; its parse in bench/README.md).
 MAX_PROFILE_CSV_BYTES = 32 * 2**20
 #: Fewest samples per segment of a Welch estimate (:func:`estimate_spectra`).
 MIN_WELCH_SEGMENT_SAMPLES = 64

@@ -160,8 +160,8 @@ def publish_samples(streams: list[tuple], published: dict[str, int], before_samp
     topic in ``published``; ``before_sample(index)`` runs before each sample (pacing).
 
     The bytes go straight to each publisher's handle (``publish_raw``, what ``Publisher.publish`` calls for bytes
-    after its type checks and destruction guard): 0.75 us per message against 1.36 us here, for thousands of
-    messages per committed batch, from the node's one thread."""
+    after its type checks and destruction guard), about half the cost per message (bench/README.md), for
+    thousands of messages per committed batch, from the node's one thread."""
     raw = [(publisher.handle.publish_raw, messages) for publisher, _, messages in streams]
     for sample in range(len(streams[0][2]) if streams else 0):
         if before_sample is not None:

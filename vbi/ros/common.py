@@ -230,8 +230,9 @@ class VbiNode(Node):
             self.spin_executor.spin_once(timeout_sec=min(0.05, max(deadline - now, 0.0)))
 
     def flush_budget_s(self, base_s: float) -> float:
-        """How long to wait for acknowledgements: ``base_s`` plus 0.1 ms per message published (a subscriber
-        that keeps up takes ~25 us each), so the wait scales with the work instead of cutting off a big run."""
+        """How long to wait for acknowledgements: ``base_s`` plus 0.1 ms per message published (several times what
+        a subscriber that keeps up takes, bench/README.md), so the wait scales with the work instead of cutting off
+        a big run."""
         return base_s + 1e-4 * sum(getattr(self, "published", {}).values())
 
     def flush_publishers(self, timeout_s: float, skip=()) -> bool:

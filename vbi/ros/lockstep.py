@@ -22,8 +22,8 @@ The handshake and run state travel as JSON in ``std_msgs/String`` on the status 
 
 Window messages are written and read as their CDR bytes (``Publisher.publish(bytes)``, raw subscriptions):
 encoding puts the arrays straight into the serialised message and decoding reads them in place, instead of
-converting a Python message with thousands of floats in each direction (a W = 1 round trip costs ~250 us
-instead of ~450 us here). The layout is plain CDR (XCDR1) of ``sensor_msgs/JointState``, checked byte for byte
+converting a Python message with thousands of floats in each direction (about half the cost of a W = 1 round
+trip; bench/README.md). The layout is plain CDR (XCDR1) of ``sensor_msgs/JointState``, checked byte for byte
 against rclpy's serializer in the tests; a node may still receive messages from any publisher of the type.
 """
 
