@@ -1,4 +1,5 @@
-"""The command line's small promises: --window-steps 0, a closed pipe, and what a command imports."""
+"""The command line's small promises: --window-steps 0, a closed pipe, what a command imports and the campaign's
+process pool."""
 
 from __future__ import annotations
 
@@ -13,7 +14,9 @@ import pytest
 import scipy.signal
 
 from test.cli_support import run_cli
+from vbi import studies
 from vbi_common.lti import lfilter
+from vbi_common.scenario import load_scenario
 
 PAPER_SCENARIO = Path(__file__).resolve().parents[1] / "msg_config" / "paper_three_span.yaml"
 
@@ -48,6 +51,15 @@ def test_a_closed_pipe_ends_the_command_quietly(argv):
         os.close(write_end)
     assert result.stderr == ""
     assert result.returncode == 141
+
+
+def test_a_campaign_on_the_pool_is_the_campaign_in_this_process(tmp_path):
+    """The workers solve on the parent's model (inherited by fork): the same af.csv as one process."""
+    scenario = load_scenario(PAPER_SCENARIO)
+    for workers in (1, 2):
+        studies.run_campaign(scenario, np.array([20.0, 30.0]), 2, 5, "rough", workers=workers, progress=False,
+                             af_csv=tmp_path / f"{workers}" / "af.csv")
+    assert (tmp_path / "2" / "af.csv").read_text() == (tmp_path / "1" / "af.csv").read_text()
 
 
 def test_lfilter_is_scipy_signal_lfilter_to_the_bit():

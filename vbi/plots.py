@@ -17,7 +17,7 @@ def save_figure(figure, path: Path) -> None:
     """Write the figure atomically: a reader never sees a half-written file."""
     try:
         with atomic_output(path) as temporary:
-            figure.savefig(temporary, dpi=120)
+            figure.savefig(temporary, dpi=120, pil_kwargs={"compress_level": 1})
     finally:
         plt.close(figure)
 
@@ -109,7 +109,8 @@ def _speed_parameter_axis(axis, result) -> None:
 
 
 def plot_af_vs_speed(result, path: Path, title: str = "") -> None:
-    """AF against speed for every sensor point, one panel per span (Figures 8–10, 15, 17)."""
+    """AF against speed for every sensor point, one panel per span (Figures 8–10, 15, 17); the speed parameter on
+    the top panel."""
     ids = result.point_ids
     panels = [ids[i : i + 3] for i in range(0, len(ids), 3)]
     figure, axes = plt.subplots(len(panels), 1, figsize=(9, 3.2 * len(panels)), squeeze=False)
@@ -126,12 +127,12 @@ def plot_af_vs_speed(result, path: Path, title: str = "") -> None:
         axis.set_ylabel("amplification factor")
         axis.grid(alpha=0.3)
         axis.legend(loc="upper left", fontsize=8)
-        _speed_parameter_axis(axis, result)
+    _speed_parameter_axis(axes[0, 0], result)
     label = f"{result.road_surface} road" + (f", mean and min-max of {len(result.seeds)} profiles" if rough else "")
     if result.damping_scale != 1.0:
         label += f", vehicle damping x{result.damping_scale:g}"
     figure.suptitle(f"{title}: amplification factor vs speed ({label})")
-    _fixed_layout(figure, len(panels), top_in=0.95, gap_in=1.05)
+    _fixed_layout(figure, len(panels), top_in=0.95, gap_in=0.7)
     save_figure(figure, path)
 
 

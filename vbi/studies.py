@@ -32,13 +32,12 @@ from vbi_common.threads import single_threaded_blas
 #: Most speeds of a campaign: summary.json and the plots hold every speed (a step of 0.0035 m/s over the
 #: paper's 10-45 m/s is just beyond it).
 MAX_SPEEDS = 10_000
-#: Most crossings of a campaign: about 80 ms each per core on the paper scenario, so ~11 h on two cores, and an
-#: af.csv of 9 million rows.
+#: Most crossings of a campaign: hours of work on a few cores (bench/README.md) and an af.csv of 9 million rows.
 MAX_CROSSINGS = 1_000_000
 #: Tasks in flight per worker: enough to keep every worker busy while results are taken in order.
 TASKS_IN_FLIGHT_PER_WORKER = 4
-#: Fewest crossings solved on a process pool: its start-up (each worker builds its model) pays from about 30
-#: crossings (bench/README.md); fewer run in this process and leave the other cores to the plot workers.
+#: Fewest crossings solved on a process pool: below it the pool's start-up and the contention with the plot
+#: workers' imports cost about what the pool saves (bench/README.md); fewer run in this process.
 MIN_POOL_CROSSINGS = 40
 
 
@@ -101,24 +100,17 @@ def simulate_summary(result: CrossingResult) -> dict:
     }
 
 
-@dataclass(frozen=True)
-class CampaignSettings:
-    scenario: Scenario
-    road_surface: str
-    damping_scale: float
-    bridge_model: str = "plate"
-
-
 _WORKER_MODEL: CrossingModel | None = None
 _WORKER_BLAS_LIMIT = None
 
 
-def _pool_worker_start(settings: CampaignSettings) -> None:
-    """A pool worker: one BLAS thread, its own model, and Ctrl-C left to the parent, which terminates it."""
+def _pool_worker_start(model: CrossingModel) -> None:
+    """A pool worker: one BLAS thread, the parent's model (inherited by fork, not rebuilt), and Ctrl-C left to the
+    parent, which terminates it."""
     global _WORKER_MODEL, _WORKER_BLAS_LIMIT
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _WORKER_BLAS_LIMIT = single_threaded_blas()
-    _WORKER_MODEL = build_crossing_model(settings.scenario, settings.bridge_model, settings.damping_scale)
+    _WORKER_MODEL = model
 
 
 def _solve_crossing(task: tuple[int, float, str], model: CrossingModel | None = None) -> tuple[np.ndarray, int, bool]:
@@ -153,8 +145,7 @@ def _sigint_deferred():
         raise KeyboardInterrupt
 
 
-def _crossing_outcomes(settings: CampaignSettings, model: CrossingModel, tasks: Iterator,
-                       workers: int) -> Iterator[tuple[np.ndarray, int, bool]]:
+def _crossing_outcomes(model: CrossingModel, tasks: Iterator, workers: int) -> Iterator[tuple[np.ndarray, int, bool]]:
     """:func:`_solve_crossing` of each task, in task order: in this process on ``model`` for one worker, else on a
     pool with at most :data:`TASKS_IN_FLIGHT_PER_WORKER` tasks per worker submitted ahead, terminated on exit."""
     if workers == 1:
@@ -163,7 +154,7 @@ def _crossing_outcomes(settings: CampaignSettings, model: CrossingModel, tasks: 
                 yield _solve_crossing(task, model)
         return
     with _sigint_handler(signal.SIG_IGN):  # workers forked here ignore Ctrl-C from their first instruction
-        pool = multiprocessing.Pool(workers, initializer=_pool_worker_start, initargs=(settings,))
+        pool = multiprocessing.get_context("fork").Pool(workers, initializer=_pool_worker_start, initargs=(model,))
     with pool:
         pending = deque()
         for task in tasks:
@@ -267,8 +258,7 @@ def run_campaign(
 
     speeds = np.asarray(speeds_m_s, dtype=float)
     seeds = campaign_seeds(profiles, seed, road_surface, speeds.size)
-    settings = CampaignSettings(scenario, road_surface, damping_scale)
-    model = build_crossing_model(scenario, settings.bridge_model, damping_scale)
+    model = build_crossing_model(scenario, "plate", damping_scale)
     point_ids = [point.id for point in model.points]
     total = len(seeds) * speeds.size
     workers = workers or (1 if total < MIN_POOL_CROSSINGS else min(os.cpu_count() or 1, total))
@@ -285,7 +275,7 @@ def run_campaign(
             rows.writerow(["profile", "speed_m_s", "point", "amplification_factor"])
         bar = stack.enter_context(tqdm(total=total, unit="crossing", desc="campaign", disable=not progress))
         tasks = ((road_seed, float(speed), road_surface) for road_seed in seeds for speed in speeds)
-        outcomes = stack.enter_context(contextlib.closing(_crossing_outcomes(settings, model, tasks, workers)))
+        outcomes = stack.enter_context(contextlib.closing(_crossing_outcomes(model, tasks, workers)))
         with contextlib.suppress(KeyboardInterrupt):  # Ctrl-C: keep the crossings finished so far
             for (profile, speed_index), (values, count, lost) in zip(np.ndindex(len(seeds), speeds.size), outcomes):
                 with _sigint_deferred():
