@@ -511,7 +511,8 @@ def build_parser() -> argparse.ArgumentParser:
     campaign = commands.add_parser(
         "campaign",
         help="AF against speed over many road profiles (Figures 8-10, 15-17)",
-        description="Every (profile, speed) crossing on all cores, at most 1,000,000; writes DIR/af.csv (as the "
+        description="Every (profile, speed) crossing on all cores (in one process below 40), at most 1,000,000; "
+        "writes DIR/af.csv (as the "
         "crossings finish), DIR/summary.json (min/mean/max/std per speed and point) and plots. Ctrl-C keeps the "
         "finished crossings in af.csv and summary.json and exits 130.",
     )
