@@ -17,9 +17,27 @@ from functools import cache, cached_property
 
 import numpy as np
 from numpy.polynomial.legendre import leggauss
-from scipy.optimize import brentq
+
+from vbi_common.lti import scipy_extension
 
 _QUADRATURE_POINTS = 96
+
+
+def brentq(f, a: float, b: float, xtol: float, rtol: float) -> float:
+    """``scipy.optimize.brentq(f, a, b, xtol=xtol, rtol=rtol)``: its C solver, without importing scipy.optimize."""
+    zeros = scipy_extension("scipy.optimize._zeros")
+    if zeros is None:
+        from scipy.optimize import brentq as public
+
+        return public(f, a, b, xtol=xtol, rtol=rtol)
+
+    def finite(x: float) -> float:
+        value = f(x)
+        if np.isnan(value):
+            raise ValueError(f"brentq: the function is NaN at x = {x}")
+        return value
+
+    return zeros._brentq(finite, a, b, xtol, rtol, 100, (), False, True)
 
 
 @cache

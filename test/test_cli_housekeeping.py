@@ -11,11 +11,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import scipy.signal
 
 from test.cli_support import run_cli
 from vbi import studies
-from vbi_common.lti import lfilter
 from vbi_common.scenario import load_scenario
 
 PAPER_SCENARIO = Path(__file__).resolve().parents[1] / "msg_config" / "paper_three_span.yaml"
@@ -62,20 +60,48 @@ def test_a_campaign_on_the_pool_is_the_campaign_in_this_process(tmp_path):
     assert (tmp_path / "2" / "af.csv").read_text() == (tmp_path / "1" / "af.csv").read_text()
 
 
+def _fresh_python(code: str) -> None:
+    """Run ``code`` in a new interpreter (the C extensions loaded by file before scipy's packages are imported)."""
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+                            cwd=PAPER_SCENARIO.parents[1])
+    assert result.returncode == 0, result.stderr
+
+
 def test_lfilter_is_scipy_signal_lfilter_to_the_bit():
-    rng = np.random.default_rng(3)
-    for denominator, dtype in (([1.0, -1.2, 0.5], float), ([1.0, -(0.9 + 0.3j)], complex)):
-        x = rng.standard_normal((4, 500)).astype(dtype)
-        zi = rng.standard_normal((4, len(denominator) - 1)).astype(dtype)
-        expected = scipy.signal.lfilter([1.0], denominator, x, axis=-1, zi=zi)
-        for got, want in zip(lfilter([1.0], denominator, x, zi=zi), expected):
-            np.testing.assert_array_equal(got, want)
+    _fresh_python("""
+import numpy as np
+from vbi_common.lti import lfilter
+rng = np.random.default_rng(3)
+got = []
+cases = (([1.0, -1.2, 0.5], float), ([1.0, -(0.9 + 0.3j)], complex))
+for denominator, dtype in cases:
+    x = rng.standard_normal((4, 500)).astype(dtype)
+    zi = rng.standard_normal((4, len(denominator) - 1)).astype(dtype)
+    got.append((denominator, x, zi, lfilter([1.0], denominator, x, zi=zi)))
+import scipy.signal
+for denominator, x, zi, (y, zf) in got:
+    want_y, want_zf = scipy.signal.lfilter([1.0], denominator, x, axis=-1, zi=zi)
+    assert np.array_equal(y, want_y) and np.array_equal(zf, want_zf)
+""")
 
 
-def test_simulate_imports_neither_scipy_signal_nor_matplotlib():
+def test_brentq_is_scipy_optimize_brentq_to_the_bit():
+    _fresh_python("""
+import numpy as np
+from bridge_sim.beam_functions import brentq
+function = lambda k: np.cos(k) - 1.0 / np.cosh(k)  # the free-free beam's frequency equation
+got = [brentq(function, n * np.pi, (n + 1) * np.pi, 1e-14, 1e-15) for n in range(1, 40)]
+import scipy.optimize
+assert got == [scipy.optimize.brentq(function, n * np.pi, (n + 1) * np.pi, xtol=1e-14, rtol=1e-15)
+               for n in range(1, 40)]
+""")
+
+
+def test_simulate_imports_no_scipy_signal_optimize_or_matplotlib():
     """The imports that cost more than a crossing stay out of vbi simulate (bench/README.md)."""
     code = ("import sys; from vbi.cli import main; main(['simulate', sys.argv[1], '--speed-m-s', '20']); "
-            "print(sorted(m for m in sys.modules if m.startswith(('scipy.signal', 'matplotlib'))), file=sys.stderr)")
+            "print(sorted(m for m in sys.modules if m.startswith(('scipy.signal', 'scipy.optimize', 'matplotlib'))),"
+            " file=sys.stderr)")
     result = subprocess.run([sys.executable, "-c", code, str(PAPER_SCENARIO)], capture_output=True, text=True,
                             timeout=120)
     assert result.returncode == 0 and result.stderr.strip() == "[]"

@@ -27,28 +27,32 @@ _DIRECT_RECURRENCE_MAX_STEPS = 64
 
 
 @cache
-def _linear_filter():
-    """scipy.signal's C filter, loaded without the scipy.signal package (whose import costs far more than a
-    crossing); scipy.signal.lfilter itself if the extension is not where scipy 1.17 keeps it."""
-    name = "scipy.signal._sigtools"
+def scipy_extension(name: str):
+    """The C extension module ``name`` (e.g. scipy.signal._sigtools) loaded by file, without importing its
+    package, whose import costs far more than a crossing (bench/README.md); None if it is not there."""
     if name in sys.modules:
-        return sys.modules[name]._linear_filter
+        return sys.modules[name]
+    package, _, leaf = name.rpartition(".")
     scipy_dir = Path(importlib.util.find_spec("scipy").submodule_search_locations[0])
-    for path in (scipy_dir / "signal").glob("_sigtools.*"):
+    for path in scipy_dir.joinpath(*package.split(".")[1:]).glob(f"{leaf}.*"):
         loader = importlib.machinery.ExtensionFileLoader(name, str(path))
         module = importlib.util.module_from_spec(importlib.util.spec_from_loader(name, loader))
         loader.exec_module(module)
-        sys.modules.pop(name, None)  # not an import: scipy.signal, if imported later, loads it as its own
-        return module._linear_filter
-    from scipy.signal import lfilter as public
-
-    return lambda b, a, x, axis, zi: public(b, a, x, axis=axis, zi=zi)
+        sys.modules.pop(name, None)  # not an import: the package, if imported later, loads it as its own
+        return module
+    return None
 
 
 def lfilter(b: np.ndarray, a: np.ndarray, x: np.ndarray, zi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``scipy.signal.lfilter(b, a, x, axis=-1, zi=zi)`` for a denominator of two or more taps (the same C code,
-    so the same numbers)."""
-    return _linear_filter()(np.atleast_1d(b), np.atleast_1d(a), np.asarray(x), -1, np.asarray(zi))
+    """``scipy.signal.lfilter(b, a, x, axis=-1, zi=zi)`` for a denominator of two or more taps: the C filter it
+    calls, so the same numbers."""
+    b, a, x, zi = np.atleast_1d(b), np.atleast_1d(a), np.asarray(x), np.asarray(zi)
+    sigtools = scipy_extension("scipy.signal._sigtools")
+    if sigtools is None:
+        from scipy.signal import lfilter as public
+
+        return public(b, a, x, axis=-1, zi=zi)
+    return sigtools._linear_filter(b, a, x, -1, zi)
 
 
 def apply_matrix(array: np.ndarray, matrix: np.ndarray) -> np.ndarray:
