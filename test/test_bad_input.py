@@ -87,23 +87,29 @@ COMMANDS = {
 }
 
 
+def assert_refused(content, template, field, tmp_path, capsys, name):
+    """The scenario ``content`` given to the command ``template``: exit 2, one line naming the file and ``field``,
+    no traceback, nothing written."""
+    scenario = tmp_path / f"{name}.yaml"
+    scenario.write_text(content)
+    out = tmp_path / "out"
+    out.mkdir()
+    assert_one_line([part.format(file=scenario, out=out) for part in template], field, scenario, out, capsys)
+
+
+def assert_one_line(argv, field, scenario, out, capsys, in_line=True):
+    code, _, stderr = run_cli(argv, capsys)
+    assert code == 2, stderr
+    lines = stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in stderr, stderr
+    assert field in lines[0] and (not in_line or str(scenario) in lines[0]), lines[0]
+    assert list(out.iterdir()) == []
 
 
 @pytest.mark.parametrize("name, content, field", CORPUS, ids=[case[0] for case in CORPUS])
 @pytest.mark.parametrize("command", list(COMMANDS))
 def test_bad_scenario_is_one_clear_line(name, content, field, command, tmp_path, capsys):
-    scenario = tmp_path / f"{name}.yaml"
-    scenario.write_text(content)
-    out = tmp_path / "out"
-    out.mkdir()
-    argv = [part.format(file=scenario, out=out) for part in COMMANDS[command]]
-    code, stdout, stderr = run_cli(argv, capsys)
-    assert code == 2
-    lines = stderr.strip().splitlines()
-    assert len(lines) == 1, stderr
-    assert str(scenario) in lines[0] and field in lines[0], lines[0]
-    assert "Traceback" not in stderr
-    assert list(out.iterdir()) == []
+    assert_refused(content, COMMANDS[command], field, tmp_path, capsys, name)
 
 
 @pytest.mark.parametrize("command", list(COMMANDS))
@@ -146,24 +152,10 @@ MODEL_CORPUS_SOLVING = [
 SOLVING = {name: COMMANDS[name] for name in ("simulate", "campaign", "run")}
 
 
-def assert_one_line(argv, field, scenario, out, capsys, in_line=True):
-    code, _, stderr = run_cli(argv, capsys)
-    assert code == 2, stderr
-    lines = stderr.strip().splitlines()
-    assert len(lines) == 1 and "Traceback" not in stderr, stderr
-    assert field in lines[0] and (not in_line or str(scenario) in lines[0]), lines[0]
-    assert list(out.iterdir()) == []
-
-
 @pytest.mark.parametrize("name, content, field", SIZE_CORPUS, ids=[case[0] for case in SIZE_CORPUS])
 @pytest.mark.parametrize("command", list(SOLVING))
 def test_a_crossing_too_big_is_refused_before_any_work(name, content, field, command, tmp_path, capsys):
-    scenario = tmp_path / f"{name}.yaml"
-    scenario.write_text(content)
-    out = tmp_path / "out"
-    out.mkdir()
-    argv = [part.format(file=scenario, out=out) for part in SOLVING[command]]
-    assert_one_line(argv, field, scenario, out, capsys)
+    assert_refused(content, SOLVING[command], field, tmp_path, capsys, name)
 
 
 @pytest.mark.parametrize("command", list(SOLVING))
@@ -182,12 +174,7 @@ def test_a_speed_too_slow_for_memory_names_the_speed(command, tmp_path, capsys):
     *[(*case, command) for case in MODEL_CORPUS_SOLVING for command in SOLVING],
 ], ids=lambda value: value if isinstance(value, str) and len(value) < 20 else "")
 def test_a_model_that_cannot_be_built_is_one_line_everywhere(name, content, field, command, tmp_path, capsys):
-    scenario = tmp_path / f"{name}.yaml"
-    scenario.write_text(content)
-    out = tmp_path / "out"
-    out.mkdir()
-    argv = [part.format(file=scenario, out=out) for part in COMMANDS[command]]
-    assert_one_line(argv, field, scenario, out, capsys)
+    assert_refused(content, COMMANDS[command], field, tmp_path, capsys, name)
 
 
 def test_a_singular_plate_names_the_spans(tmp_path, capsys):
