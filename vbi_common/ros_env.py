@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import fcntl
 import os
+import signal
 import tempfile
 from pathlib import Path
 
@@ -55,3 +56,19 @@ def localhost_environment(domain_id: int, base: dict[str, str] | None = None) ->
     environment["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     environment.pop("ROS_STATIC_PEERS", None)
     return environment
+
+
+STOP_SIGNALS: list[int] = []
+
+
+def record_stop_signal(number, frame) -> None:
+    """The SIGINT/SIGTERM handler of the suite's nodes: note the signal; the node's main loop acts on it."""
+    STOP_SIGNALS.append(number)
+
+
+def catch_stop_signals() -> None:
+    """Record SIGINT and SIGTERM from now on (vbi.ros.common.stop_requested reads them). A node module calls this
+    before its heavy imports, so that a signal during start-up ends the node with its summary and 128 + signal
+    instead of a KeyboardInterrupt traceback."""
+    for number in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(number, record_stop_signal)

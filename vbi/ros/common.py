@@ -36,7 +36,7 @@ from vbi_common.conventions import config_dir
 from vbi_common.errors import VbiError
 from vbi_common.files import atomic_output
 from vbi_common.latency import CpuLatencyRequest
-from vbi_common.ros_env import DOMAIN_ID_RANGE
+from vbi_common.ros_env import DOMAIN_ID_RANGE, STOP_SIGNALS, record_stop_signal
 from vbi_common.threads import single_threaded_blas
 
 NANOSECONDS = 1_000_000_000
@@ -116,11 +116,8 @@ class NodeInterrupted(VbiError, RuntimeError):
     """SIGINT or SIGTERM arrived; the node finishes cleanly (status, flush, summary) and exits 128 + signal."""
 
 
-_SIGNAL: list[int] = []
-
-
-def _on_signal(number, frame) -> None:
-    _SIGNAL.append(number)
+_SIGNAL = STOP_SIGNALS  # shared with vbi_common.ros_env.catch_stop_signals, installed before the heavy imports
+_on_signal = record_stop_signal
 
 
 def stop_requested() -> int | None:

@@ -9,6 +9,11 @@ long wait between paced messages: the node flushes, logs how many messages it re
 
 from __future__ import annotations
 
+if __name__ == "__main__":  # before the heavy imports: a signal during start-up is recorded, not a traceback
+    from vbi_common.ros_env import catch_stop_signals
+
+    catch_stop_signals()
+
 import sys
 import time
 from pathlib import Path

@@ -8,6 +8,11 @@ batches: body and axle accelerations (Imu) and tyre loads (JointState), decimate
 
 from __future__ import annotations
 
+if __name__ == "__main__":  # before the heavy imports: a signal during start-up is recorded, not a traceback
+    from vbi_common.ros_env import catch_stop_signals
+
+    catch_stop_signals()
+
 import sys
 import time
 import uuid
