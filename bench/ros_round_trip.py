@@ -6,6 +6,7 @@ Run: python bench/ros_round_trip.py [count]   (own ROS domain, LOCALHOST discove
      python bench/ros_round_trip.py --echo     (the answering side, started by the first)
 """
 
+import os
 import statistics
 import subprocess
 import sys
@@ -21,6 +22,7 @@ from vbi_common.conventions import LockstepKey, load_conventions
 from vbi_common.ros_env import DomainLease, localhost_environment
 
 REQUEST, RESPONSE = "/bench/round_trip/request", "/bench/round_trip/response"
+DISCOVERY_TIMEOUT_S = 30.0
 
 
 def _endpoint(name: str, publish_on: str, listen_on: str):
@@ -32,7 +34,11 @@ def _endpoint(name: str, publish_on: str, listen_on: str):
     subscription = node.create_subscription(JointState, listen_on, inbox.append, qos, raw=True)
     executor = make_executor()
     executor.add_node(node)
+    deadline = time.monotonic() + DISCOVERY_TIMEOUT_S
     while publisher.get_subscription_count() < 1 or subscription.get_publisher_count() < 1:
+        if time.monotonic() > deadline:  # fail instead of waiting for a peer forever
+            raise SystemExit(f"{name}: no peer after {DISCOVERY_TIMEOUT_S:g} s on ROS_DOMAIN_ID "
+                             f"{os.environ.get('ROS_DOMAIN_ID')}")
         executor.spin_once(timeout_sec=0.01)
     return publisher, executor, inbox
 
@@ -71,7 +77,11 @@ def round_trip_us(environment: dict, count: int = 2000) -> float:
         result = subprocess.run([sys.executable, __file__, str(count)], env=environment, capture_output=True,
                                 text=True, check=True, timeout=120)
     finally:
-        echoing.wait(timeout=30)
+        try:
+            echoing.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            echoing.kill()
+            echoing.wait()
     return float(result.stdout.split()[-1])
 
 
