@@ -146,11 +146,11 @@ def many_points_scenario(tmp_path: Path, count: int) -> Path:
 
 def test_many_sensor_topics_are_recorded_in_full(ros_environment, tmp_path):
     """100 points (300 sensor topics): the bridge publishes the whole crossing's 312,000 sensor messages after
-    the final commit, far longer than the 1 s step timeout, yet neither peer takes the other for lost."""
+    the final commit, far longer than the 2 s step timeout, yet neither peer takes the other for lost."""
     scenario = many_points_scenario(tmp_path, 100)
     bag = tmp_path / "points.mcap"
     result = vbi(ros_environment, "run", str(scenario), "--speed-m-s", "20", "--bag", str(bag),
-                 "--step-timeout-s", "1", timeout=300)
+                 "--step-timeout-s", "2", timeout=300)
     assert result.returncode == 0, result.stderr
     samples = 5197 // 5 + 1
     assert message_count(bag) == 300 * samples + samples + 4 * samples

@@ -117,6 +117,7 @@ class BridgeNode(VbiNode):
         self.state = "waiting"
         self.done = False
         self.created = self.last_message = self.last_heartbeat = time.monotonic()
+        self.heartbeats = 0
         self._announce()
 
     # --- handshake -------------------------------------------------------------------------------------
@@ -387,6 +388,7 @@ class BridgeNode(VbiNode):
         """Committed samples at the sensor rate: every point's displacement, velocity and acceleration (noise
         added if configured), then /clock, sample by sample."""
         run = self.active
+        self._heartbeat()
         response = point_response(self.model, modal_states, modal_forces, self.point_shapes)
         own = samples <= run["own_steps"]
         if np.any(own):
@@ -410,6 +412,7 @@ class BridgeNode(VbiNode):
                     values = values + noise[index]
                 if quantity == "acceleration":
                     values = values + gravity
+                self._heartbeat()
                 if not np.all(np.isfinite(values)):
                     raise NodeFailure(f"non-finite {quantity} at point {point.id} from t = {times[0] / 1e9:g} s; "
                                       "nothing of it was published")
@@ -419,18 +422,19 @@ class BridgeNode(VbiNode):
         publish_samples(streams, self.published, lambda sample: self._pace(int(times[sample])))
         self.last_message = time.monotonic()
 
-    def _heartbeat(self, time_ns: int) -> None:
-        """While publishing for long (slow subscribers, many topics), say so every 0.5 s on the status topic with
-        the simulation time of the sample being published: the peers' waits restart on progress instead of timing
+    def _heartbeat(self) -> None:
+        """While preparing and publishing committed samples for long (many topics, slow subscribers), say so every
+        0.5 s on the status topic with a growing count: the peers' waits restart on progress instead of timing
         out."""
         now = time.monotonic()
         if now - self.last_heartbeat < 0.5:
             return
         self.last_heartbeat = now
-        self._announce(run_id=self.active["run_id"], progress=time_ns)
+        self.heartbeats += 1
+        self._announce(run_id=self.active["run_id"], progress=self.heartbeats)
 
     def _pace(self, time_ns: int) -> None:
-        self._heartbeat(time_ns)
+        self._heartbeat()
         if self.real_time_factor <= 0:
             return
         run = self.active

@@ -135,10 +135,11 @@ class RecorderNode(VbiNode):
             if clean and self._counts_reached():
                 self.state = "finished"
                 return 0
-            ending = both or any(s["state"] != "finished" for s in self.finished.values()) or stop_requested()
-            if ending:
+            failing = any(s["state"] != "finished" for s in self.finished.values()) or stop_requested()
+            if both or failing or self.finished:
                 quiet = now - self.last_activity
-                if clean:
+                if clean or not failing:
+                    # all finished (or one finished and the other's final status never came): wait for the counts
                     if quiet > self.finish_timeout_s:
                         return self._final_code(clean)
                 elif (self._counts_reached() and (both or quiet > 1.0)) or quiet > 2.0:

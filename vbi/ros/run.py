@@ -57,6 +57,7 @@ class RunRequest:
     step_timeout_s: float = default("bridge_node", "step_timeout_s")
     startup_timeout_s: float = default("bridge_node", "startup_timeout_s")
     chunk_size_bytes: int = default("recorder_node", "chunk_size_bytes")
+    finish_timeout_s: float = default("recorder_node", "finish_timeout_s")
     extra_parameters: dict = field(default_factory=dict)
 
 
@@ -156,7 +157,11 @@ class SuiteRun:
             time.sleep(0.05)
 
     def watch(self) -> None:
-        """Wait for bridge and vehicle to finish and the recorder to close the log; raise on the first failure."""
+        """Wait for bridge and vehicle to finish and the recorder to close the log; raise on the first failure.
+        Once both producers have exited, the recorder gets as long as it keeps writing, plus its finish timeout of
+        silence; a recorder that still waits then (it missed a producer's final status) is stopped, so that the
+        run ends with the log of what arrived instead of hanging."""
+        producers_done_at, activity = None, None
         while True:
             if self.signal_received is not None:
                 self.stop_all()
@@ -175,6 +180,15 @@ class SuiteRun:
                 raise RunFailure(f"{node} {how}: {self._last_error(node)}")
             if all(code == 0 for code in codes.values()):
                 return
+            if codes["bridge_node"] == 0 and codes["vehicle_node"] == 0:
+                now = time.monotonic()
+                if producers_done_at is None or self._activity() != activity:
+                    producers_done_at, activity = now, self._activity()
+                if now - producers_done_at > self.request.finish_timeout_s + _STOP_GRACE_S:
+                    self.stop_all()
+                    raise RunFailure(f"recorder_node did not close the log {now - producers_done_at:.0f} s after the "
+                                     "bridge and vehicle nodes finished and it stopped receiving (it missed a final "
+                                     "status); it was stopped")
             time.sleep(0.05)
 
     def _settle(self, seconds: float = 3.0) -> None:
