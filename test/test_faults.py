@@ -154,12 +154,21 @@ def wait_for_children(run: subprocess.Popen, count: int = 3, timeout: float = 30
     raise AssertionError("vbi run did not start its nodes")
 
 
+def wait_for_recording(folder: Path, recorder_pid: int, size: int = 30_000, timeout: float = 90.0) -> None:
+    """Until the recorder of a vbi run has written ``size`` bytes of its log (the run is under way)."""
+    pattern = f".*.recording-{recorder_pid}.mcap"
+    deadline = time.monotonic() + timeout
+    while not any(path.stat().st_size >= size for path in folder.glob(pattern)):
+        assert time.monotonic() < deadline, "the recorder wrote too little"
+        time.sleep(0.05)
+
+
 def test_vbi_run_names_the_lost_peer(ros_environment, tmp_path):
     bag = tmp_path / "run.mcap"
-    run = start_vbi_run(ros_environment, bag, "--speed-m-s", "10", "--window-steps", "1")
+    run = start_vbi_run(ros_environment, bag, "--speed-m-s", "5", "--window-steps", "1")
     try:
         children = wait_for_children(run)
-        time.sleep(6.0)
+        wait_for_recording(tmp_path, children["recorder_node"])
         os.kill(children["vehicle_node"], signal.SIGKILL)
         _, errors = run.communicate(timeout=60)
     finally:
@@ -175,10 +184,10 @@ def test_vbi_run_names_the_lost_peer(ros_environment, tmp_path):
 @pytest.mark.parametrize("number", [signal.SIGINT, signal.SIGTERM])
 def test_signal_stops_every_node_and_keeps_every_published_message(number, ros_environment, tmp_path):
     bag = tmp_path / "run.mcap"
-    run = start_vbi_run(ros_environment, bag, "--speed-m-s", "10", "--window-steps", "1")
+    run = start_vbi_run(ros_environment, bag, "--speed-m-s", "5", "--window-steps", "1")
     try:
         children = wait_for_children(run)
-        time.sleep(7.0)
+        wait_for_recording(tmp_path, children["recorder_node"])
         run.send_signal(number)
         _, errors = run.communicate(timeout=60)
         for pid in children.values():
