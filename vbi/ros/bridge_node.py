@@ -48,6 +48,7 @@ from vbi_common.conventions import GRAVITY_M_S2, SENSOR_QUANTITIES, load_convent
 from vbi_common.crossing import plan_traffic
 from vbi_common.node_parameters import check_suite_points
 from vbi_common.scenario import load_scenario, with_overrides
+from vbi_common.sensor_noise import sensor_noise
 
 
 #: Message type and varying field of each sensor quantity (vertical, z up).
@@ -247,17 +248,9 @@ class BridgeNode(VbiNode):
         return all(publisher.get_subscription_count() >= count for publisher, count in self.awaited)
 
     def _noise(self, count: int) -> dict:
-        noise = self.scenario.sensors.noise
-        if noise is None:
-            return {}
-        sigma_scale = np.sqrt(self.scenario.sensors.sample_rate_hz / 2.0)
-        series = {}
-        for point in self.points:
-            for index, quantity in enumerate(SENSOR_QUANTITIES):
-                spec = getattr(noise, quantity)
-                generator = np.random.default_rng([noise.seed, point.id, index])
-                series[(point.id, quantity)] = spec.bias + spec.density * sigma_scale * generator.standard_normal(count)
-        return series
+        """The run's sensor noise per (point id, quantity), ``count`` samples (:func:`sensor_noise`)."""
+        return sensor_noise(self.scenario.sensors.noise, self.scenario.sensors.sample_rate_hz,
+                            [point.id for point in self.points], count)
 
     # --- lockstep --------------------------------------------------------------------------------------
     def _start(self) -> None:
