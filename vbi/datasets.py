@@ -1,5 +1,6 @@
-"""Monitoring datasets: labelled populations of crossings over bridge states, temperatures, speeds and road
-profiles, written to one Zarr (v3) store by tasks on the execution layer (:mod:`vbi.execution`).
+"""Monitoring datasets: labelled populations of crossings over bridge states, temperatures, speeds, road
+profiles and sensor noise levels, written to one Zarr (v3) store by tasks on the execution layer
+(:mod:`vbi.execution`).
 
 A study file (:class:`StudyFile`, read by :func:`load_study`) names a base scenario and the factors; its
 crossings (:func:`study_crossings`) are the full factorial or a seeded sample. :func:`create_store` writes the
@@ -30,14 +31,17 @@ from typing import Annotated, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
+from vbi_common.conventions import SENSOR_QUANTITIES
 from vbi_common.errors import InputError, ScenarioError
 from vbi_common.node_parameters import MAX_SEED, MAX_SPEED_M_S, MIN_SPEED_M_S
 from vbi_common.scenario import (
     Scenario,
+    SensorNoise,
     _format_error,
     parse_scenario,
     read_yaml_file,
 )
+from vbi_common.sensor_noise import sensor_noise
 
 #: Most crossings of a study (a store of about 2 PB at the paper's scenario; bench/README.md has the sizes).
 MAX_CROSSINGS = 10**7
@@ -47,6 +51,9 @@ MAX_STATES = 1000
 MAX_TEMPERATURES = 1000
 MAX_SPEEDS = 10_000
 MAX_BRIDGES = 1000
+MAX_NOISE_LEVELS = 1000
+#: The noise level of a study without a ``noise`` factor: the scenario's own ``sensors.noise``.
+SCENARIO_NOISE = "scenario"
 MAX_CHUNK_CROSSINGS = 4096
 #: Format version of the store (attribute ``vbi_store``).
 STORE_FORMAT = 1
@@ -81,6 +88,8 @@ class Factors(_Strict):
     speed_m_s: list[Speed] = Field(min_length=1, max_length=MAX_SPEEDS)
     road_profiles: int = Field(ge=1, le=MAX_SEED)
     temperature_c: list[TemperatureC] | None = Field(None, min_length=1, max_length=MAX_TEMPERATURES)
+    noise: dict[Annotated[str, Field(pattern=_STATE_NAME)], dict | None] | None = Field(
+        None, min_length=1, max_length=MAX_NOISE_LEVELS)
 
     @field_validator("speed_m_s", "temperature_c", mode="before")
     @classmethod
@@ -129,8 +138,9 @@ class StudyFile(_Strict):
 
 @dataclass(frozen=True)
 class Study:
-    """A validated study: its file, text and content, the base scenario and each (state, temperature) bridge's
-    scenario (the state merged over the scenario's ``bridge:``, the temperature on ``bridge.temperature``)."""
+    """A validated study: its file, text and content, the base scenario, each (state, temperature) bridge's
+    scenario (the state merged over the scenario's ``bridge:``, the temperature on ``bridge.temperature``) and each
+    noise level's sensor noise (None: noise-free)."""
 
     path: Path
     text: str
@@ -139,10 +149,15 @@ class Study:
     states: dict[str, Scenario]
     temperatures_c: tuple[float, ...] | None
     bridges: dict[tuple[str, int], Scenario] = field(repr=False)
+    noises: dict[str, SensorNoise | None]
 
     @property
     def state_names(self) -> list[str]:
         return list(self.states)
+
+    @property
+    def noise_names(self) -> list[str]:
+        return list(self.noises)
 
     @property
     def speeds_m_s(self) -> list[float]:
@@ -157,7 +172,8 @@ class Study:
         factors = self.spec.factors
         if self.spec.crossings != "full_factorial":
             return int(self.spec.crossings)
-        return len(self.states) * self.temperature_levels * len(factors.speed_m_s) * factors.road_profiles
+        return len(self.states) * self.temperature_levels * len(factors.speed_m_s) * factors.road_profiles * \
+            len(self.noises)
 
     @property
     def chunk_crossings(self) -> int:
@@ -196,9 +212,10 @@ def _deep_merge(base: dict, changes: dict) -> dict:
 def _study_error(error: ValidationError, source: str) -> ScenarioError:
     details = error.errors(include_url=False)
     first = _format_error(details[0])
-    if first.startswith(("factors.state.", "factors.speed_m_s.", "factors.temperature_c.")) and \
+    if first.startswith(("factors.state.", "factors.speed_m_s.", "factors.temperature_c.", "factors.noise.")) and \
             details[0]["type"] == "string_pattern_mismatch":
-        first = first.split(":", 1)[0].replace(".[key]", "") + ": a state name must match [A-Za-z0-9_.-]{1,64}"
+        what = "a noise level name" if first.startswith("factors.noise.") else "a state name"
+        first = first.split(":", 1)[0].replace(".[key]", "") + f": {what} must match [A-Za-z0-9_.-]{{1,64}}"
     first = first.replace("unknown key (not part of the scenario schema)", "unknown key (not part of the study schema)")
     more = f" (and {len(details) - 1} more problem(s))" if len(details) > 1 else ""
     return ScenarioError(f"{source}: {first}{more}")
@@ -256,8 +273,9 @@ def parse_study(data: object, text: str, path: Path) -> Study:
     if len(factors.state) * levels > MAX_BRIDGES:
         raise ScenarioError(f"{source}: factors: {len(factors.state)} states x {levels} temperatures is "
                             f"{len(factors.state) * levels:,} bridges, at most {MAX_BRIDGES:,} allowed")
+    noises = _noise_levels(scenario, factors.noise, source)
     if spec.crossings == "full_factorial":
-        count = len(factors.state) * levels * len(factors.speed_m_s) * factors.road_profiles
+        count = len(factors.state) * levels * len(factors.speed_m_s) * factors.road_profiles * len(noises)
         if count > MAX_CROSSINGS:
             raise ScenarioError(f"{source}: crossings: the full factorial holds {count:,} crossings, at most "
                                 f"{MAX_CROSSINGS:,} allowed (sample fewer: crossings: N)")
@@ -283,7 +301,37 @@ def parse_study(data: object, text: str, path: Path) -> Study:
             bridges[name, level] = parse_scenario({**base, "bridge": _deep_merge(bridge, deck)},
                                                   f"{where} at temperature_c {factors.temperature_c[level]:g}")
     temperatures = None if factors.temperature_c is None else tuple(factors.temperature_c)
-    return Study(path, text, spec, scenario, states, temperatures, bridges)
+    return Study(path, text, spec, scenario, states, temperatures, bridges, noises)
+
+
+def _noise_levels(scenario: Scenario, levels: dict | None, source: str) -> dict[str, SensorNoise | None]:
+    """Each noise level's sensor noise: ``null`` none, a mapping merged over the scenario's ``sensors.noise`` (``{}``
+    that noise as it is, zero if the scenario has none). Without the factor one level, :data:`SCENARIO_NOISE`."""
+    base = scenario.sensors.noise
+    if levels is None:
+        return {SCENARIO_NOISE: base}
+    noises = {}
+    for name, changes in levels.items():
+        if changes is None:
+            noises[name] = None
+            continue
+        try:
+            noises[name] = SensorNoise.model_validate(_deep_merge(base.model_dump() if base else {}, changes))
+        except ValidationError as error:
+            details = error.errors(include_url=False)
+            first = _format_error(details[0]).replace(
+                "unknown key (not part of the scenario schema)",
+                "unknown key (a noise level has seed, displacement, velocity, acceleration; each density, bias)")
+            more = f" (and {len(details) - 1} more problem(s))" if len(details) > 1 else ""
+            raise ScenarioError(f"{source}: factors.noise.{name}.{first}{more}") from None
+    return noises
+
+
+def crossing_noise_seed(study_seed: int, noise: SensorNoise | None, crossing: int) -> int:
+    """The seed of crossing ``crossing``'s noise realisation (its ``sensors.noise.seed``):
+    ``numpy.random.SeedSequence([study seed, noise level's seed (0 for none), crossing]).generate_state(1)[0]``."""
+    level = 0 if noise is None else noise.seed
+    return int(np.random.SeedSequence([study_seed, level, crossing]).generate_state(1)[0])
 
 
 def load_study(path: str | Path) -> Study:
@@ -304,10 +352,17 @@ class Crossings:
     seed: np.ndarray
     temperature_c: np.ndarray
     state_names: list[str]
+    noise_index: np.ndarray
+    noise_seed: np.ndarray
+    noise_names: list[str]
 
     @property
     def state_name(self) -> list[str]:
         return [self.state_names[i] for i in self.state_index]
+
+    @property
+    def noise_name(self) -> list[str]:
+        return [self.noise_names[i] for i in self.noise_index]
 
     def __len__(self) -> int:
         return self.index.size
@@ -315,17 +370,22 @@ class Crossings:
 
 def study_crossings(study: Study, start: int = 0, stop: int | None = None) -> Crossings:
     """Crossings ``start``..``stop`` of the study: the full factorial in the order state (slowest), temperature,
-    speed, road profile (fastest); or crossing i's levels drawn (uniformly) by ``default_rng([seed, i])``."""
+    speed, road profile, noise level (fastest); or crossing i's levels drawn (uniformly) by
+    ``default_rng([seed, i])``. Each crossing's noise seed is :func:`crossing_noise_seed`."""
     factors = study.spec.factors
     stop = study.crossing_count if stop is None else stop
     index = np.arange(start, stop, dtype=np.int64)
-    sizes = np.array([len(study.states), study.temperature_levels, len(factors.speed_m_s), factors.road_profiles])
+    sizes = np.array([len(study.states), study.temperature_levels, len(factors.speed_m_s), factors.road_profiles,
+                      len(study.noises)])
     if study.spec.crossings == "full_factorial":
-        levels = np.stack(np.unravel_index(index, tuple(sizes)), axis=1) if index.size else np.zeros((0, 4), int)
+        levels = np.stack(np.unravel_index(index, tuple(sizes)), axis=1) if index.size else np.zeros((0, 5), int)
     else:
         levels = np.array([np.random.default_rng([study.spec.seed, int(i)]).integers(0, sizes) for i in index],
-                          dtype=np.int64).reshape(-1, 4)
-    state, temperature, speed, profile = levels.T
+                          dtype=np.int64).reshape(-1, 5)
+    state, temperature, speed, profile, noise = levels.T
+    noise_levels = list(study.noises.values())
+    noise_seeds = np.array([crossing_noise_seed(study.spec.seed, noise_levels[level], int(i))
+                            for level, i in zip(noise, index)], dtype=np.int64)
     names = study.state_names
     if study.temperatures_c is None:
         temperatures = np.array([study.states[n].bridge.temperature.deck_c for n in names])[state]
@@ -333,7 +393,8 @@ def study_crossings(study: Study, start: int = 0, stop: int | None = None) -> Cr
         temperatures = np.asarray(study.temperatures_c)[temperature]
     return Crossings(index, state.astype(np.int64), temperature.astype(np.int64),
                      np.asarray(factors.speed_m_s, dtype=float)[speed],
-                     (study.spec.seed + profile).astype(np.int64), temperatures.astype(float), names)
+                     (study.spec.seed + profile).astype(np.int64), temperatures.astype(float), names,
+                     noise.astype(np.int64), noise_seeds, study.noise_names)
 
 
 # --- the models, per process -------------------------------------------------------------------------------
@@ -383,6 +444,23 @@ def _sample_rows(result, decimation: int) -> dict[str, np.ndarray]:
     }
 
 
+def _measured(channels: dict[str, np.ndarray], noise: SensorNoise | None, seed: int,
+              scenario: Scenario) -> dict[str, np.ndarray]:
+    """The sensor channels as the sensors measure them: :func:`sensor_noise` with ``sensors.noise.seed`` = ``seed``
+    added to the displacement, velocity and acceleration; a quantity with density and bias 0 is left exact."""
+    if noise is None:
+        return channels
+    ids = [point.id for point in scenario.sensor_points]
+    count = channels["displacement"].shape[0]
+    series = sensor_noise(noise.model_copy(update={"seed": seed}), scenario.sensors.sample_rate_hz, ids, count)
+    measured = dict(channels)
+    for quantity in SENSOR_QUANTITIES:
+        spec = getattr(noise, quantity)
+        if spec.density or spec.bias:
+            measured[quantity] = channels[quantity] + np.stack([series[i, quantity] for i in ids], axis=1)
+    return measured
+
+
 def dataset_block(study: Study, store: str, block: int) -> list[tuple[int, str]]:
     """The task: solve block ``block``'s crossings one by one and write their region of every time series into
     the Zarr store at ``store`` (aligned to its chunks), then ``error`` and ``valid_samples``, then ``completed``.
@@ -410,7 +488,9 @@ def dataset_block(study: Study, store: str, block: int) -> list[tuple[int, str]]
             model = crossing_model(study, int(crossings.state_index[row]), int(crossings.temperature_index[row]))
             (result,) = solve_crossings(model, [float(crossings.speed_m_s[row])], seeds=[int(crossings.seed[row])],
                                         road_surface="rough")
-            channels = _sample_rows(result, decimation)
+            noise = study.noises[study.noise_names[int(crossings.noise_index[row])]]
+            channels = _measured(_sample_rows(result, decimation), noise, int(crossings.noise_seed[row]),
+                                 study.scenario)
             count = next(iter(channels.values())).shape[0]
             if count > samples:
                 raise RuntimeError(f"{count} samples, more than the store's {samples}")
@@ -475,6 +555,12 @@ def _padded(rows: list, width: int, fill=np.nan) -> np.ndarray:
     return out
 
 
+def _noisy(study: Study) -> bool:
+    """Some crossing's series include sensor noise (a noise level with a density or bias)."""
+    return any(noise is not None and any(getattr(noise, q).density or getattr(noise, q).bias
+                                         for q in SENSOR_QUANTITIES) for noise in study.noises.values())
+
+
 def store_attributes(study: Study) -> dict:
     from vbi.ground_truth import scenario_record, software_record
 
@@ -483,7 +569,10 @@ def store_attributes(study: Study) -> dict:
             "scenario_content_hash": study.scenario.content_hash(), "software": json.dumps(software_record()),
             "study_key": study.key, "sample_rate_hz": study.scenario.sensors.sample_rate_hz,
             "series_dtype": np.dtype(SERIES_DTYPE).name,
-            "noise": "none: the time series are noise-free (add sensor noise when reading)",
+            "noise": "displacement, velocity and acceleration as measured: each crossing's noise level "
+                     "(noise_name, noise_parameters) with its seed (noise_seed) added" if _noisy(study) else
+                     "none: the time series are noise-free",
+            "series_include_noise": _noisy(study),
             "description": study.spec.description}
 
 
@@ -539,6 +628,14 @@ def create_store(study: Study, path: str | Path) -> Path:
               chunks=per_crossing)
         array("state_parameters", np.array([json.dumps(study.spec.factors.state[n]) for n in study.state_names],
                                            dtype=str), ("state",), description="the state's bridge fields (JSON)")
+        array("noise", np.array(study.noise_names, dtype=str), ("noise",))
+        array("noise_name", np.array(crossings.noise_name, dtype=str), ("crossing",), chunks=per_crossing)
+        array("noise_index", crossings.noise_index, ("crossing",), chunks=per_crossing)
+        array("noise_seed", crossings.noise_seed, ("crossing",), description="the seed of the crossing's noise "
+              "(its sensors.noise.seed)", chunks=per_crossing)
+        array("noise_parameters", np.array([json.dumps(None if n is None else n.model_dump())
+                                            for n in study.noises.values()], dtype=str), ("noise",),
+              description="the level's sensors.noise, merged over the scenario's (JSON; null: noise-free)")
         array("state_frequencies_hz", _padded([t["frequencies_hz"] for t in truth["truths"]], modes),
               ("state", "mode"), "Hz", "natural frequencies of the state's bridge at its own temperature")
         array("state_damping_ratios", _padded([t["damping_ratios"] for t in truth["truths"]], modes),
