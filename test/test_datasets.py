@@ -415,3 +415,104 @@ def test_ctrl_c_keeps_what_completed_and_resume_finishes_it(tmp_path):
     done = before["completed"]
     for name in ("displacement", "tyre_loads"):
         np.testing.assert_array_equal(group[name][...][done], before[name][done])
+
+
+def test_a_heavier_vehicle_variant_adds_its_weight_split_by_the_axle_distances(tmp_path, paper_scenario):
+    import json
+
+    import zarr
+
+    from vbi.datasets import _MODELS, create_store, crossing_model, dataset_block, load_study
+
+    extra_kg = 2500.0
+    data = changed("factors.vehicle", {"base": {}, "loaded": {"ms_kg": paper_scenario.vehicle.ms_kg + extra_kg}})
+    data["factors"]["speed_m_s"] = [30.0]
+    data["factors"]["road_profiles"] = 1
+    study = load_study(write_study(tmp_path, data))
+    path = create_store(study, tmp_path / "vehicles.zarr")
+    for block in range(study.block_count):
+        dataset_block(study, str(path), block)
+    group = zarr.open_group(str(path), mode="r")
+    assert group["vehicle"][...].tolist() == ["base", "loaded"]
+    # the factorial order: state, vehicle, speed, road profile
+    assert list(zip(group["state_name"][...], group["vehicle_name"][...])) == list(
+        itertools.product(["healthy", "span2_loss"], ["base", "loaded"]))
+    assert group["vehicle_index"][...].tolist() == [0, 1, 0, 1] and group["completed"][...].all()
+    assert group["vehicle_model"][...].tolist() == ["seven_dof"] * 2
+    parameters = [json.loads(str(text)) for text in group["vehicle_parameters"][...]]
+    assert parameters[0] == paper_scenario.vehicle.model_dump()
+    assert parameters[1] == {**parameters[0], "ms_kg": paper_scenario.vehicle.ms_kg + extra_kg}
+    # by hand: the body's extra weight on the axles in the ratio of the other axle's distance from the centre of
+    # gravity (a2 to the front, a1 to the rear), half on each side (the body is laterally centred)
+    a1, a2, weight = paper_scenario.vehicle.a1_m, paper_scenario.vehicle.a2_m, extra_kg * 9.81
+    front, rear = weight * a2 / (a1 + a2) / 2, weight * a1 / (a1 + a2) / 2
+    expected = np.array([front, front, rear, rear])  # front_left, front_right, rear_left, rear_right
+    assert group["tyre"][...].tolist() == [f"vehicle/{t}" for t in ("front_left", "front_right", "rear_left",
+                                                                      "rear_right")]
+    static = group["vehicle_static_tyre_loads"][...]
+    np.testing.assert_allclose(static[1] - static[0], expected, rtol=1e-12)
+    np.testing.assert_allclose(static[0].sum(), 9.81 * (paper_scenario.vehicle.ms_kg + paper_scenario.vehicle.m1_kg
+                                                        + paper_scenario.vehicle.m2_kg), rtol=1e-12)
+    # both start in static equilibrium on the same road: the first tyre loads differ by the static loads' difference
+    # (float32: within 2 units in the last place of ~6e4 N, 0.008 N)
+    loads = group["tyre_loads"][...]
+    for base, loaded in ((0, 1), (2, 3)):
+        np.testing.assert_allclose(loads[loaded, 0] - loads[base, 0].astype(float), expected, atol=0.008)
+        assert (np.nanmean(loads[loaded], axis=0) > np.nanmean(loads[base], axis=0)).all()
+    # the per-process model cache keys on the variant
+    masses = {crossing_model(study, 0, 0, v).vehicle.mass_matrix[0, 0] for v in (0, 1)}
+    assert masses == {paper_scenario.vehicle.ms_kg, paper_scenario.vehicle.ms_kg + extra_kg}
+    assert {key[-1] for key in _MODELS if key[0] == study.key} == {"base", "loaded"}
+
+
+def test_without_a_vehicle_factor_the_scenarios_vehicle_is_the_one_level(stores, paper_scenario):
+    import json
+
+    import zarr
+
+    _, runs = stores
+    group = zarr.open_group(str(runs[2].path), mode="r")
+    assert group["vehicle"][...].tolist() == ["scenario"] and (group["vehicle_name"][...] == "scenario").all()
+    assert json.loads(str(group["vehicle_parameters"][0])) == paper_scenario.vehicle.model_dump()
+
+
+def _forces(count: int) -> dict:
+    return {"model": "constant_forces", "forces": [{"x_offset_m": -2.0 * i, "load_n": 5.0e4} for i in range(count)]}
+
+
+BAD_VEHICLES = [
+    ("unknown key", {"loaded": {"mass_kg": 1.0}}, "factors.vehicle.loaded: vehicle.mass_kg: unknown key"),
+    ("negative mass", {"loaded": {"ms_kg": -1.0}}, "factors.vehicle.loaded: vehicle.ms_kg: "),
+    ("bad name", {"bad name!": {}}, "factors.vehicle.bad name!: a vehicle name must match"),
+    ("not a mapping", {"loaded": 3}, "factors.vehicle.loaded: "),
+    ("no variants", {}, "factors.vehicle: "),
+    ("another model, other tyres", {"quarter": {"model": "sprung_mass", "mass_kg": 1.0e4, "stiffness_n_m": 1.0e6}},
+     "factors.vehicle.quarter: its tyres ['contact'] and DOFs ['z'] must be the scenario vehicle's"),
+]
+
+
+@pytest.mark.parametrize("label, variants, expected", BAD_VEHICLES, ids=[case[0] for case in BAD_VEHICLES])
+def test_bad_vehicle_variants_are_one_line_exit_2(tmp_path, capsys, label, variants, expected):
+    from vbi.datasets import load_study
+
+    path = write_study(tmp_path, changed("factors.vehicle", variants))
+    with pytest.raises(ScenarioError) as error:
+        load_study(path)
+    assert "\n" not in str(error.value) and expected in str(error.value), str(error.value)
+    out = tmp_path / "out.zarr"
+    code, _, stderr = run_cli(["dataset", path, "--out", out], capsys)
+    assert code == 2 and stderr.startswith("vbi: error: ") and stderr.count("\n") == 1 and expected in stderr, stderr
+    assert not out.exists()
+
+
+def test_a_vehicle_variant_with_other_tyres_is_refused_naming_it(tmp_path, capsys):
+    scenario = yaml.safe_load(PAPER_SCENARIO.read_text())
+    scenario["vehicle"] = _forces(2)
+    (tmp_path / "forces.yaml").write_text(yaml.safe_dump(scenario))
+    data = changed("scenario", "forces.yaml")
+    data["factors"]["vehicle"] = {"two": {}, "three": {"forces": _forces(3)["forces"]}}
+    out = tmp_path / "out.zarr"
+    code, _, stderr = run_cli(["dataset", write_study(tmp_path, data), "--out", out], capsys)
+    assert code == 2 and stderr.count("\n") == 1 and not out.exists(), stderr
+    assert "factors.vehicle.three: its tyres ['force_1', 'force_2', 'force_3']" in stderr
+    assert "the store's tyre and dof dimensions" in stderr

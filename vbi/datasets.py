@@ -1,5 +1,5 @@
-"""Monitoring datasets: labelled populations of crossings over bridge states, temperatures, speeds, road
-profiles and sensor noise levels, written to one Zarr (v3) store by tasks on the execution layer
+"""Monitoring datasets: labelled populations of crossings over bridge states, temperatures, vehicles, speeds,
+road profiles and sensor noise levels, written to one Zarr (v3) store by tasks on the execution layer
 (:mod:`vbi.execution`).
 
 A study file (:class:`StudyFile`, read by :func:`load_study`) names a base scenario and the factors; its
@@ -8,8 +8,8 @@ store's coordinates, labels and ground truth with every time series NaN; :func:`
 one chunk of crossings and writes their region of every array itself, then marks them ``completed``;
 :func:`run_study` runs the blocks not yet complete. Layout: docs/datasets.md.
 
-Each crossing is solved alone (one speed, one road seed, its own state's model), so the arrays do not depend on
-how the crossings are grouped or on the number of workers.
+Each crossing is solved alone (one speed, one road seed, its own state's and vehicle's model, its own noise seed),
+so the arrays do not depend on how the crossings are grouped or on the number of workers.
 """
 
 from __future__ import annotations
@@ -52,8 +52,12 @@ MAX_TEMPERATURES = 1000
 MAX_SPEEDS = 10_000
 MAX_BRIDGES = 1000
 MAX_NOISE_LEVELS = 1000
-#: The noise level of a study without a ``noise`` factor: the scenario's own ``sensors.noise``.
-SCENARIO_NOISE = "scenario"
+MAX_VEHICLES = 1000
+#: Most (state, temperature, vehicle) crossing models of a study (each built once when the store is created).
+MAX_MODELS = 1000
+#: The level of a study without a ``noise`` (``vehicle``) factor: the scenario's own ``sensors.noise``
+#: (``vehicle:``).
+SCENARIO_LEVEL = "scenario"
 MAX_CHUNK_CROSSINGS = 4096
 #: Format version of the store (attribute ``vbi_store``).
 STORE_FORMAT = 1
@@ -90,6 +94,8 @@ class Factors(_Strict):
     temperature_c: list[TemperatureC] | None = Field(None, min_length=1, max_length=MAX_TEMPERATURES)
     noise: dict[Annotated[str, Field(pattern=_STATE_NAME)], dict | None] | None = Field(
         None, min_length=1, max_length=MAX_NOISE_LEVELS)
+    vehicle: dict[Annotated[str, Field(pattern=_STATE_NAME)], dict] | None = Field(
+        None, min_length=1, max_length=MAX_VEHICLES)
 
     @field_validator("speed_m_s", "temperature_c", mode="before")
     @classmethod
@@ -139,8 +145,9 @@ class StudyFile(_Strict):
 @dataclass(frozen=True)
 class Study:
     """A validated study: its file, text and content, the base scenario, each (state, temperature) bridge's
-    scenario (the state merged over the scenario's ``bridge:``, the temperature on ``bridge.temperature``) and each
-    noise level's sensor noise (None: noise-free)."""
+    scenario (the state merged over the scenario's ``bridge:``, the temperature on ``bridge.temperature``), each
+    noise level's sensor noise (None: noise-free) and each vehicle level's ``vehicle:`` (the variant merged over the
+    scenario's, validated)."""
 
     path: Path
     text: str
@@ -150,10 +157,23 @@ class Study:
     temperatures_c: tuple[float, ...] | None
     bridges: dict[tuple[str, int], Scenario] = field(repr=False)
     noises: dict[str, SensorNoise | None]
+    vehicles: dict[str, dict]
 
     @property
     def state_names(self) -> list[str]:
         return list(self.states)
+
+    @property
+    def vehicle_names(self) -> list[str]:
+        return list(self.vehicles)
+
+    def crossing_scenario(self, state: str, temperature_index: int, vehicle: str) -> Scenario:
+        """The scenario of a (state, temperature, vehicle) crossing: the bridge's with the vehicle level's
+        ``vehicle:`` (the bridge's own without a ``vehicle`` factor)."""
+        bridge = self.bridges[state, temperature_index]
+        if self.spec.factors.vehicle is None:
+            return bridge
+        return _with_vehicle(bridge, self.vehicles[vehicle], f"{self.path}: factors.vehicle.{vehicle}")
 
     @property
     def noise_names(self) -> list[str]:
@@ -172,8 +192,8 @@ class Study:
         factors = self.spec.factors
         if self.spec.crossings != "full_factorial":
             return int(self.spec.crossings)
-        return len(self.states) * self.temperature_levels * len(factors.speed_m_s) * factors.road_profiles * \
-            len(self.noises)
+        return len(self.states) * self.temperature_levels * len(self.vehicles) * len(factors.speed_m_s) * \
+            factors.road_profiles * len(self.noises)
 
     @property
     def chunk_crossings(self) -> int:
@@ -212,9 +232,9 @@ def _deep_merge(base: dict, changes: dict) -> dict:
 def _study_error(error: ValidationError, source: str) -> ScenarioError:
     details = error.errors(include_url=False)
     first = _format_error(details[0])
-    if first.startswith(("factors.state.", "factors.speed_m_s.", "factors.temperature_c.", "factors.noise.")) and \
-            details[0]["type"] == "string_pattern_mismatch":
-        what = "a noise level name" if first.startswith("factors.noise.") else "a state name"
+    if first.startswith(("factors.state.", "factors.speed_m_s.", "factors.temperature_c.", "factors.noise.",
+                         "factors.vehicle.")) and details[0]["type"] == "string_pattern_mismatch":
+        what = {"noise": "a noise level name", "vehicle": "a vehicle name"}.get(first.split(".")[1], "a state name")
         first = first.split(":", 1)[0].replace(".[key]", "") + f": {what} must match [A-Za-z0-9_.-]{{1,64}}"
     first = first.replace("unknown key (not part of the scenario schema)", "unknown key (not part of the study schema)")
     more = f" (and {len(details) - 1} more problem(s))" if len(details) > 1 else ""
@@ -274,8 +294,14 @@ def parse_study(data: object, text: str, path: Path) -> Study:
         raise ScenarioError(f"{source}: factors: {len(factors.state)} states x {levels} temperatures is "
                             f"{len(factors.state) * levels:,} bridges, at most {MAX_BRIDGES:,} allowed")
     noises = _noise_levels(scenario, factors.noise, source)
+    vehicles = _vehicle_levels(scenario, factors.vehicle, source)
+    if len(factors.state) * levels * len(vehicles) > MAX_MODELS:
+        raise ScenarioError(f"{source}: factors: {len(factors.state)} states x {levels} temperatures x "
+                            f"{len(vehicles)} vehicles is {len(factors.state) * levels * len(vehicles):,} crossing "
+                            f"models, at most {MAX_MODELS:,} allowed")
     if spec.crossings == "full_factorial":
-        count = len(factors.state) * levels * len(factors.speed_m_s) * factors.road_profiles * len(noises)
+        count = len(factors.state) * levels * len(vehicles) * len(factors.speed_m_s) * factors.road_profiles * \
+            len(noises)
         if count > MAX_CROSSINGS:
             raise ScenarioError(f"{source}: crossings: the full factorial holds {count:,} crossings, at most "
                                 f"{MAX_CROSSINGS:,} allowed (sample fewer: crossings: N)")
@@ -301,15 +327,53 @@ def parse_study(data: object, text: str, path: Path) -> Study:
             bridges[name, level] = parse_scenario({**base, "bridge": _deep_merge(bridge, deck)},
                                                   f"{where} at temperature_c {factors.temperature_c[level]:g}")
     temperatures = None if factors.temperature_c is None else tuple(factors.temperature_c)
-    return Study(path, text, spec, scenario, states, temperatures, bridges, noises)
+    return Study(path, text, spec, scenario, states, temperatures, bridges, noises, vehicles)
+
+
+def _with_vehicle(scenario: Scenario, vehicle: dict, source: str) -> Scenario:
+    """The scenario with another ``vehicle:`` (a validated vehicle mapping)."""
+    return parse_scenario({**scenario.model_dump(), "vehicle": vehicle}, source)
+
+
+def _vehicle_levels(scenario: Scenario, variants: dict | None, source: str) -> dict[str, dict]:
+    """Each vehicle level's ``vehicle:``: a variant merged over the scenario's (mappings key by key, lists replaced;
+    a variant of another ``model`` replaces it) and validated as that scenario, with the scenario vehicle's tyre and
+    DOF names (the store's ``tyre`` and ``dof`` dimensions). Without the factor one level, :data:`SCENARIO_LEVEL`:
+    the scenario's own."""
+    from vehicle_sim.models import vehicle_from_config
+
+    base = scenario.model_dump()
+    if variants is None:
+        return {SCENARIO_LEVEL: base["vehicle"]}
+
+    def names(config, where):
+        try:
+            vehicle = vehicle_from_config(config)
+        except ValueError as error:
+            raise ScenarioError(f"{where}: {error}") from None
+        return [tyre.name for tyre in vehicle.tyres], list(vehicle.dof_names)
+
+    tyres, dofs = names(scenario.vehicle, f"{source}: vehicle")
+    vehicles = {}
+    for name, changes in variants.items():
+        where = f"{source}: factors.vehicle.{name}"
+        own = changes if changes.get("model", base["vehicle"]["model"]) != base["vehicle"]["model"] else \
+            _deep_merge(base["vehicle"], changes)
+        variant = parse_scenario({**base, "vehicle": own}, where)
+        own_tyres, own_dofs = names(variant.vehicle, where)
+        if (own_tyres, own_dofs) != (tyres, dofs):
+            raise ScenarioError(f"{where}: its tyres {own_tyres} and DOFs {own_dofs} must be the scenario vehicle's, "
+                                f"{tyres} and {dofs} (the store's tyre and dof dimensions)")
+        vehicles[name] = variant.model_dump()["vehicle"]
+    return vehicles
 
 
 def _noise_levels(scenario: Scenario, levels: dict | None, source: str) -> dict[str, SensorNoise | None]:
     """Each noise level's sensor noise: ``null`` none, a mapping merged over the scenario's ``sensors.noise`` (``{}``
-    that noise as it is, zero if the scenario has none). Without the factor one level, :data:`SCENARIO_NOISE`."""
+    that noise as it is, zero if the scenario has none). Without the factor one level, :data:`SCENARIO_LEVEL`."""
     base = scenario.sensors.noise
     if levels is None:
-        return {SCENARIO_NOISE: base}
+        return {SCENARIO_LEVEL: base}
     noises = {}
     for name, changes in levels.items():
         if changes is None:
@@ -355,6 +419,8 @@ class Crossings:
     noise_index: np.ndarray
     noise_seed: np.ndarray
     noise_names: list[str]
+    vehicle_index: np.ndarray
+    vehicle_names: list[str]
 
     @property
     def state_name(self) -> list[str]:
@@ -364,25 +430,29 @@ class Crossings:
     def noise_name(self) -> list[str]:
         return [self.noise_names[i] for i in self.noise_index]
 
+    @property
+    def vehicle_name(self) -> list[str]:
+        return [self.vehicle_names[i] for i in self.vehicle_index]
+
     def __len__(self) -> int:
         return self.index.size
 
 
 def study_crossings(study: Study, start: int = 0, stop: int | None = None) -> Crossings:
     """Crossings ``start``..``stop`` of the study: the full factorial in the order state (slowest), temperature,
-    speed, road profile, noise level (fastest); or crossing i's levels drawn (uniformly) by
+    vehicle, speed, road profile, noise level (fastest); or crossing i's levels drawn (uniformly) by
     ``default_rng([seed, i])``. Each crossing's noise seed is :func:`crossing_noise_seed`."""
     factors = study.spec.factors
     stop = study.crossing_count if stop is None else stop
     index = np.arange(start, stop, dtype=np.int64)
-    sizes = np.array([len(study.states), study.temperature_levels, len(factors.speed_m_s), factors.road_profiles,
-                      len(study.noises)])
+    sizes = np.array([len(study.states), study.temperature_levels, len(study.vehicles), len(factors.speed_m_s),
+                      factors.road_profiles, len(study.noises)])
     if study.spec.crossings == "full_factorial":
-        levels = np.stack(np.unravel_index(index, tuple(sizes)), axis=1) if index.size else np.zeros((0, 5), int)
+        levels = np.stack(np.unravel_index(index, tuple(sizes)), axis=1) if index.size else np.zeros((0, 6), int)
     else:
         levels = np.array([np.random.default_rng([study.spec.seed, int(i)]).integers(0, sizes) for i in index],
-                          dtype=np.int64).reshape(-1, 5)
-    state, temperature, speed, profile, noise = levels.T
+                          dtype=np.int64).reshape(-1, 6)
+    state, temperature, vehicle, speed, profile, noise = levels.T
     noise_levels = list(study.noises.values())
     noise_seeds = np.array([crossing_noise_seed(study.spec.seed, noise_levels[level], int(i))
                             for level, i in zip(noise, index)], dtype=np.int64)
@@ -394,7 +464,8 @@ def study_crossings(study: Study, start: int = 0, stop: int | None = None) -> Cr
     return Crossings(index, state.astype(np.int64), temperature.astype(np.int64),
                      np.asarray(factors.speed_m_s, dtype=float)[speed],
                      (study.spec.seed + profile).astype(np.int64), temperatures.astype(float), names,
-                     noise.astype(np.int64), noise_seeds, study.noise_names)
+                     noise.astype(np.int64), noise_seeds, study.noise_names, vehicle.astype(np.int64),
+                     study.vehicle_names)
 
 
 # --- the models, per process -------------------------------------------------------------------------------
@@ -404,17 +475,17 @@ _MODEL_CACHE = 16
 _BLAS_LIMIT = None
 
 
-def crossing_model(study: Study, state_index: int, temperature_index: int):
-    """The crossing model of a (state, temperature) bridge, built by :func:`checked_crossing_model` once per
-    process (the last :data:`_MODEL_CACHE` kept)."""
+def crossing_model(study: Study, state_index: int, temperature_index: int, vehicle_index: int = 0):
+    """The crossing model of a (state, temperature) bridge with a vehicle level, built by
+    :func:`checked_crossing_model` once per process (the last :data:`_MODEL_CACHE` kept)."""
     from vbi.preflight import checked_crossing_model
 
-    name = study.state_names[state_index]
-    key = (study.key, name, temperature_index)
+    name, vehicle = study.state_names[state_index], study.vehicle_names[vehicle_index]
+    key = (study.key, name, temperature_index, vehicle)
     if key in _MODELS:
         _MODELS.move_to_end(key)
         return _MODELS[key]
-    scenario = study.bridges[name, temperature_index]
+    scenario = study.crossing_scenario(name, temperature_index, vehicle)
     model = checked_crossing_model(scenario, f"{study.path}: factors.state.{name}", study.speeds_m_s,
                                    speed_option="factors.speed_m_s")
     _MODELS[key] = model
@@ -485,7 +556,8 @@ def dataset_block(study: Study, store: str, block: int) -> list[tuple[int, str]]
     outcomes = []
     for row in range(len(span)):
         try:
-            model = crossing_model(study, int(crossings.state_index[row]), int(crossings.temperature_index[row]))
+            model = crossing_model(study, int(crossings.state_index[row]), int(crossings.temperature_index[row]),
+                                   int(crossings.vehicle_index[row]))
             (result,) = solve_crossings(model, [float(crossings.speed_m_s[row])], seeds=[int(crossings.seed[row])],
                                         road_surface="rough")
             noise = study.noises[study.noise_names[int(crossings.noise_index[row])]]
@@ -517,25 +589,32 @@ def dataset_block(study: Study, store: str, block: int) -> list[tuple[int, str]]
 
 def _ground_truth(study: Study) -> dict:
     """Per state: the modes (frequencies, damping, kinds, shapes at the points) at its own temperature, the
-    frequencies at each temperature level, the models, and the longest crossing's sample count and times."""
+    frequencies at each temperature level; per vehicle level its static tyre loads; the models (every state with
+    every vehicle level), and the longest crossing's sample count and times."""
     from vbi.ground_truth import modal_ground_truth
     from vbi.preflight import checked_crossing_model
 
     points = study.scenario.sensor_points
-    truths, at_temperature = [], []
+    truths, at_temperature, static_loads = [], [], {}
     samples, times = 0, None
     for index, name in enumerate(study.state_names):
         model = checked_crossing_model(study.states[name], f"{study.path}: factors.state.{name}",
                                        study.speeds_m_s, speed_option="factors.speed_m_s")
         truths.append(modal_ground_truth(model.modal_model, points, model.bridge_model_name))
-        for speed in study.speeds_m_s:
-            count = _sample_count(study, model, speed)
-            if count > samples:
-                from vbi_common.crossing import plan_traffic
+        for vehicle in study.vehicle_names:
+            where = f"{study.path}: factors.vehicle.{vehicle} (state {name})"
+            own = model if study.spec.factors.vehicle is None else checked_crossing_model(
+                _with_vehicle(study.states[name], study.vehicles[vehicle], where), where, study.speeds_m_s,
+                speed_option="factors.speed_m_s")
+            static_loads.setdefault(vehicle, np.asarray(own.vehicle.static_tyre_loads_n, dtype=float))
+            for speed in study.speeds_m_s:
+                count = _sample_count(study, own, speed)
+                if count > samples:
+                    from vbi_common.crossing import plan_traffic
 
-                plan = plan_traffic(model.scenario, model.motions(speed))
-                samples = count
-                times = plan.times_s[: plan.own_step_count + 1][:: study.scenario.sensor_decimation]
+                    plan = plan_traffic(own.scenario, own.motions(speed))
+                    samples = count
+                    times = plan.times_s[: plan.own_step_count + 1][:: study.scenario.sensor_decimation]
         if study.temperatures_c is not None:
             row = []
             for level in range(len(study.temperatures_c)):
@@ -544,7 +623,8 @@ def _ground_truth(study: Study) -> dict:
                 row.append(np.asarray(hot.modal_model.modal_frequencies_hz, dtype=float))
             at_temperature.append(row)
     return {"truths": truths, "at_temperature": at_temperature, "samples": samples, "times": times,
-            "tyres": model.tyre_names(), "dofs": list(model.vehicle.dof_names)}
+            "tyres": model.tyre_names(), "dofs": list(model.vehicle.dof_names),
+            "static_loads": [static_loads[v] for v in study.vehicle_names]}
 
 
 def _padded(rows: list, width: int, fill=np.nan) -> np.ndarray:
@@ -636,6 +716,16 @@ def create_store(study: Study, path: str | Path) -> Path:
         array("noise_parameters", np.array([json.dumps(None if n is None else n.model_dump())
                                             for n in study.noises.values()], dtype=str), ("noise",),
               description="the level's sensors.noise, merged over the scenario's (JSON; null: noise-free)")
+        array("vehicle", np.array(study.vehicle_names, dtype=str), ("vehicle",))
+        array("vehicle_name", np.array(crossings.vehicle_name, dtype=str), ("crossing",), chunks=per_crossing)
+        array("vehicle_index", crossings.vehicle_index, ("crossing",), chunks=per_crossing)
+        array("vehicle_model", np.array([study.vehicles[v]["model"] for v in study.vehicle_names], dtype=str),
+              ("vehicle",), description="the vehicle level's model (seven_dof, linear, ...)")
+        array("vehicle_parameters", np.array([json.dumps(study.vehicles[v]) for v in study.vehicle_names],
+                                             dtype=str), ("vehicle",),
+              description="the level's vehicle fields, merged over the scenario's (JSON)")
+        array("vehicle_static_tyre_loads", np.stack(truth["static_loads"]), ("vehicle", "tyre"), "N",
+              "static tyre load of the vehicle level at rest, down positive (the loads sum to its weight)")
         array("state_frequencies_hz", _padded([t["frequencies_hz"] for t in truth["truths"]], modes),
               ("state", "mode"), "Hz", "natural frequencies of the state's bridge at its own temperature")
         array("state_damping_ratios", _padded([t["damping_ratios"] for t in truth["truths"]], modes),
