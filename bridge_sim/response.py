@@ -16,7 +16,7 @@ import numpy as np
 import scipy.linalg
 import scipy.sparse
 
-from vbi_common.lti import apply_matrix, lfilter
+from vbi_common.lti import apply_matrix, join_consecutive, lfilter
 
 
 @dataclass(frozen=True)
@@ -44,6 +44,16 @@ class BridgeWindow:
     def final_state(self) -> np.ndarray:
         """[T, T'] at the window's last sample, (batch, 2M)."""
         return np.concatenate([self.modal_displacement[:, :, -1], self.modal_velocity[:, :, -1]], axis=1)
+
+
+def join_windows(parts: list[BridgeWindow]) -> BridgeWindow:
+    """Consecutive windows, each starting at the last sample of the one before, as one window over all their
+    samples (the shared samples once); a single window is returned as it is."""
+    if len(parts) == 1:
+        return parts[0]
+    return BridgeWindow(*(join_consecutive([getattr(part, name) for part in parts], axis) for name, axis in (
+        ("modal_displacement", 2), ("modal_velocity", 2), ("modal_forces_bms", 2), ("deflection_m", 1),
+        ("deflection_rate_m_s", 1))))
 
 
 @dataclass(frozen=True)

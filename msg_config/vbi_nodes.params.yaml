@@ -5,6 +5,7 @@ bridge_node:
     scenario: paper_three_span.yaml
     bridge_model: plate
     window_steps: -1                 # -1: the scenario's; 0: whole crossing; 1: step by step
+    window_parts: 2                  # parts each window is exchanged in (the halves overlap); 1: whole windows
     real_time_factor: 0.0            # 0: as fast as possible; 1: paced to the wall clock
     step_timeout_s: 10.0
     startup_timeout_s: 60.0

@@ -96,14 +96,14 @@ class ExternalVehicle(Node):
         elif window != self.window or min(iteration, start) < 0 or kind not in ("commit", "deflection"):
             self.dropped["unexpected_window_or_iteration"] += 1
         elif kind == "commit":
-            if any(w == window for w, _ in self.answered):
+            if any(w == window for w, _, _ in self.answered):
                 self.window += 1  # the (constant) response answered for this window is final
             else:
                 self.dropped["unexpected_window_or_iteration"] += 1
-        elif (window, iteration) in self.answered:
+        elif (window, iteration, start) in self.answered:  # a window may come in parts (by start)
             self.dropped["duplicate"] += 1
         else:
-            self.answered.add((window, iteration))
+            self.answered.add((window, iteration, start))
             self.answer(message, start, size // tyres)
 
     def answer(self, deflection, start, samples):

@@ -30,7 +30,7 @@ from test.conftest import PAPER_SCENARIO
 TRAFFIC = PAPER_SCENARIO.parent / "three_vehicle_traffic.yaml"
 
 
-def session_and_clients(scenario, run_id="run1"):
+def session_and_clients(scenario, run_id="run1", window_parts=1):
     model = build_crossing_model(scenario)
     motions = model.motions()
     plan = plan_traffic(scenario, motions)
@@ -46,7 +46,7 @@ def session_and_clients(scenario, run_id="run1"):
     names = [motion.name for motion in motions]
     session = BridgeSession(run_id, "hash", BridgeHalf(model.bridge_system, 1, tyre_x), tyre_x, speeds, names,
                             plan.tyre_slices, windows, scenario.solver.tolerance, scenario.solver.max_iterations,
-                            on_commit=keep)
+                            on_commit=keep, window_parts=window_parts, deck_length_m=scenario.bridge.length_m)
     clients = {name: VehicleClient(run_id, name, "hash", half, [t.name for t in vehicle.tyres], tyre_x[:, :, columns],
                                    speeds[:, columns])
                for name, half, vehicle, columns in zip(names, halves, model.vehicles, plan.tyre_slices)}
@@ -102,19 +102,31 @@ class ByteTransport:
         return dropped_bytes
 
 
-@pytest.mark.parametrize("window_steps", [0, 100])
+@pytest.mark.parametrize("window_steps, window_parts", [(0, 1), (100, 1), (0, 3), (100, 4)])
 @pytest.mark.parametrize("chaos", [False, True])
-def test_protocol_over_bytes_equals_simulate(window_steps, chaos):
+def test_protocol_over_bytes_equals_simulate(window_steps, window_parts, chaos):
+    """Whole windows give simulate's numbers bit for bit; windows exchanged in parts (each half continuing from the
+    end of the part before) the same iterates to rounding."""
     scenario = with_overrides(load_scenario(TRAFFIC), solver={"window_steps": window_steps},
                               road={"surface": "rough", "seed": 5})
-    model, plan, session, clients, modal_states = session_and_clients(scenario)
+    model, plan, session, clients, modal_states = session_and_clients(scenario, window_parts=window_parts)
     dropped_bytes = ByteTransport(session, clients, plan, chaos).run()
     assert session.state == "finished" and all(client.state == "finished" for client in clients.values())
     (reference,) = solve_traffic(build_crossing_model(scenario))
     count = plan.own_step_count + 1
-    assert np.array_equal(modal_states[:count], reference.modal_states)
     loads = np.concatenate([client.history.tyre_loads_n[0, :count] for client in clients.values()], axis=1)
-    assert np.array_equal(loads, reference.tyre_loads_n)
+    # the free-vibration tail's windows are committed at iteration 0, without waiting for the vehicles' answers
+    tail = sum(start >= session.free_from_sample for start, _ in session.windows) * len(clients)
+    assert tail > 0
+    if window_parts == 1:
+        assert np.array_equal(modal_states[:count], reference.modal_states)
+        assert np.array_equal(loads, reference.tyre_loads_n)
+        assert session.statistics.superseded == tail or (chaos and session.statistics.superseded > tail)
+    else:
+        assert session.statistics.superseded > tail  # answers to parts sent before their window converged
+        scale = np.abs(reference.modal_states).max(axis=0)
+        assert (np.abs(modal_states[:count] - reference.modal_states).max(axis=0) <= 1e-10 * scale).all()
+        assert np.abs(loads - reference.tyre_loads_n).max() <= 1e-10 * np.abs(reference.tyre_loads_n).max()
     assert (session.statistics.iterations, session.statistics.windows) == (reference.iterations, reference.windows)
     if not chaos:
         assert dropped_bytes == 0 and not session.dropped and not any(c.dropped for c in clients.values())

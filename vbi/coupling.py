@@ -267,7 +267,8 @@ def _solve_batch(model: CrossingModel, events: list[list[VehicleMotion]], seeds:
     slices = plans[0].tyre_slices
     session = BridgeSession("in-process", "", BridgeHalf(model.bridge_system, batch, tyre_x), tyre_x, speeds, names,
                             slices, crossing_windows(tyre_x, window_steps, scenario.bridge.length_m),
-                            scenario.solver.tolerance, scenario.solver.max_iterations, on_commit=keep)
+                            scenario.solver.tolerance, scenario.solver.max_iterations, on_commit=keep,
+                            deck_length_m=scenario.bridge.length_m)
     clients = [VehicleClient("in-process", name, "", half, [t.name for t in vehicle.tyres], tyre_x[:, :, columns],
                              speeds[:, columns]) for name, half, vehicle, columns in zip(names, halves, model.vehicles,
                                                                                         slices)]

@@ -14,8 +14,12 @@ loads at the window's first sample). For each window [s, e] of W steps (sample s
 2. once every vehicle has answered, the bridge solves with the sum of all vehicles' loads (the modal forces add
    over every tyre) -> the next deflections;
 3. when max|w_new - w_old| / max|w_new| over all tyres <= tol (:mod:`vbi_common.convergence`) the bridge
-   commits and sends each vehicle a :class:`Commit` (the converged deflection; the vehicle commits the
-   response it last answered); else it sends the new deflections as the next iteration (back to 1).
+   commits and sends each vehicle a :class:`Commit` (the converged deflection; the vehicle commits its response
+   to the iteration before); else it sends the new deflections as the next iteration (back to 1).
+
+Each iteration may be exchanged in consecutive parts of the window (``window_parts``): the bridge solves part k
+of the next iteration while the vehicles integrate part k + 1. Windows of the free-vibration tail (no tyre on
+the deck any more) are committed after iteration 0 without waiting for the vehicles.
 
 After the last window the bridge sends :class:`Finish`. Messages of another run, of an unknown vehicle, of
 another window or iteration than the one awaited, repeated, of the wrong shape or not finite are dropped and
@@ -31,12 +35,13 @@ from typing import Callable
 
 import numpy as np
 
-from bridge_sim.response import BridgeHalf, BridgeWindow
+from bridge_sim.response import BridgeHalf, BridgeWindow, join_windows
 from vbi_common.convergence import IterationMonitor, deflection_residual
 from vbi_common.crossing import contact_step_count
 from vbi_common.errors import InputError
+from vbi_common.lti import join_consecutive
 from vehicle_sim.crossing import VehicleHalf
-from vehicle_sim.integrators import VehicleResponse
+from vehicle_sim.integrators import VehicleResponse, join_responses
 
 #: Largest difference between a vehicle's tyre positions and the bridge's plan accepted (m).
 POSITION_TOLERANCE_M = 1e-6
@@ -135,12 +140,21 @@ def crossing_windows(tyre_x_m: np.ndarray, window_steps: int, deck_length_m: flo
     return window_bounds(tyre_x_m.shape[1] - 1, window_steps, contact_step_count(tyre_x_m, deck_length_m))
 
 
+def part_bounds(start: int, stop: int, parts: int) -> list[tuple[int, int]]:
+    """Window [start, stop] as up to ``parts`` consecutive parts of about equal steps, each starting at the last
+    sample of the one before (at least one step each)."""
+    count = max(1, min(parts, stop - start))
+    edges = [start + (stop - start) * k // count for k in range(count + 1)]
+    return list(zip(edges[:-1], edges[1:]))
+
+
 @dataclass
 class SessionStatistics:
     iterations: int = 0
     max_window_iterations: int = 0
     max_residual: float = 0.0
     windows: int = 0
+    superseded: int = 0
 
 
 class BridgeSession:
@@ -148,16 +162,25 @@ class BridgeSession:
 
     ``tyre_x_m`` (batch, samples, tyres) and ``tyre_speed_m_s`` (tyres,) are the bridge's own plan of every
     tyre, vehicles in ``vehicles`` order with ``tyre_slices``; ``on_commit(window, start, stop, solution)`` is
-    called after each window is committed."""
+    called after each window is committed. With ``window_parts`` P > 1 each window's iteration is exchanged in
+    P consecutive parts (:func:`part_bounds`): the bridge solves part k of iteration i + 1 as soon as every
+    vehicle answered part k of iteration i, while the vehicles integrate part k + 1, so the two halves overlap;
+    the iterates, the convergence test and the committed solution are those of whole windows. Given
+    ``deck_length_m``, a window from the sample on which no tyre touches the deck again
+    (:func:`vbi_common.crossing.contact_step_count`) has nothing to iterate: the bridge sends its iteration 0 and commits it at once (the vehicles' answers to it are
+    superseded), the same solution as iterating, since loads off the deck add no modal force."""
 
     def __init__(self, run_id: str, scenario_hash: str, half: BridgeHalf, tyre_x_m: np.ndarray,
                  tyre_speed_m_s: np.ndarray, vehicles: list[str], tyre_slices: list[slice],
                  windows: list[tuple[int, int]], tolerance: float, max_iterations: int,
-                 on_commit: Callable[[int, int, int, BridgeWindow], None] | None = None):
+                 on_commit: Callable[[int, int, int, BridgeWindow], None] | None = None, window_parts: int = 1,
+                 deck_length_m: float | None = None):
         if not (tolerance > 0 and np.isfinite(tolerance)):
             raise InputError(f"tolerance must be positive, got {tolerance}")
         if max_iterations < 1:
             raise InputError(f"max_iterations must be at least 1, got {max_iterations}")
+        if window_parts < 1:
+            raise InputError(f"window_parts must be at least 1, got {window_parts}")
         self.run_id, self.scenario_hash = run_id, scenario_hash
         self.half = half
         self.tyre_x_m = tyre_x_m
@@ -166,16 +189,23 @@ class BridgeSession:
         self.slices = dict(zip(self.vehicles, tyre_slices))
         self.windows = windows
         self.tolerance, self.max_iterations = tolerance, max_iterations
+        self.window_parts = window_parts
+        self.free_from_sample = tyre_x_m.shape[1] if deck_length_m is None else \
+            contact_step_count(tyre_x_m, deck_length_m)
         self.on_commit = on_commit
         self.state = "joining"
         self.joined: dict[str, Hello] = {}
         self.dropped: Counter = Counter()
         self.statistics = SessionStatistics()
         self.window = 0
-        self.iteration = 0
+        self.iteration = 0  # the iteration whose loads are awaited
         self._held_n = np.zeros(tyre_x_m.shape[::2])
-        self._loads_n: dict[str, np.ndarray] = {}
-        self._previous: BridgeWindow | None = None
+        self._parts: list[tuple[int, int]] = []  # the current window's parts
+        self._part = 0  # the part of ``iteration`` whose loads come next
+        self._loads_n: dict[tuple[int, int], dict[str, np.ndarray]] = {}  # (iteration, part) -> vehicle -> loads
+        self._previous: BridgeWindow | None = None  # the last whole iterate
+        self._solved: list[tuple[BridgeWindow, np.ndarray]] = []  # parts of the next iterate and their loads
+        self._superseded_from: list[int] = []  # per committed window: the first iteration no longer awaited
         self._monitor: IterationMonitor | None = None
 
     # --- joining ------------------------------------------------------------------------------------
@@ -186,11 +216,12 @@ class BridgeSession:
 
     @property
     def missing(self) -> list[str]:
-        """The vehicles the session waits for: not joined yet, or not answered the current iteration yet."""
+        """The vehicles the session waits for: not joined yet, or not answered the awaited part yet."""
         if self.state == "joining":
             return [name for name in self.vehicles if name not in self.joined]
         if self.state == "running":
-            return [name for name in self.vehicles if name not in self._loads_n]
+            answered = self._loads_n.get((self.iteration, self._part), {})
+            return [name for name in self.vehicles if name not in answered]
         return []
 
     def join(self, hello: Hello) -> None:
@@ -219,91 +250,148 @@ class BridgeSession:
         if not self.ready:
             raise ProtocolError(f"cannot start: waiting for {', '.join(self.missing)}")
         self.state = "running"
-        return self._open_window(0)
+        return self._open_from(0)
 
     # --- the iteration ------------------------------------------------------------------------------
+    def _open_from(self, window: int) -> list[Message]:
+        """Open window ``window``; windows of the free-vibration tail are committed at once, and the next opened."""
+        messages: list[Message] = []
+        while True:
+            messages += self._open_window(window)
+            if self.windows[window][0] < self.free_from_sample:
+                return messages
+            self.iteration = 1
+            messages += self._commit_window(self._previous, self._held_n, 0.0, superseded_from=0)
+            if window + 1 == len(self.windows):
+                return messages + self._finish()
+            window += 1
+
     def _open_window(self, window: int) -> list[Message]:
-        self.window, self.iteration = window, 0
+        self.window, self.iteration, self._part = window, 0, 0
         start, stop = self.windows[window]
+        self._parts = part_bounds(start, stop, self.window_parts)
+        self._loads_n, self._solved = {}, []
         self._monitor = IterationMonitor(self.tolerance, self.max_iterations, window=window)
         held = np.repeat(self._held_n[:, None, :], stop - start + 1, axis=1)
         self._previous = self._solve(start, stop, held)
-        return self._deflections(held)
+        return [message for part in range(len(self._parts))
+                for message in self._deflections(0, part, self._previous, held, start)]
 
-    def _solve(self, start: int, stop: int, loads_n: np.ndarray) -> BridgeWindow:
+    def _solve(self, start: int, stop: int, loads_n: np.ndarray, initial_state: np.ndarray | None = None
+               ) -> BridgeWindow:
         tyre_x = self.tyre_x_m[:, start : stop + 1]
         speeds = np.broadcast_to(self.tyre_speed_m_s[:, None, :], tyre_x.shape)
-        return self.half.solve(tyre_x, speeds, loads_n, start)
+        return self.half.solve(tyre_x, speeds, loads_n, start, initial_state=initial_state)
 
-    def _deflections(self, loads_n: np.ndarray) -> list[Message]:
-        self._loads_n = {}
-        start = self.windows[self.window][0]
-        solution = self._previous
-        return [Deflection(self.run_id, name, self.window, self.iteration, start,
-                           solution.deflection_m[:, :, columns], solution.deflection_rate_m_s[:, :, columns],
-                           loads_n[:, :, columns]) for name, columns in self.slices.items()]
+    def _deflections(self, iteration: int, part: int, solution: BridgeWindow, loads_n: np.ndarray,
+                     first: int) -> list[Message]:
+        """Part ``part`` of iteration ``iteration`` for every vehicle, from a solution (and its loads) whose
+        first sample is ``first``."""
+        start, stop = self._parts[part]
+        rows = slice(start - first, stop - first + 1)
+        return [Deflection(self.run_id, name, self.window, iteration, start,
+                           solution.deflection_m[:, rows, columns], solution.deflection_rate_m_s[:, rows, columns],
+                           loads_n[:, rows, columns]) for name, columns in self.slices.items()]
 
     def on_loads(self, message: Loads) -> list[Message]:
-        """A vehicle's answer; when it is the last one of the iteration: the next iteration, or the commit."""
-        reason = self._check_loads(message)
+        """A vehicle's answer; when it completes a part: that part of the next iteration, and after the last
+        part the next iteration's last part or the commit."""
+        reason, part = self._check_loads(message)
+        if reason == "superseded":
+            self.statistics.superseded += 1
+            return []
         if reason:
             self._drop(reason)
             return []
-        self._loads_n[message.vehicle] = np.asarray(message.loads_n, dtype=float)
-        if len(self._loads_n) < len(self.vehicles):
-            return []
-        start, stop = self.windows[self.window]
-        loads = np.concatenate([self._loads_n[name] for name in self.vehicles], axis=2)
-        solution = self._solve(start, stop, loads)
-        residual, magnitude = deflection_residual(solution.deflection_m[:, 1:], self._previous.deflection_m[:, 1:])
-        self.iteration += 1
-        self._previous = solution
-        if not self._monitor.converged(residual, magnitude):
-            return self._deflections(loads)
-        return self._commit(solution, loads, residual)
+        self._loads_n.setdefault((message.iteration, part), {})[message.vehicle] = np.asarray(message.loads_n,
+                                                                                              dtype=float)
+        outgoing: list[Message] = []
+        while self.state == "running" and len(self._loads_n.get((self.iteration, self._part), ())) == \
+                len(self.vehicles):
+            outgoing += self._advance()
+        return outgoing
 
-    def _check_loads(self, message: Loads) -> str:
+    def _advance(self) -> list[Message]:
+        """Solve the awaited part of the next iterate from every vehicle's loads."""
+        answers = self._loads_n.pop((self.iteration, self._part))
+        loads = np.concatenate([answers[name] for name in self.vehicles], axis=2)
+        start, stop = self._parts[self._part]
+        initial = self._solved[-1][0].final_state if self._solved else None
+        solution = self._solve(start, stop, loads, initial)
+        self._solved.append((solution, loads))
+        self._part += 1
+        if self._part < len(self._parts):
+            return self._deflections(self.iteration + 1, self._part - 1, solution, loads, start)
+        whole = join_windows([solved for solved, _ in self._solved])
+        used = join_consecutive([used for _, used in self._solved], axis=1)
+        residual, magnitude = deflection_residual(whole.deflection_m[:, 1:], self._previous.deflection_m[:, 1:])
+        self.iteration += 1
+        self._previous, self._solved, self._part = whole, [], 0
+        if not self._monitor.converged(residual, magnitude):
+            return self._deflections(self.iteration, len(self._parts) - 1, solution, loads, start)
+        return self._commit(whole, used, residual)
+
+    def _check_loads(self, message: Loads) -> tuple[str, int]:
+        """Why a vehicle's loads are dropped ("" if not), and the part they answer."""
         if message.run_id != self.run_id:
-            return "other_run"
+            return "other_run", 0
         if message.vehicle not in self.slices:
-            return "unknown_vehicle"
-        if self.state != "running" or message.window != self.window or message.iteration != self.iteration:
-            return "unexpected_window_or_iteration"
-        if message.vehicle in self._loads_n:
-            return "duplicate"
-        start, stop = self.windows[self.window]
+            return "unknown_vehicle", 0
+        if 0 <= message.window < len(self._superseded_from) and message.iteration >= \
+                self._superseded_from[message.window]:
+            return "superseded", 0  # answers to parts sent before their window was committed
+        if self.state != "running" or message.window != self.window:
+            return "unexpected_window_or_iteration", 0
+        part = next((index for index, (start, _) in enumerate(self._parts) if start == message.start), None)
+        if part is None:
+            return "wrong_size", 0
+        if message.iteration < self.iteration or (message.iteration == self.iteration and part < self._part):
+            return "unexpected_window_or_iteration", part
+        if message.iteration > self.iteration + 1 or (message.iteration == self.iteration + 1 and part >= self._part):
+            return "unexpected_window_or_iteration", part
+        if message.vehicle in self._loads_n.get((message.iteration, part), ()):
+            return "duplicate", part
+        start, stop = self._parts[part]
         columns = self.slices[message.vehicle]
         expected = (self.tyre_x_m.shape[0], stop - start + 1, columns.stop - columns.start)
         arrays = [np.asarray(values, dtype=float) for values in (message.loads_n, message.tyre_x_m)]
-        if message.start != start or any(values.shape != expected for values in arrays):
-            return "wrong_size"
+        if any(values.shape != expected for values in arrays):
+            return "wrong_size", part
         if not all(np.isfinite(values).all() for values in arrays):
-            return "not_finite"
+            return "not_finite", part
         planned = self.tyre_x_m[:, start : stop + 1, columns]
         if np.abs(arrays[1] - planned).max(initial=0.0) > POSITION_TOLERANCE_M:
-            return "wrong_positions"
-        return ""
+            return "wrong_positions", part
+        return "", part
 
     def _commit(self, solution: BridgeWindow, loads: np.ndarray, residual: float) -> list[Message]:
+        """Commit the converged window, then open the next one or finish."""
+        messages = self._commit_window(solution, loads[:, -1], residual, superseded_from=self.iteration)
+        if self.window + 1 < len(self.windows):
+            return messages + self._open_from(self.window + 1)
+        return messages + self._finish()
+
+    def _commit_window(self, solution: BridgeWindow, last_loads_n: np.ndarray, residual: float,
+                       superseded_from: int) -> list[Message]:
         window = self.window
         start, stop = self.windows[window]
         self.half.commit(solution)
-        self._held_n = loads[:, -1].copy()
+        self._held_n = last_loads_n.copy()
         statistics = self.statistics
         statistics.iterations += self.iteration
         statistics.max_window_iterations = max(statistics.max_window_iterations, self.iteration)
         statistics.max_residual = max(statistics.max_residual, residual)
         statistics.windows += 1
+        self._superseded_from.append(superseded_from)
         if self.on_commit is not None:
             self.on_commit(window, start, stop, solution)
-        messages: list[Message] = [
-            Commit(self.run_id, name, window, self.iteration, start, stop, solution.deflection_m[:, :, columns],
-                   solution.deflection_rate_m_s[:, :, columns]) for name, columns in self.slices.items()]
-        if window + 1 < len(self.windows):
-            return messages + self._open_window(window + 1)
+        return [Commit(self.run_id, name, window, self.iteration, start, stop, solution.deflection_m[:, :, columns],
+                       solution.deflection_rate_m_s[:, :, columns]) for name, columns in self.slices.items()]
+
+    def _finish(self) -> list[Message]:
         self.state = "finished"
         self._loads_n = {}
-        return messages + [Finish(self.run_id, name, len(self.windows)) for name in self.vehicles]
+        return [Finish(self.run_id, name, len(self.windows)) for name in self.vehicles]
 
     def _drop(self, reason: str) -> None:
         self.dropped[reason] += 1
@@ -348,8 +436,8 @@ class VehicleClient:
         if self.history is not None:
             self.history.tyre_loads_n[:, 0] = self.initial_loads_n
         self.window = 0
-        self._answered: tuple[int, int] | None = None  # (window, iteration) of the response kept
-        self._response: VehicleResponse | None = None
+        self._window_start = 0  # the current window's first sample
+        self._answered: dict[int, list[tuple[int, int, VehicleResponse]]] = {}  # iteration -> (start, stop, part)
         self.windows_committed = 0
 
     def hello(self) -> Hello:
@@ -374,41 +462,48 @@ class VehicleClient:
         return []
 
     def _on_deflection(self, message: Deflection) -> list[Message]:
-        window, iteration = message.window, message.iteration
+        """Integrate the part of the window the deflection covers: from the committed state for an iteration's
+        first part, from the end of the part before otherwise."""
+        window, iteration, start = message.window, message.iteration, message.start
         if window != self.window or self.state == "finished":
             self.dropped["unexpected_window_or_iteration"] += 1
             return []
-        if self._answered is not None and self._answered[0] == window and iteration <= self._answered[1]:
+        parts = self._answered.get(iteration)
+        latest = max(self._answered, default=-1)
+        if (parts is None and iteration <= latest) or (parts is not None and start < parts[-1][1]):
             self.dropped["duplicate"] += 1
             return []
-        expected_iteration = 0 if self._answered is None or self._answered[0] != window else self._answered[1] + 1
-        if iteration != expected_iteration:
+        if (parts is None and (iteration != latest + 1 or start != self._window_start)) or \
+                (parts is not None and start != parts[-1][1]):
             self.dropped["unexpected_window_or_iteration"] += 1
             return []
         deflection = np.asarray(message.deflection_m, dtype=float)
         rate = np.asarray(message.deflection_rate_m_s, dtype=float)
         batch, samples, tyres = self.tyre_x_m.shape
-        if deflection.shape != rate.shape or deflection.shape[::2] != (batch, tyres) or \
-                message.start < 0 or message.start + deflection.shape[1] > samples:
+        if deflection.shape != rate.shape or deflection.shape[::2] != (batch, tyres) or deflection.shape[1] < 1 or \
+                start + deflection.shape[1] > samples:
             self.dropped["wrong_size"] += 1
             return []
         if not (np.isfinite(deflection).all() and np.isfinite(rate).all()):
             self.dropped["not_finite"] += 1
             return []
         self.state = "running"
-        self._response = self.half.solve(message.start, deflection, rate)
-        self._answered = (window, iteration)
-        stop = message.start + deflection.shape[1]
-        tyre_x = self.tyre_x_m[:, message.start : stop]
+        response = self.half.solve(start, deflection, rate, initial_state=parts[-1][2].final_state if parts else None)
+        stop = start + deflection.shape[1] - 1
+        self._answered = {kept: value for kept, value in self._answered.items() if kept >= iteration - 1}
+        self._answered.setdefault(iteration, []).append((start, stop, response))
+        tyre_x = self.tyre_x_m[:, start : stop + 1]
         speeds = np.broadcast_to(self.tyre_speed_m_s[:, None, :], tyre_x.shape)
-        return [Loads(self.run_id, self.name, window, iteration, message.start, tyre_x, speeds,
-                      self._response.tyre_loads_n)]
+        return [Loads(self.run_id, self.name, window, iteration, start, tyre_x, speeds, response.tyre_loads_n)]
 
     def _on_commit(self, message: Commit) -> None:
-        if self._answered != (message.window, message.iteration - 1) or message.window != self.window:
+        """Commit the response that answered the iteration before the converged one (its parts joined)."""
+        parts = self._answered.get(message.iteration - 1)
+        if message.window != self.window or not parts or parts[0][0] != message.start or \
+                parts[-1][1] != message.stop:
             self.dropped["unexpected_window_or_iteration"] += 1
             return
-        response = self._response
+        response = join_responses([part for _, _, part in parts])
         start, stop = message.start, message.stop
         deflection = np.asarray(message.deflection_m, dtype=float)
         if deflection.shape != response.tyre_loads_n.shape or stop - start + 1 != deflection.shape[1]:
@@ -429,7 +524,7 @@ class VehicleClient:
             self.on_commit(message.window, start, stop, response, deflection, rate)
         self.window += 1
         self.windows_committed += 1
-        self._answered, self._response = None, None
+        self._window_start, self._answered = stop, {}
 
     def _on_finish(self, message: Finish) -> None:
         if message.windows != self.windows_committed:

@@ -62,6 +62,15 @@ def apply_matrix(array: np.ndarray, matrix: np.ndarray) -> np.ndarray:
     return (flat @ matrix.T).reshape(array.shape[:-1] + (matrix.shape[0],))
 
 
+def join_consecutive(arrays: list[np.ndarray], axis: int) -> np.ndarray:
+    """Series of consecutive propagations, each starting at the last sample of the one before, joined along the
+    sample ``axis`` with the shared samples once (a single one as it is)."""
+    if len(arrays) == 1:
+        return arrays[0]
+    tail = (slice(None),) * axis + (slice(1, None),)
+    return np.concatenate([arrays[0], *(array[tail] for array in arrays[1:])], axis=axis)
+
+
 class Trajectory:
     """The states of a propagation at every sample, as computed: the states themselves (short runs), or the
     complex modal coordinates z (batch, modes, steps) with x = Re(V z) (long runs). States, or outputs y = M x,

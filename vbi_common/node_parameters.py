@@ -62,6 +62,8 @@ NODE_PARAMETERS: dict[str, dict[str, NodeParameter]] = {
         NodeParameter("bridge_model", "plate", "deck model: plate (Rayleigh-Ritz) or beam", choices=("plate", "beam")),
         _REAL_TIME,
         NodeParameter("window_steps", -1, "coupling window W (-1: the scenario's, 0: whole crossing)", -1, 10**9),
+        NodeParameter("window_parts", 2, "parts each window is exchanged in, so that the bridge solves one part "
+                      "while the vehicles integrate the next (1: whole windows; the solution is the same)", 1, 64),
         NodeParameter("step_timeout_s", 10.0, "longest wait for a vehicle node's answer during a run", 0.05, 3600.0),
         NodeParameter("startup_timeout_s", 60.0, "longest wait for every vehicle node to join", 0.1, 3600.0),
         NodeParameter("wait_for_subscribers", -1, "start only when every sensor topic has this many subscribers "

@@ -16,7 +16,7 @@ from functools import cached_property
 
 import numpy as np
 
-from vbi_common.lti import DiscreteLTI, Trajectory, apply_matrix
+from vbi_common.lti import DiscreteLTI, Trajectory, apply_matrix, join_consecutive
 from vehicle_sim.vehicle import LinearVehicle
 
 METHODS = ("exact", "rk4")
@@ -47,6 +47,32 @@ class VehicleResponse:
     @property
     def final_state(self) -> np.ndarray:
         return self._trajectory.final_state()
+
+
+class JoinedResponse:
+    """Consecutive responses, each starting at the last sample of the one before, as one response over all
+    their samples (the shared samples once)."""
+
+    def __init__(self, parts: list[VehicleResponse]):
+        self._parts = parts
+        self.tyre_loads_n = join_consecutive([part.tyre_loads_n for part in parts], axis=1)
+
+    @cached_property
+    def states(self) -> np.ndarray:
+        return join_consecutive([part.states for part in self._parts], axis=1)
+
+    @cached_property
+    def accelerations(self) -> np.ndarray:
+        return join_consecutive([part.accelerations for part in self._parts], axis=1)
+
+    @property
+    def final_state(self) -> np.ndarray:
+        return self._parts[-1].final_state
+
+
+def join_responses(parts: list[VehicleResponse]) -> VehicleResponse | JoinedResponse:
+    """The responses of consecutive parts of a window as one (a single part as it is)."""
+    return parts[0] if len(parts) == 1 else JoinedResponse(parts)
 
 
 def _as_batch(array: np.ndarray) -> np.ndarray:

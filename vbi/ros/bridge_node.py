@@ -72,6 +72,7 @@ class BridgeNode(VbiNode):
         self.summary_path = declare_from_table(self, "bridge_node", "summary_path")
         self.expected_run_id = declare_from_table(self, "bridge_node", "run_id")
         self.window_steps = declare_from_table(self, "bridge_node", "window_steps")
+        self.window_parts = declare_from_table(self, "bridge_node", "window_parts")
         scenario = load_scenario(resolve_config_path(self.scenario_path))
         check_suite_points(len(scenario.sensor_points), self.scenario_path)
         self.scenario_hash = scenario.content_hash()
@@ -211,7 +212,8 @@ class BridgeNode(VbiNode):
             plan.tyre_speed_m_s(), [motion.name for motion in motions], plan.tyre_slices, windows,
             scenario.solver.tolerance, scenario.solver.max_iterations,
             on_commit=lambda window, start, stop, solution: self.active["committed"].add(
-                (window, solution), stop - start + (window == 0)))
+                (window, solution), stop - start + (window == 0)), window_parts=self.window_parts,
+            deck_length_m=scenario.bridge.length_m)
         self.get_logger().info(f"run {self.run_id}: {plan.step_count} steps, {len(windows)} window(s), "
                                f"{len(motions)} vehicle(s)")
 
@@ -267,7 +269,7 @@ class BridgeNode(VbiNode):
 
     def on_loads(self, vehicle: str, raw: bytes) -> None:
         session = self.session
-        if session is None or session.state != "running":
+        if session is None or session.state == "joining":
             return self.drop("unexpected_window_or_iteration")
         tyres = len(self.active["tyre_names"][vehicle])
         message, reason = decode_message(raw, vehicle, tyres, ("loads",))
@@ -275,7 +277,7 @@ class BridgeNode(VbiNode):
             return self.drop(reason)
         dropped = sum(session.dropped.values())
         outgoing = session.on_loads(message)
-        if sum(session.dropped.values()) > dropped:
+        if sum(session.dropped.values()) > dropped or not (outgoing or session.state == "running"):
             return None
         self.last_message = time.monotonic()
         self.active["answered"] = True
@@ -402,6 +404,7 @@ class BridgeNode(VbiNode):
                 "iterations": statistics.iterations if statistics else 0,
                 "max_window_iterations": statistics.max_window_iterations if statistics else 0,
                 "residual": statistics.max_residual if statistics else 0.0,
+                "superseded": statistics.superseded if statistics else 0,
                 "lockstep_wall_s": self.lockstep_wall_s}
 
     def summary(self) -> dict:
