@@ -31,6 +31,8 @@ TASK_RETRIES = 2
 
 #: The worker environment variable of Dask's nanny that the local cluster leaves unset (:func:`dask_client`).
 WORKER_MALLOC_KEY = "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_"
+#: Dask's statistical profiler, off in the local cluster's workers (:func:`dask_client`).
+WORKER_PROFILE_KEY = "distributed.worker.profile.enabled"
 
 _ADDRESS = re.compile(r"^(tcp|tls)://(\[[0-9a-fA-F:]+\]|[A-Za-z0-9_.-]+):([0-9]{1,5})$")
 
@@ -108,8 +110,11 @@ def dask_client(scheduler: str | None = None, workers: int | None = None,
     try:
         with _resource_tracker_stopped():  # after the cluster closed
             # Dask's nanny sets MALLOC_TRIM_THRESHOLD_=65536 in its workers, which turns glibc's dynamic mmap
-            # threshold off: a crossing's arrays are then mapped and unmapped each time, 1.4x slower (measured)
-            with sigint_handler(signal.SIG_IGN), dask.config.set({WORKER_MALLOC_KEY: None}):
+            # threshold off: a crossing's arrays are then mapped and unmapped each time, 1.4x slower (measured).
+            # Dask's profiler samples each worker's stack every 10 ms and keeps one call tree per second for the
+            # last distributed.admin.low-level-log-length (1000) seconds: the worker's memory then grows with the
+            # run's wall time for 17 minutes (measured: its trees were 80 % of a worker's growth)
+            with sigint_handler(signal.SIG_IGN), dask.config.set({WORKER_MALLOC_KEY: None, WORKER_PROFILE_KEY: False}):
                 cluster = LocalCluster(n_workers=count, threads_per_worker=1, processes=True, host="127.0.0.1",
                                        dashboard_address=None, silence_logs=logging.ERROR,
                                        # no dashboard; the scheduler's health routes on a free port, not 8787
