@@ -502,13 +502,17 @@ def _sample_count(study: Study, model, speed_m_s: float) -> int:
 
 
 def _sample_rows(result, decimation: int) -> dict[str, np.ndarray]:
-    """A crossing's channels at the sensor rate: name -> (samples, channels)."""
-    response = result.point_response()
+    """A crossing's channels at the sensor rate: name -> (samples, channels); the point response computed at the
+    sensor samples only (row by row the same values as ``result.point_response()``)."""
+    from bridge_sim.response import point_response
+
+    response = point_response(result.model.modal_model, result.modal_states[::decimation],
+                              result.modal_forces[::decimation], result.model.point_shapes)
     (accelerations,) = result.vehicle_accelerations.values()
     return {
-        "displacement": response.displacement_m[::decimation],
-        "velocity": response.velocity_m_s[::decimation],
-        "acceleration": response.acceleration_m_s2[::decimation],
+        "displacement": response.displacement_m,
+        "velocity": response.velocity_m_s,
+        "acceleration": response.acceleration_m_s2,
         "tyre_loads": -result.tyre_loads_n[::decimation],
         "contact_displacement": result.deflection_under_tyres_m[::decimation],
         "vehicle_acceleration": accelerations[::decimation],
@@ -532,13 +536,35 @@ def _measured(channels: dict[str, np.ndarray], noise: SensorNoise | None, seed: 
     return measured
 
 
+_STORES: OrderedDict = OrderedDict()
+_STORE_CACHE = 4
+#: The arrays a block writes.
+_BLOCK_ARRAYS = (*SERIES, "valid_samples", "error", "completed")
+
+
+def _store_arrays(study: Study, store: str) -> dict:
+    """The arrays of the study's store at ``store`` that a block writes, and ``time_s``: opened (the consolidated
+    metadata read) once per process, store and study (the last :data:`_STORE_CACHE` kept). The same study makes
+    the same array metadata, so a store deleted and made again by it is written through the same arrays."""
+    import zarr
+
+    key = (store, study.key)
+    if key in _STORES:
+        _STORES.move_to_end(key)
+        return _STORES[key]
+    group = zarr.open_group(store, mode="r+")
+    arrays = {name: group[name] for name in (*_BLOCK_ARRAYS, "time_s")}
+    _STORES[key] = arrays
+    while len(_STORES) > _STORE_CACHE:
+        _STORES.popitem(last=False)
+    return arrays
+
+
 def dataset_block(study: Study, store: str, block: int) -> list[tuple[int, str]]:
     """The task: solve block ``block``'s crossings one by one and write their region of every time series into
     the Zarr store at ``store`` (aligned to its chunks), then ``error`` and ``valid_samples``, then ``completed``.
     A crossing that fails is NaN, its error recorded and not completed. Returns (crossing, error or "")."""
     global _BLAS_LIMIT
-    import zarr
-
     from vbi.coupling import solve_crossings
     from vbi_common.threads import single_threaded_blas
 
@@ -546,7 +572,7 @@ def dataset_block(study: Study, store: str, block: int) -> list[tuple[int, str]]
         _BLAS_LIMIT = single_threaded_blas()
     span = study.block(block)
     crossings = study_crossings(study, span.start, span.stop)
-    group = zarr.open_group(store, mode="r+")
+    group = _store_arrays(study, store)
     samples = group["time_s"].shape[0]
     decimation = study.scenario.sensor_decimation
     arrays = {name: np.full((len(span), samples, group[name].shape[2]), np.nan, dtype=SERIES_DTYPE)
