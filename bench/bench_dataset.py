@@ -70,7 +70,7 @@ def wait_for_tests(poll_s: float = 20.0) -> None:
     while subprocess.run(["pgrep", "-f", "pytest"], capture_output=True).returncode == 0:
         if time.monotonic() - start > limit_s:
             WAIT_LIMIT_S = 0.0
-            print(f"  (pytest still running, the wait budget is spent: measuring anyway, loaded)", flush=True)
+            print("  (pytest still running, the wait budget is spent: measuring anyway, loaded)", flush=True)
             return
         time.sleep(poll_s)
     waited = time.monotonic() - start

@@ -64,6 +64,9 @@ STORE_FORMAT = 1
 #: dtype of the time series (crossing, sample, ...): float32 halves the store (7 significant digits, far below
 #: any sensor's noise); times and ground truth are float64.
 SERIES_DTYPE = np.float32
+#: Codec of the time series: Blosc LZ4 with byte shuffle, faster to write and smaller than Zarr's default zstd
+#: (bench/README.md: codecs measured).
+SERIES_COMPRESSOR = {"name": "blosc", "configuration": {"cname": "lz4", "clevel": 5, "shuffle": "shuffle"}}
 #: The per-crossing time series: name -> (third dimension, units, description).
 SERIES = {
     "displacement": ("point", "m", "deck displacement at the point, up positive"),
@@ -768,7 +771,7 @@ def create_store(study: Study, path: str | Path) -> Path:
             width = {"point": len(points), "tyre": len(truth["tyres"]), "dof": len(truth["dofs"])}[third]
             created = group.create_array(name, shape=(count, samples, width), dtype=SERIES_DTYPE,
                                          chunks=(chunk, samples, width), fill_value=np.nan,
-                                         dimension_names=("crossing", "sample", third))
+                                         compressors=[SERIES_COMPRESSOR], dimension_names=("crossing", "sample", third))
             created.attrs.update({"units": units, "description": description})
         group.create_array("valid_samples", shape=(count,), dtype=np.int64, chunks=per_crossing, fill_value=0,
                            dimension_names=("crossing",)).attrs.update(
