@@ -8,11 +8,13 @@ quantities + tyre loads, contact displacement and vehicle accelerations (docs/da
    `run_study` of a 400-crossing study (5 states x 16 speeds 15-30 m/s x 5 road profiles, full factorial) on a
    local cluster of 2 workers that is already up (``client=`` from ``dask_client(workers=2)``: the cluster's
    start is excluded; the store's creation, i.e. the states' models and ground truth, is included), alternating
-   in the same minutes with `run_campaign` (2 pool workers) over the same 16 speeds x 25 profiles = 400 rough-road
-   crossings (its model build included). Median of the paired runs and of their ratios. Also the end-to-end CLI
+   in the same minutes with `run_campaign` over the same 16 speeds x 25 profiles = 400 rough-road crossings (its
+   model build included) on the same running cluster (``client=``, the like-for-like pair) and on a cluster of
+   its own (``workers=2``, its start included, as `vbi campaign` runs). Median of the paired runs and of their
+   ratios. Also the end-to-end CLI
    `vbi dataset STUDY --out DIR --workers 2 --quiet` (cluster start and imports included), median of 2.
-2. Per crossing inside one process: `dataset_block` of a chunk of 8 crossings (a warm model), its time split
-   into the solve (`solve_crossings`, timed by wrapping it) and the rest (sampling, padding, the Zarr writes).
+2. Per crossing inside one process: `dataset_block` of a chunk of `chunk_crossings` (8) crossings (a warm model),
+   its time split into the solve (`solve_crossings`, timed by wrapping it) and the rest (sampling, padding, the Zarr writes).
 3. Memory: the same factors sampled to 1,000 and 10,000 crossings (1,000 and 4,000 if the 10,000 would take more
    than 8 min at the measured throughput), each on a fresh 2-worker cluster: each worker's peak RSS (psutil,
    sampled every 0.2 s from the client, and ru_maxrss from ``client.run`` at the end) and the client's peak RSS.
@@ -23,6 +25,7 @@ Before each round it waits while ``pgrep -f pytest`` finds a process (polls ever
 the rounds together, then it measures anyway and says so), and prints the load average at the start and the end.
 
 Run: .venv/bin/python bench/bench_dataset.py [--quick] [--pairs N] [--wait-limit-s S] [--only PART] [--keep DIR]
+  [--sizes N ...] [--chunk-crossings N]
   --quick: 80-crossing studies, one pair, memory at 100 vs 400 crossings (about a minute).
 """
 
@@ -83,11 +86,15 @@ def load() -> str:
     return "{:.2f} {:.2f} {:.2f}".format(*os.getloadavg())
 
 
+CHUNK_CROSSINGS = 8
+
+
 def write_study(folder: Path, name: str, crossings: str | int, profiles: int) -> Path:
     states = "\n".join(f"    {state}: {value}" for state, value in STATES.items())
     path = folder / f"{name}.yaml"
     path.write_text(f"scenario: {SCENARIO}\nseed: 0\ncrossings: {crossings}\nfactors:\n  state:\n{states}\n"
-                    f"  speed_m_s: [{', '.join(f'{v:g}' for v in SPEEDS)}]\n  road_profiles: {profiles}\n")
+                    f"  speed_m_s: [{', '.join(f'{v:g}' for v in SPEEDS)}]\n  road_profiles: {profiles}\n"
+                    f"chunk_crossings: {CHUNK_CROSSINGS}\n")
     return path
 
 
@@ -132,7 +139,7 @@ def _ru_maxrss_bytes() -> int:
 
 
 def throughput(folder: Path, crossings_study: Path, pairs: int, campaign_profiles: int) -> dict:
-    from vbi.datasets import load_study, run_study
+    from vbi.datasets import create_store, load_study, run_study
     from vbi.execution import dask_client
     from vbi.studies import run_campaign
     from vbi_common.scenario import load_scenario
@@ -141,34 +148,49 @@ def throughput(folder: Path, crossings_study: Path, pairs: int, campaign_profile
     scenario = load_scenario(SCENARIO)
     speeds = np.array(SPEEDS)
     print(f"\n1. throughput: study of {study.crossing_count} crossings on a running 2-worker cluster, and "
-          f"run_campaign of {campaign_profiles * len(SPEEDS)} crossings (2 pool workers), alternating", flush=True)
+          f"run_campaign of {campaign_profiles * len(SPEEDS)} crossings on the same cluster and on its own, "
+          "alternating", flush=True)
     wait_for_tests()
     print(f"  load average at start: {load()}  ({time.strftime('%H:%M:%S')})", flush=True)
-    dataset_rates, campaign_rates, ratios = [], [], []
+    dataset_rates, campaign_rates, ratios, own_rates, steady_rates = [], [], [], [], []
     with dask_client(workers=WORKERS) as client:
-        # warm the workers (imports, first model) on a throwaway store: the runs measured are then steady
+        # warm the workers (imports, first model) on a throwaway store and campaign: the runs measured are steady
         run_study(study, folder / "warm.zarr", client=client, progress=False)
         shutil.rmtree(folder / "warm.zarr")
+        run_campaign(scenario, speeds, 1, 0, "rough", client=client, progress=False)
+        start = time.perf_counter()
+        create_store(study, folder / "created.zarr")
+        creation_s = time.perf_counter() - start
+        shutil.rmtree(folder / "created.zarr")
         for pair in range(pairs):
             out = folder / f"throughput_{pair}.zarr"
             result = run_study(study, out, client=client, progress=False)
             dataset_rate = result.solved / result.wall_s
+            steady_rates.append(result.solved / (result.wall_s - creation_s))
             if pair == 0:
                 bytes_per_crossing = du_bytes(out) / study.crossing_count
             shutil.rmtree(out)
             start = time.perf_counter()
-            campaign = run_campaign(scenario, speeds, campaign_profiles, 0, "rough", workers=WORKERS, progress=False)
+            campaign = run_campaign(scenario, speeds, campaign_profiles, 0, "rough", client=client, progress=False)
             campaign_rate = campaign.crossings / (time.perf_counter() - start)
+            start = time.perf_counter()
+            own = run_campaign(scenario, speeds, campaign_profiles, 0, "rough", workers=WORKERS, progress=False)
+            own_rates.append(own.crossings / (time.perf_counter() - start))
             dataset_rates.append(dataset_rate)
             campaign_rates.append(campaign_rate)
             ratios.append(campaign_rate / dataset_rate)
             print(f"  pair {pair + 1}: dataset {dataset_rate:6.1f} crossings/s ({result.solved} in "
-                  f"{result.wall_s:.2f} s, {result.failed} failed)  campaign {campaign_rate:6.1f} crossings/s "
-                  f"({campaign.crossings})  campaign/dataset {ratios[-1]:.2f}x  load {load()}", flush=True)
-    print(f"  median: dataset {statistics.median(dataset_rates):.1f} crossings/s, campaign "
+                  f"{result.wall_s:.2f} s, {result.failed} failed)  campaign on the cluster {campaign_rate:6.1f} "
+                  f"crossings/s ({campaign.crossings})  campaign/dataset {ratios[-1]:.2f}x  campaign on its own "
+                  f"cluster (started in it) {own_rates[-1]:6.1f} crossings/s  load {load()}", flush=True)
+    print(f"  median: dataset {statistics.median(dataset_rates):.1f} crossings/s, campaign on the cluster "
           f"{statistics.median(campaign_rates):.1f} crossings/s, ratio (median of paired) "
-          f"{statistics.median(ratios):.2f}x (range {min(ratios):.2f}-{max(ratios):.2f}); "
-          f"store {bytes_per_crossing / 1e3:.1f} kB per crossing", flush=True)
+          f"{statistics.median(ratios):.2f}x (range {min(ratios):.2f}-{max(ratios):.2f}); campaign on its own "
+          f"cluster {statistics.median(own_rates):.1f} crossings/s; store {bytes_per_crossing / 1e3:.1f} kB per "
+          "crossing", flush=True)
+    print(f"  the store's creation (create_store alone, the states' models and ground truth, in this process): "
+          f"{creation_s:.2f} s; the dataset without it: {statistics.median(steady_rates):.1f} crossings/s "
+          "(median)", flush=True)
     cli = []
     for repeat in range(2):
         out = folder / f"cli_{repeat}.zarr"
@@ -255,6 +277,7 @@ def memory(folder: Path, sizes: list[int], profiles: int) -> None:
 
 
 def main() -> None:
+    global WAIT_LIMIT_S, CHUNK_CROSSINGS
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="small studies (about a minute)")
     parser.add_argument("--pairs", type=int, default=3, help="paired dataset/campaign runs (default 3)")
@@ -264,13 +287,15 @@ def main() -> None:
     parser.add_argument("--wait-limit-s", type=float, default=600.0,
                         help="longest wait for pytest runs to end, all rounds together (0: no wait; default 600)")
     parser.add_argument("--sizes", type=int, nargs="+", help="memory part: these study sizes instead")
+    parser.add_argument("--chunk-crossings", type=int, default=CHUNK_CROSSINGS,
+                        help=f"the studies' chunk_crossings (crossings per task; default {CHUNK_CROSSINGS})")
     args = parser.parse_args()
-    global WAIT_LIMIT_S
     WAIT_LIMIT_S = args.wait_limit_s
+    CHUNK_CROSSINGS = args.chunk_crossings
     parts = set(args.only or ("throughput", "per-crossing", "memory"))
     folder = Path(tempfile.mkdtemp(prefix="bench_dataset_", dir=args.keep))
     print(f"bench_dataset {time.strftime('%Y-%m-%d %H:%M:%S')}, {os.cpu_count()} cores, load average {load()}, "
-          f"stores in {folder}", flush=True)
+          f"chunk_crossings {CHUNK_CROSSINGS}, stores in {folder}", flush=True)
     try:
         if args.quick:  # 1 state x 16 speeds x 5 profiles = 80; campaign 16 x 5
             global STATES
