@@ -2,7 +2,9 @@
 iteration (vbi/protocol.py BridgeSession) over per-vehicle deflection/loads topics, one vehicle node per vehicle.
 Asserts nothing.
 
-* W = whole crossing, one vehicle (msg_config/paper_three_span.yaml, 20 m/s): the bridge node's lockstep time
+* W = whole crossing, one vehicle (msg_config/paper_three_span.yaml, 20 m/s), the nodes on the CPUs `vbi run`
+  gives them (the ``cpu`` parameter, vbi_common.latency.run_cpus) and the bridge's default window_parts,
+  alternating with window_parts 2 and with the nodes not pinned: the bridge node's lockstep time
   (summary "statistics"/"lockstep_wall_s": from the start of the iteration to the last commit) against
   solve_crossings(model, [20.0], window_steps=0) in-process, measured just before and after each ROS run (the
   machine's speed drifts by 1.5x within minutes): the median of 7 paired ratios and their range — target <= 2x.
@@ -38,6 +40,7 @@ from pathlib import Path
 from ros_round_trip import round_trip_us
 
 from vbi.coupling import build_crossing_model, solve_crossings, solve_traffic
+from vbi_common.latency import run_cpus
 from vbi_common.ros_env import DomainLease, localhost_environment
 from vbi_common.scenario import load_scenario
 from vbi_common.threads import single_threaded_blas
@@ -68,21 +71,24 @@ sys.exit(main(sys.argv[1:]))
 
 
 def node_run(environment, scenario: Path, vehicles: list[str], window_steps: int, work: Path,
-             low_latency: bool = True) -> dict:
-    """Bridge and vehicle nodes run directly; the bridge's summary statistics plus the vehicles' stream_publish_s."""
+             low_latency: bool = True, window_parts: int | None = None, pinned: bool = True) -> dict:
+    """Bridge and vehicle nodes run directly (``pinned``: on the CPUs `vbi run` gives them); the bridge's summary
+    statistics plus the vehicles' stream_publish_s."""
     bridge_summary = work / "bridge.json"
     common = ["-p", f"scenario:={scenario}", "-p", "wait_for_subscribers:=0",
               "-p", f"low_latency:={str(low_latency).lower()}"]
+    cpus = run_cpus(len(vehicles), sorted(os.sched_getaffinity(0))) if pinned else [-1] * (len(vehicles) + 1)
     for stale in work.glob("*.json"):
         stale.unlink()
     children = [subprocess.Popen(
         [sys.executable, "-m", "vbi.ros.bridge_node", "--ros-args", *common, "-p", f"window_steps:={window_steps}",
-         "-p", f"summary_path:={bridge_summary}"], env=environment, stdout=subprocess.DEVNULL,
+         "-p", f"summary_path:={bridge_summary}", "-p", f"cpu:={cpus[0]}",
+         *(["-p", f"window_parts:={window_parts}"] if window_parts else [])], env=environment, stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL)]
-    for name in vehicles:
+    for name, cpu in zip(vehicles, cpus[1:]):
         children.append(subprocess.Popen(
             [sys.executable, "-m", "vbi.ros.vehicle_node", "--ros-args", *common, "-p", f"vehicle:={name}",
-             "-p", f"speed_m_s:={SPEED}", "-p", f"summary_path:={work / f'vehicle_{name}.json'}"],
+             "-p", f"speed_m_s:={SPEED}", "-p", f"summary_path:={work / f'vehicle_{name}.json'}", "-p", f"cpu:={cpu}"],
             env=environment, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
     try:
         codes = [child.wait(timeout=TIMEOUT_S) for child in children]
@@ -108,13 +114,16 @@ def in_process_seconds(solve) -> float:
     return statistics.median(samples)
 
 
-def paired(environment, scenario: Path, vehicles: list[str], solve, work: Path) -> list[tuple[dict, float]]:
-    """PAIRS ROS runs at W = whole, each with the in-process solve just before and after (their mean)."""
-    pairs = []
+def paired(environment, scenario: Path, vehicles: list[str], solve, work: Path,
+           variants: tuple[dict, ...] = ({},)) -> list[list[tuple[dict, float]]]:
+    """PAIRS rounds of ROS runs at W = whole, one per variant (keyword arguments of :func:`node_run`), each with
+    the in-process solve just before and after (their mean); per variant its pairs."""
+    pairs: list[list[tuple[dict, float]]] = [[] for _ in variants]
     for _ in range(PAIRS):
-        before = in_process_seconds(solve)
-        run = node_run(environment, scenario, vehicles, 0, work)
-        pairs.append((run, (before + in_process_seconds(solve)) / 2))
+        for runs, variant in zip(pairs, variants):
+            before = in_process_seconds(solve)
+            run = node_run(environment, scenario, vehicles, 0, work, **variant)
+            runs.append((run, (before + in_process_seconds(solve)) / 2))
     return pairs
 
 
@@ -169,9 +178,11 @@ def main() -> None:
     with DomainLease() as lease, tempfile.TemporaryDirectory() as folder:
         environment = localhost_environment(lease.domain_id)
         work = Path(folder)
-        one = paired(environment, PAPER, paper_vehicles, lambda: solve_crossings(paper_model, [SPEED], window_steps=0), work)
-        three = paired(environment, TRAFFIC, traffic_vehicles, lambda: solve_traffic(traffic_model, window_steps=0),
-                       work)
+        one, one_parts, one_free = paired(environment, PAPER, paper_vehicles,
+                                          lambda: solve_crossings(paper_model, [SPEED], window_steps=0), work,
+                                          ({}, {"window_parts": 2}, {"pinned": False}))
+        three, three_free = paired(environment, TRAFFIC, traffic_vehicles,
+                                   lambda: solve_traffic(traffic_model, window_steps=0), work, ({}, {"pinned": False}))
         stepwise, blocking = [], []
         for _ in range(REPEATS):
             stepwise.append(node_run(environment, PAPER, paper_vehicles, 1, work))
@@ -192,7 +203,10 @@ def main() -> None:
           f"at end {load_end[0]:.2f} {load_end[1]:.2f} {load_end[2]:.2f}; {time.monotonic() - began:.0f} s")
     print(f"crossing at {SPEED:g} m/s, {steps} steps")
     print_paired("one vehicle", one, "<= 2x")
+    print_paired("one vehicle, window_parts 2", one_parts, "<= 2x")
+    print_paired("one vehicle, not pinned", one_free, "<= 2x")
     print_paired("three vehicles", three, "<= 2.5x")
+    print_paired("three vehicles, not pinned", three_free, "<= 2.5x")
     for label, runs in (("low_latency true", stepwise), ("low_latency false", blocking)):
         rates = [run["windows"] / run["lockstep_wall_s"] for run in runs]
         seconds = statistics.median(run["lockstep_wall_s"] for run in runs)

@@ -6,6 +6,7 @@ for a fraction of a millisecond resumes its next solve markedly slower (virtual 
 on cold caches); while a request for 0 us wake-up latency is held the kernel idles a CPU by polling instead
 (the figures: bench/README.md, bench/bench_ros.py). The request is system wide, lasts while the file stays
 open and ends with the process (the kernel closes the file on any exit, kill -9 included); idle CPUs spin meanwhile.
+:func:`pin_process` keeps a node on a CPU of its own (the ``cpu`` parameter; ``vbi run`` sets it, :func:`run_cpus`).
 """
 
 from __future__ import annotations
@@ -13,6 +14,8 @@ from __future__ import annotations
 import os
 import struct
 from pathlib import Path
+
+from vbi_common.errors import InputError
 
 PM_QOS_CPU_LATENCY = Path("/dev/cpu_dma_latency")
 
@@ -55,3 +58,41 @@ class CpuLatencyRequest:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def pin_process(cpu: int) -> None:
+    """Run every thread of this process (and those it starts later) on CPU ``cpu`` only; -1 leaves the scheduling
+    to the OS. Over ROS the two halves take turns: a process that stays on its own CPU keeps its caches between
+    its turns instead of following the other half around (bench/README.md). InputError for a CPU this process
+    may not use."""
+    if cpu < 0:
+        return
+    allowed = sorted(os.sched_getaffinity(0))
+    if cpu not in allowed:
+        raise InputError(f"cpu: must be -1 or one of the CPUs this process may use ({_ranges(allowed)}), got {cpu}")
+    for thread in os.listdir("/proc/self/task"):
+        try:
+            os.sched_setaffinity(int(thread), {cpu})
+        except ProcessLookupError:  # the thread ended meanwhile
+            pass
+
+
+def run_cpus(vehicles: int, cpus: list[int]) -> list[int]:
+    """CPUs for a run's bridge node and its ``vehicles`` vehicle nodes (in that order): the bridge on the first
+    of ``cpus``, the vehicles from the second on, round all of them (the bridge waits while the vehicles
+    integrate); with a single CPU -1 for all (nothing to separate)."""
+    if len(cpus) < 2:
+        return [-1] * (vehicles + 1)
+    return [cpus[0]] + [cpus[(1 + index) % len(cpus)] for index in range(vehicles)]
+
+
+def _ranges(values: list[int]) -> str:
+    """0-3,6 for [0, 1, 2, 3, 6]."""
+    parts, start = [], None
+    for index, value in enumerate(values):
+        if start is None:
+            start = value
+        if index + 1 == len(values) or values[index + 1] != value + 1:
+            parts.append(f"{start}" if start == value else f"{start}-{value}")
+            start = None
+    return ",".join(parts)

@@ -54,6 +54,8 @@ def _table(*parameters: NodeParameter) -> dict[str, NodeParameter]:
 
 _SCENARIO = NodeParameter("scenario", "paper_three_span.yaml", "scenario YAML (or a name in msg_config/)")
 _SUMMARY = NodeParameter("summary_path", "", "write a JSON run summary here")
+_CPU = NodeParameter("cpu", -1, "run the node's process on this CPU only (-1: wherever the OS schedules it; "
+                     "vbi run gives the bridge and the vehicle nodes CPUs of their own)", -1, 4095)
 _REAL_TIME = NodeParameter("real_time_factor", 0.0, "0: as fast as possible; 1: paced to the wall clock", 0.0, 1000.0)
 
 NODE_PARAMETERS: dict[str, dict[str, NodeParameter]] = {
@@ -69,6 +71,7 @@ NODE_PARAMETERS: dict[str, dict[str, NodeParameter]] = {
         NodeParameter("wait_for_subscribers", -1, "start only when every sensor topic has this many subscribers "
                       f"(and /clock one); {AUTO_WAIT}", -1, 100),
         NodeParameter("low_latency", True, LOW_LATENCY),
+        _CPU,
         NodeParameter("accelerometer_includes_gravity", True, "Imu z = a + g, as accelerometers report"),
         _SUMMARY,
         NodeParameter("run_id", "", "the run's identifier, which the vehicle nodes adopt (empty: a new random one)"),
@@ -84,6 +87,7 @@ NODE_PARAMETERS: dict[str, dict[str, NodeParameter]] = {
         NodeParameter("run_id", "", "join only the bridge of this run (empty: the bridge's run)"),
         NodeParameter("step_timeout_s", 10.0, "longest wait for the bridge node's answer", 0.05, 3600.0),
         NodeParameter("low_latency", True, LOW_LATENCY),
+        _CPU,
         NodeParameter("startup_timeout_s", 60.0, "longest wait for the bridge node to appear", 0.1, 3600.0),
         NodeParameter("integration_method", "exact", "vehicle integrator: exact or rk4", choices=("exact", "rk4")),
         NodeParameter("vehicle_damping_scale", 1.0, "factor on every vehicle damper", 0.0, 10.0),

@@ -68,6 +68,7 @@ class BridgeNode(VbiNode):
         self.startup_timeout_s = declare_from_table(self, "bridge_node", "startup_timeout_s")
         self.wait_for_subscribers = declare_from_table(self, "bridge_node", "wait_for_subscribers")
         self.hold_low_latency(declare_from_table(self, "bridge_node", "low_latency"))
+        self.pin_cpu(declare_from_table(self, "bridge_node", "cpu"))
         self.gravity_in_acceleration = declare_from_table(self, "bridge_node", "accelerometer_includes_gravity")
         self.summary_path = declare_from_table(self, "bridge_node", "summary_path")
         self.expected_run_id = declare_from_table(self, "bridge_node", "run_id")

@@ -35,7 +35,7 @@ from vbi_common.conventions import QosProfile as QosSpec
 from vbi_common.conventions import config_dir
 from vbi_common.errors import VbiError
 from vbi_common.files import atomic_output
-from vbi_common.latency import CpuLatencyRequest
+from vbi_common.latency import CpuLatencyRequest, pin_process
 from vbi_common.ros_env import DOMAIN_ID_RANGE, STOP_SIGNALS, fastdds_profile, record_stop_signal
 from vbi_common.threads import single_threaded_blas
 
@@ -214,6 +214,12 @@ class VbiNode(Node):
         if not self.latency_request.active:
             self.get_logger().info(f"low_latency: no CPU latency request ({self.latency_request.reason}); the "
                                    "lockstep runs slower (grant write access to it, or set low_latency false)")
+
+    def pin_cpu(self, cpu: int) -> None:
+        """The ``cpu`` parameter: this process on that CPU only (:func:`vbi_common.latency.pin_process`)."""
+        pin_process(cpu)
+        if cpu >= 0:
+            self.get_logger().info(f"running on CPU {cpu}")
 
     def drop(self, reason: str) -> None:
         """Count a lockstep message that was not used (another run, unexpected window or iteration, bad arrays)."""

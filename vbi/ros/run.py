@@ -29,6 +29,7 @@ from pathlib import Path
 
 from vbi_common.errors import InputError, VbiError
 from vbi_common.files import OutputLock, check_output_file, incomplete_path, lock_path, recording_path
+from vbi_common.latency import run_cpus
 from vbi_common.node_parameters import check_parameter
 from vbi_common.ros_env import DomainLease, localhost_environment
 from vbi_common.run_nodes import RUN_NODES, default
@@ -122,11 +123,15 @@ class SuiteRun:
         environment = self.environment()
         params_file = self.work / "params.yaml"
         write_params_file(params_file, self.parameters())
+        producers = [process for process in self.processes if process.partition("/")[0] != "recorder_node"]
+        cpus = dict(zip(producers, run_cpus(len(producers) - 1, sorted(os.sched_getaffinity(0)))))
         for process in self.processes:
             executable, _, vehicle = process.partition("/")
             log = self.work / f"{process.replace('/', '.')}.log"
             self.logs[process] = log
             own = ["-p", f"vehicle:={vehicle}", "-p", f"summary_path:={self._summary_path(process)}"] if vehicle else []
+            if process in cpus and "cpu" not in self.request.extra_parameters.get(executable, {}):
+                own += ["-p", f"cpu:={cpus[process]}"]
             self.children[process] = subprocess.Popen(
                 [sys.executable, "-m", f"vbi.ros.{executable}", "--ros-args", "--params-file", str(params_file), *own],
                 env=environment, stdout=open(log, "w"), stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,

@@ -54,6 +54,7 @@ class VehicleNode(VbiNode):
         self.expected_run_id = declare_from_table(self, "vehicle_node", "run_id")
         self.step_timeout_s = declare_from_table(self, "vehicle_node", "step_timeout_s")
         self.hold_low_latency(declare_from_table(self, "vehicle_node", "low_latency"))
+        self.pin_cpu(declare_from_table(self, "vehicle_node", "cpu"))
         self.startup_timeout_s = declare_from_table(self, "vehicle_node", "startup_timeout_s")
         method = declare_from_table(self, "vehicle_node", "integration_method")
         damping_scale = declare_from_table(self, "vehicle_node", "vehicle_damping_scale")
