@@ -3,7 +3,7 @@
 
 1. Writes a study of the paper's bridge (msg_config/paper_three_span.yaml) in two states, ``healthy`` and
    ``span2_loss`` (span 2's middle third at 70 % stiffness), each crossed at several speeds on several rough road
-   profiles; the scenario copy has a longer free-vibration tail (the store itself is noise-free).
+   profiles; the scenario copy has a longer free-vibration tail and no sensor noise (a noise-free store).
 2. Runs ``vbi dataset STUDY.yaml --out DIR.zarr``.
 3. Opens the store with ``xarray.open_zarr`` and, per crossing, takes the free vibration after the vehicle has
    left the deck (from the exit time (L + wheelbase) / V to ``valid_samples``): an (n_samples x n_channels) array
