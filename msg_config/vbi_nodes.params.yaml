@@ -11,7 +11,7 @@ bridge_node:
     startup_timeout_s: 60.0
     wait_for_subscribers: -1         # -1: wait for a running recorder's subscriptions (none: start at once); N: N each
     low_latency: true                # hold a 0 us CPU wake-up latency request (/dev/cpu_dma_latency) while running
-    cpu: -1                          # run on this CPU only (-1: the OS decides; vbi run gives each node its own)
+    cpu: -1                          # run on this CPU only (-1: the OS decides; vbi run gives each node its own if it can)
     accelerometer_includes_gravity: true
     summary_path: ""
     run_id: ""                       # the run's identifier, adopted by the vehicle nodes (empty: a random one)

@@ -31,9 +31,9 @@ def test_cpu_latency_request_holds_the_value_and_fails_softly(tmp_path):
 
 def test_run_cpus_give_the_bridge_and_each_vehicle_a_cpu():
     assert run_cpus(1, [0, 1]) == [0, 1]  # the paper's run on two cores: one each
-    assert run_cpus(3, [2, 5, 7, 9]) == [2, 5, 7, 9]  # enough CPUs: all apart
-    assert run_cpus(3, [0, 1]) == [0, 1, 0, 1]  # more vehicles than CPUs: round all of them from the second
-    assert run_cpus(2, [3]) == [-1, -1, -1]  # one CPU: nothing to separate
+    assert run_cpus(3, [2, 5, 7, 9, 11]) == [2, 5, 7, 9]  # enough CPUs: all apart
+    assert run_cpus(3, [0, 1]) == [-1] * 4  # fewer CPUs than nodes: left to the OS
+    assert run_cpus(0, [3]) == [3]
 
 
 PINNED = """

@@ -78,12 +78,12 @@ def pin_process(cpu: int) -> None:
 
 
 def run_cpus(vehicles: int, cpus: list[int]) -> list[int]:
-    """CPUs for a run's bridge node and its ``vehicles`` vehicle nodes (in that order): the bridge on the first
-    of ``cpus``, the vehicles from the second on, round all of them (the bridge waits while the vehicles
-    integrate); with a single CPU -1 for all (nothing to separate)."""
-    if len(cpus) < 2:
+    """CPUs for a run's bridge node and its ``vehicles`` vehicle nodes (in that order): one each from ``cpus``
+    when there are enough, else -1 for all (several vehicle nodes sharing a CPU integrate one after the other,
+    while the OS spreads them over the CPUs the waiting bridge leaves idle: bench/README.md)."""
+    if len(cpus) < vehicles + 1:
         return [-1] * (vehicles + 1)
-    return [cpus[0]] + [cpus[(1 + index) % len(cpus)] for index in range(vehicles)]
+    return cpus[: vehicles + 1]
 
 
 def _ranges(values: list[int]) -> str:

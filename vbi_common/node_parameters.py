@@ -54,8 +54,8 @@ def _table(*parameters: NodeParameter) -> dict[str, NodeParameter]:
 
 _SCENARIO = NodeParameter("scenario", "paper_three_span.yaml", "scenario YAML (or a name in msg_config/)")
 _SUMMARY = NodeParameter("summary_path", "", "write a JSON run summary here")
-_CPU = NodeParameter("cpu", -1, "run the node's process on this CPU only (-1: wherever the OS schedules it; "
-                     "vbi run gives the bridge and the vehicle nodes CPUs of their own)", -1, 4095)
+_CPU = NodeParameter("cpu", -1, "run the node's process on this CPU only (-1: wherever the OS schedules it; vbi "
+                     "run gives the bridge and the vehicle nodes CPUs of their own when there are enough)", -1, 4095)
 _REAL_TIME = NodeParameter("real_time_factor", 0.0, "0: as fast as possible; 1: paced to the wall clock", 0.0, 1000.0)
 
 NODE_PARAMETERS: dict[str, dict[str, NodeParameter]] = {
