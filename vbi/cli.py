@@ -598,7 +598,7 @@ def build_parser() -> argparse.ArgumentParser:
         "campaign",
         help="AF against speed over many road profiles (Figures 8-10, 15-17)",
         description="Every (profile, speed) crossing, at most 1,000,000, on a local Dask cluster of --workers "
-        "processes (in one process below 40 crossings, or with --workers 1) or on the Dask cluster at --scheduler; "
+        "processes (in one process below 300 crossings, or with --workers 1) or on the Dask cluster at --scheduler; "
         "writes DIR/af.csv (as the "
         "crossings finish), DIR/summary.json (min/mean/max/std per speed and point) and plots. Ctrl-C keeps the "
         "finished crossings in af.csv and summary.json and exits 130.",
@@ -613,7 +613,7 @@ def build_parser() -> argparse.ArgumentParser:
                           help="factor on every vehicle damper (Figure 15(c) uses 0.1)")
     campaign.add_argument("--out", required=True, metavar="DIR", help="output folder")
     _add_execution_options(campaign, "(default: this machine's cores)",
-                           "the cores, one process below 40 crossings")
+                           "the cores, one process below 300 crossings")
     campaign.add_argument("--quiet", action="store_true", help="no progress bar")
     campaign.set_defaults(handler=command_campaign)
 

@@ -37,9 +37,10 @@ from vbi_common.threads import single_threaded_blas
 MAX_SPEEDS = 10_000
 #: Most crossings of a campaign: hours of work on a few cores (bench/README.md) and an af.csv of 9 million rows.
 MAX_CROSSINGS = 1_000_000
-#: Fewest crossings solved on a local Dask cluster: below it the cluster's start-up and the contention with the
-#: plot workers' imports cost about what the workers save (bench/README.md); fewer run in this process.
-MIN_POOL_CROSSINGS = 40
+#: Fewest crossings solved on a local Dask cluster by default: below it the cluster's start (scheduler, workers and
+#: their imports) costs more than its workers save on a 2-core machine (bench/README.md,
+#: bench/bench_campaign_workers.py); fewer run in this process (``--workers N`` asks for the cluster anyway).
+MIN_POOL_CROSSINGS = 300
 
 
 def parse_speed_range(text: str) -> np.ndarray:
