@@ -167,8 +167,9 @@ class BridgeSession:
     vehicle answered part k of iteration i, while the vehicles integrate part k + 1, so the two halves overlap;
     the iterates, the convergence test and the committed solution are those of whole windows. Given
     ``deck_length_m``, a window from the sample on which no tyre touches the deck again
-    (:func:`vbi_common.crossing.contact_step_count`) has nothing to iterate: the bridge sends its iteration 0 and commits it at once (the vehicles' answers to it are
-    superseded), the same solution as iterating, since loads off the deck add no modal force."""
+    (:func:`vbi_common.crossing.contact_step_count`) has nothing to iterate: the bridge sends its iteration 0
+    and commits it at once (the vehicles' answers to it are superseded), the same solution as iterating, since
+    loads off the deck add no modal force."""
 
     def __init__(self, run_id: str, scenario_hash: str, half: BridgeHalf, tyre_x_m: np.ndarray,
                  tyre_speed_m_s: np.ndarray, vehicles: list[str], tyre_slices: list[slice],

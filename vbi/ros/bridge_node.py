@@ -205,7 +205,8 @@ class BridgeNode(VbiNode):
             "tyre_names": {motion.name: [tyre.name for tyre in vehicle.tyres]
                            for motion, vehicle in zip(motions, self.crossing_model.vehicles)},
             "committed": CommittedBatch(), "pending": deque(), "static": static_envelope(self.crossing_model, motions),
-            "max_down": np.full(len(self.points), -np.inf), "noise": self._noise(plan.step_count // self.scenario.sensor_decimation + 1),
+            "max_down": np.full(len(self.points), -np.inf),
+            "noise": self._noise(plan.step_count // self.scenario.sensor_decimation + 1),
             "wall_start": None, "answered": False, "speed_m_s": speed,
         }
         self.session = BridgeSession(
