@@ -15,7 +15,7 @@ from pathlib import Path
 
 from vbi_common.errors import InputError, VbiError
 from vbi_common.node_parameters import MAX_SEED, NODE_PARAMETERS
-from vbi_common.scenario import Scenario, load_scenario, with_overrides
+from vbi_common.scenario import SINGLE_VEHICLE_NAME, Scenario, load_scenario, with_overrides
 
 
 def _terms(text: str) -> tuple[int, int]:
@@ -111,18 +111,54 @@ def command_vehicle_modes(args: argparse.Namespace) -> int:
     from vehicle_sim.models import vehicle_from_config
 
     scenario = load_scenario(args.scenario)
-    vehicle = vehicle_from_config(scenario.vehicle)
-    modes = vehicle.modal_analysis()
+    configs = {SINGLE_VEHICLE_NAME: scenario.vehicle} if scenario.traffic is None else \
+        {entry.name: entry.vehicle for entry in scenario.traffic}
+    vehicles = {name: vehicle_from_config(config) for name, config in configs.items()}
     if args.json:
-        print(json.dumps([{"name": m.name, "frequency_hz": float(m.frequency_hz), "damping_ratio": float(m.damping_ratio)} for m in modes]))
+        tables = {name: [{"name": m.name, "frequency_hz": float(m.frequency_hz),
+                          "damping_ratio": float(m.damping_ratio)} for m in vehicle.modal_analysis()]
+                  for name, vehicle in vehicles.items()}
+        print(json.dumps(tables[SINGLE_VEHICLE_NAME] if scenario.traffic is None else tables))
         return 0
-    print(f"{scenario.name}: {vehicle.name} vehicle, {vehicle.dof_count} DOF, {vehicle.state_size} state equations")
-    print(f"{'':>2}  {'mode':<20}  {'frequency_hz':>12}  {'damping_ratio':>13}")
-    for index, mode in enumerate(modes, start=1):
-        print(f"{index:>2}  {mode.name:<20}  {mode.frequency_hz:>12.3f}  {mode.damping_ratio:>13.3f}")
-    loads = ", ".join(f"{tyre.name} {load / 1e3:.2f}" for tyre, load in zip(vehicle.tyres, vehicle.static_tyre_loads_n))
-    print(f"static tyre loads [kN]: {loads} (total {vehicle.total_weight_n / 1e3:.2f})")
+    for name, vehicle in vehicles.items():
+        traffic = "" if scenario.traffic is None else f" {name}:"
+        print(f"{scenario.name}:{traffic} {vehicle.name} vehicle, {vehicle.dof_count} DOF, {vehicle.state_size} "
+              "state equations")
+        print(f"{'':>2}  {'mode':<20}  {'frequency_hz':>12}  {'damping_ratio':>13}")
+        for index, mode in enumerate(vehicle.modal_analysis(), start=1):
+            print(f"{index:>2}  {mode.name:<20}  {mode.frequency_hz:>12.3f}  {mode.damping_ratio:>13.3f}")
+        loads = ", ".join(f"{tyre.name} {load / 1e3:.2f}" for tyre, load in zip(vehicle.tyres,
+                                                                              vehicle.static_tyre_loads_n))
+        print(f"static tyre loads [kN]: {loads} (total {vehicle.total_weight_n / 1e3:.2f})")
     return 0
+
+
+def _traffic_wheel_lines_m(scenario: Scenario):
+    """The deck y of every wheel line of a traffic scenario's vehicles, from the largest down (as the surface of
+    a traffic run is read, :func:`vehicle_sim.crossing.traffic_surface`)."""
+    import numpy as np
+
+    from vbi_common.crossing import vehicle_motion
+    from vehicle_sim.models import vehicle_from_config
+
+    lines = []
+    for entry in scenario.traffic:
+        vehicle = vehicle_from_config(entry.vehicle)
+        lines.append(vehicle_motion(scenario, entry, vehicle.tyre_x_offsets_m, vehicle.tyre_y_offsets_m).tyre_y_m)
+    return np.unique(np.concatenate(lines))[::-1]
+
+
+def _write_surface_csv(surface, path: Path) -> None:
+    """Columns x_m and one per wheel line, y_<y>_m (elevation in m, up); written atomically."""
+    import csv
+
+    from vbi_common.files import atomic_output
+
+    with atomic_output(path) as temporary, open(temporary, "w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(["x_m", *(f"y_{y:g}_m" for y in surface.lines_y_m)])
+        writer.writerows([f"{x:.9g}", *(f"{z:.9g}" for z in column)]
+                         for x, column in zip(surface.x_m, surface.elevation_m.T))
 
 
 def _positive(name: str, limits: tuple[float, float] | None = None, unit: str = ""):
@@ -207,6 +243,19 @@ def command_road(args: argparse.Namespace) -> int:
             f"quarter of the length holding at least {MIN_WELCH_SEGMENT_SAMPLES} stations {road.sample_spacing_m:g} m "
             f"apart; must be at least {4 * shortest_segment_m:g} m"
         )
+    if scenario.traffic is not None:
+        if plot_path:
+            raise InputError(f"--plot: shows one vehicle's two tracks; {args.scenario} has a traffic of "
+                             f"{len(scenario.traffic)} vehicles (write its wheel lines with --out only)")
+        from vehicle_sim.road import generate_surface
+
+        surface = generate_surface(road, args.length_m, _traffic_wheel_lines_m(scenario), seed=args.seed)
+        _write_surface_csv(surface, out_path)
+        rms = ", ".join(f"{1e3 * line.std():.2f}" for line in surface.elevation_m)
+        print(f"{out_path}: {surface.x_m.size} stations every {road.sample_spacing_m:g} m, class "
+              f"{road.roughness_class} (a = {roughness_coefficient(road):.3g}), the traffic's {surface.line_count} "
+              f"wheel lines at y = {', '.join(f'{y:g}' for y in surface.lines_y_m)} m, rms {rms} mm")
+        return 0
     track_width = scenario.vehicle.track_width_m
     profile = generate_profile(road, args.length_m, track_width, seed=args.seed)
     coefficient = roughness_coefficient(road)
@@ -354,6 +403,10 @@ def command_campaign(args: argparse.Namespace) -> int:
     if not (0.0 <= args.vehicle_damping_scale <= 10.0):
         raise InputError(f"--vehicle-damping-scale: must be in [0, 10], got {args.vehicle_damping_scale:g}")
     scenario = load_scenario(args.scenario)
+    if scenario.traffic is not None:
+        raise InputError(f"{args.scenario}: a campaign sweeps the speed of one vehicle (vehicle:); this scenario has a "
+                         f"traffic: of {len(scenario.traffic)} vehicles at their own speeds (vbi simulate or vbi run "
+                         "solves it)")
     road = args.road or scenario.road.surface
     if road == "csv":
         raise InputError("--road: a campaign needs smooth or rough roads (the scenario's road is a CSV profile)")
@@ -563,7 +616,8 @@ def build_parser() -> argparse.ArgumentParser:
         "road",
         help="generate a rough road (left and right tracks) to CSV",
         description="Gaussian roughness with the PSD of eq 16 on two tracks a trackwidth apart with the isotropic "
-        "coherence of eqs 18-19. Writes columns x_m,left_m,right_m.",
+        "coherence of eqs 18-19. Writes columns x_m,left_m,right_m; for a traffic scenario, x_m and one column "
+        "y_<y>_m per wheel line of its vehicles (one surface, as a traffic run reads it).",
     )
     road.add_argument("scenario", help="scenario YAML file (road section, vehicle trackwidth)")
     road.add_argument("--length-m", type=_positive("length"), required=True, help="profile length [m]")

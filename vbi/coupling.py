@@ -212,7 +212,8 @@ def solve_crossings(
 ) -> list[CrossingResult]:
     """Solve a batch of single-vehicle crossings together (same scenario; one speed and road seed each)."""
     if model.has_traffic:
-        raise InputError("the scenario's traffic gives every vehicle's speed; solve it with solve_traffic")
+        raise InputError("solve_crossings: the scenario's traffic: gives every vehicle's speed; solve it with "
+                         "vbi.coupling.solve_traffic (vbi simulate)")
     speeds = np.atleast_1d(np.asarray(speeds_m_s, dtype=float))
     if speeds.size == 0:
         raise InputError("no speeds to simulate")

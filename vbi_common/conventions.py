@@ -16,7 +16,7 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from vbi_common.errors import ScenarioError
-from vbi_common.scenario import read_yaml
+from vbi_common.scenario import read_yaml_file
 
 PACKAGE = "vbi"
 #: Standard gravity [m/s^2]: the static loads, and what an accelerometer reading adds to a + g.
@@ -131,9 +131,10 @@ def config_dir() -> Path:
 def load_conventions(path: str | None = None) -> Conventions:
     """Parse and validate topics.yaml (default: the one in :func:`config_dir`)."""
     source = Path(path) if path else config_dir() / "topics.yaml"
+    _, data = read_yaml_file(source, "topic conventions")
     try:
-        conventions = Conventions.model_validate(read_yaml(source.read_text()))
-    except (OSError, ValidationError) as error:
+        conventions = Conventions.model_validate(data)
+    except ValidationError as error:
         raise ScenarioError(f"{source}: invalid topic conventions: {str(error).splitlines()[0]}") from None
     specs = [conventions.clock, *conventions.lockstep.__dict__.values(), *conventions.sensors.__dict__.values(),
              *conventions.vehicle.__dict__.values()]

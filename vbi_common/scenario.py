@@ -41,6 +41,9 @@ MAX_TRANSVERSE_TERMS = 30
 MAX_TRAFFIC_VEHICLES = 32
 #: The name of a scenario's single ``vehicle:`` (its streams are under /vehicle/NAME/...).
 SINGLE_VEHICLE_NAME = "vehicle"
+#: A token of a ROS 2 topic name as rmw_validate_full_topic_name accepts it (letters, digits and _, not starting with a
+#: digit), lower-case here, as the scenario's names are.
+ROS_NAME_TOKEN = re.compile(r"^[a-z_][a-z0-9_]*$")
 MAX_ENTRY_TIME_S = 3600.0
 
 
@@ -404,12 +407,21 @@ class TrafficVehicle(_Strict):
     driving in -x); ``entry_time_s`` is when its first axle reaches its entry end of the deck (x = 0 for +x,
     x = L for -x), on the scenario's time axis."""
 
-    name: str = Field(pattern=r"^[a-z0-9_]+$", max_length=64)
+    name: str = Field(min_length=1, max_length=64)
     vehicle: "VehicleConfig"
     lane_offset_m: NonNegativeFloat = 1.0
     direction: Literal["+x", "-x"] = "+x"
     entry_time_s: float = Field(0.0, ge=0.0, le=MAX_ENTRY_TIME_S, allow_inf_nan=False)
     speed_m_s: float = Field(ge=MIN_SPEED_M_S, le=MAX_SPEED_M_S, allow_inf_nan=False)
+
+    @field_validator("name")
+    @classmethod
+    def _ros_token(cls, value: str) -> str:
+        """The name is a token of the vehicle's topics (/vehicle/NAME/..., /vbi/lockstep/NAME/...)."""
+        if not ROS_NAME_TOKEN.match(value):
+            raise ValueError(f"{value!r} is not a ROS topic token (it names the vehicle's topics): lower-case letters, "
+                             "digits and _, starting with a letter or _")
+        return value
 
 
 class Crossing(_Strict):
@@ -662,8 +674,32 @@ class YamlLimitError(yaml.YAMLError):
     """A YAML document beyond :data:`MAX_YAML_NODES` nodes, or an alias inside the node it repeats."""
 
 
+class YamlDuplicateKeyError(yaml.YAMLError):
+    """A key given twice in one mapping (YAML forbids it; PyYAML would keep the last silently)."""
+
+    def __init__(self, key: object, mark, first_mark) -> None:
+        super().__init__(f"duplicate key {key!r} at line {mark.line + 1}, column {mark.column + 1} (first at line "
+                         f"{first_mark.line + 1}); each key may appear once in a mapping")
+
+
 class _Yaml12Loader(yaml.CSafeLoader):
-    """The C (libyaml) safe loader, reading YAML 1.2 floats such as 1e-6 or 14.54e10 as numbers, not strings."""
+    """The C (libyaml) safe loader, reading YAML 1.2 floats such as 1e-6 or 14.54e10 as numbers, not strings, and
+    refusing a key repeated in one mapping (:class:`YamlDuplicateKeyError`)."""
+
+    def construct_mapping(self, node, deep=False):
+        if isinstance(node, yaml.MappingNode):
+            first_marks: dict = {}
+            for key_node, _ in node.value:
+                if key_node.tag == "tag:yaml.org,2002:merge":
+                    continue  # merged keys may be overridden: that is what << is for
+                key = self.construct_object(key_node, deep=True)
+                try:
+                    first = first_marks.setdefault(key, key_node.start_mark)
+                except TypeError:
+                    continue  # an unhashable key: the base constructor names it
+                if first is not key_node.start_mark:
+                    raise YamlDuplicateKeyError(key, key_node.start_mark, first)
+        return super().construct_mapping(node, deep)
 
 
 _Yaml12Loader.add_implicit_resolver(
@@ -774,7 +810,7 @@ def read_yaml_file(path: Path, what: str) -> tuple[str, object]:
         raise ScenarioError(f"{path}: cannot read {what} file ({error})") from None
     try:
         return text, read_yaml(text)
-    except YamlLimitError as error:
+    except (YamlLimitError, YamlDuplicateKeyError) as error:
         raise ScenarioError(f"{path}: {error}") from None
     except yaml.YAMLError as error:
         mark = getattr(error, "problem_mark", None)
