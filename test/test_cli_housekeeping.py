@@ -85,6 +85,25 @@ for denominator, x, zi, (y, zf) in got:
 """)
 
 
+def test_the_private_scipy_extensions_load_as_the_fast_path_expects():
+    """The C entry points loaded by file (vbi_common.lti.scipy_extension) are there with the signatures used: a scipy
+    upgrade that moves or changes them fails here by name, not by falling back silently to the slow imports."""
+    _fresh_python("""
+import sys
+import numpy as np
+from vbi_common.lti import scipy_extension
+sigtools = scipy_extension("scipy.signal._sigtools")
+zeros = scipy_extension("scipy.optimize._zeros")
+assert sigtools is not None, "scipy.signal._sigtools: no extension file in this scipy"
+assert zeros is not None, "scipy.optimize._zeros: no extension file in this scipy"
+assert callable(getattr(sigtools, "_linear_filter", None)), "scipy.signal._sigtools._linear_filter is gone"
+assert callable(getattr(zeros, "_brentq", None)), "scipy.optimize._zeros._brentq is gone"
+y, zf = sigtools._linear_filter(np.array([1.0]), np.array([1.0, -0.5]), np.ones((1, 3)), -1, np.zeros((1, 1)))
+assert np.allclose(y, [[1.0, 1.5, 1.75]]) and np.allclose(zf, [[0.875]]), (y, zf)
+assert "scipy.signal" not in sys.modules and "scipy.optimize" not in sys.modules
+""")
+
+
 def test_brentq_is_scipy_optimize_brentq_to_the_bit():
     _fresh_python("""
 import numpy as np
