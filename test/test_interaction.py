@@ -144,3 +144,25 @@ def test_absurd_tyre_stiffness_is_refused_by_the_time_step_check(paper_scenario)
     stiff = dict(paper_scenario.vehicle.model_dump(), k1_n_m=1e15, k2_n_m=1e15)
     with pytest.raises(InputError, match="solver.time_step_s .* above the period of the vehicle mode"):
         build_crossing_model(with_sections(paper_scenario, vehicle=stiff))
+
+
+def test_the_solvers_run_with_one_blas_thread_and_restore_the_callers_limit(paper_model, monkeypatch):
+    """Issue 27: solve_crossings and solve_traffic limit BLAS to one thread themselves (not only the CLI), and give the
+    caller's limit back; two threads are asked for first, so the limit is seen on any machine."""
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    import vbi.coupling
+
+    inside = []
+    solve_batch = vbi.coupling._solve_batch
+
+    def recording(*arguments):
+        inside.append({library["num_threads"] for library in threadpool_info() if library["user_api"] == "blas"})
+        return solve_batch(*arguments)
+
+    monkeypatch.setattr(vbi.coupling, "_solve_batch", recording)
+    with threadpool_limits(limits=2, user_api="blas"):
+        solve_crossings(paper_model, [40.0, 50.0])
+        after = {library["num_threads"] for library in threadpool_info() if library["user_api"] == "blas"}
+    assert inside == [{1}, {1}]
+    assert after == {2}

@@ -27,6 +27,7 @@ from vbi_common.crossing import TrafficPlan, VehicleMotion, check_time_step, pla
 from vbi_common.errors import InputError
 from vbi_common.lti import apply_matrix
 from vbi_common.scenario import Scenario, SensorPoint, TrafficVehicle
+from vbi_common.threads import one_blas_thread
 from vehicle_sim.crossing import prepare_traffic
 from vehicle_sim.integrators import VehicleIntegrator
 from vehicle_sim.models import vehicle_from_config
@@ -241,8 +242,9 @@ def solve_events(model: CrossingModel, events: list[list[VehicleMotion]], seeds:
         raise InputError(f"{len(seeds)} road seeds for {len(events)} events")
     road = scenario.road if road_surface is None else scenario.road.model_copy(update={"surface": road_surface})
     window_steps = scenario.solver.window_steps if window_steps is None else window_steps
-    return [result for motions, seed in zip(events, seeds)
-            for result in _solve_batch(model, [motions], [seed], road, window_steps)]
+    with one_blas_thread():
+        return [result for motions, seed in zip(events, seeds)
+                for result in _solve_batch(model, [motions], [seed], road, window_steps)]
 
 
 def _solve_batch(model: CrossingModel, events: list[list[VehicleMotion]], seeds: list[int | None], road,
