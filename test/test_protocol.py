@@ -46,7 +46,9 @@ def session_and_clients(scenario, run_id="run1", window_parts=1):
     names = [motion.name for motion in motions]
     session = BridgeSession(run_id, "hash", BridgeHalf(model.bridge_system, 1, tyre_x), tyre_x, speeds, names,
                             plan.tyre_slices, windows, scenario.solver.tolerance, scenario.solver.max_iterations,
-                            on_commit=keep, window_parts=window_parts, deck_length_m=scenario.bridge.length_m)
+                            on_commit=keep, window_parts=window_parts, deck_length_m=scenario.bridge.length_m,
+                            tyre_names={name: [t.name for t in vehicle.tyres] for name, vehicle in zip(names,
+                                                                                                   model.vehicles)})
     clients = {name: VehicleClient(run_id, name, "hash", half, [t.name for t in vehicle.tyres], tyre_x[:, :, columns],
                                    speeds[:, columns])
                for name, half, vehicle, columns in zip(names, halves, model.vehicles, plan.tyre_slices)}
@@ -133,10 +135,12 @@ def test_protocol_over_bytes_equals_simulate(window_steps, window_parts, chaos):
         return
     # every repeat and stale copy was dropped by a state machine; the forged and corrupted ones by the codec or it
     assert dropped_bytes > 0
-    assert session.dropped["duplicate"] + session.dropped["unexpected_window_or_iteration"] > 0
-    assert session.dropped["other_run"] > 0
+    # a repeat or a stale copy is a duplicate, never taken for a message out of turn (issue 22, item 24)
+    assert session.dropped["duplicate"] > 0 and session.dropped["other_run"] > 0
+    assert set(session.dropped) <= {"duplicate", "other_run", "superseded"}, session.dropped
     for client in clients.values():
         assert client.dropped["duplicate"] > 0 and client.dropped["other_run"] > 0
+        assert set(client.dropped) <= {"duplicate", "other_run"}, client.dropped
 
 
 def test_session_refuses_what_would_change_the_solution():
@@ -165,3 +169,34 @@ def test_session_refuses_what_would_change_the_solution():
     assert session.on_loads(nan) == [] and session.dropped["not_finite"] == 1
     assert session.on_loads(answer) == [] and session.missing == ["truck", "oncoming"]
     assert LockstepKey.decode(f"run1/0/0/{first.start}/deflection") is not None
+
+
+def test_a_hello_is_refused_in_one_line_naming_what_differs():
+    """Issue 22, item 22: other tyre names are refused naming both lists; the count of the initial loads is not
+    mistaken for the count of the tyres; a refused hello leaves the session waiting for a valid one."""
+    scenario = with_overrides(load_scenario(TRAFFIC), solver={"window_steps": 0})
+    _, _, session, clients, _ = session_and_clients(scenario)
+    hello = clients["truck"].hello()
+    names, loads = hello.tyre_names, hello.initial_loads_n
+    renamed = tuple(f"tyre_{index}" for index in range(len(names)))
+    refusals = {
+        "names": Hello(hello.run_id, "truck", "hash", renamed, loads),
+        "count": Hello(hello.run_id, "truck", "hash", names[:-1], loads[:, :-1]),
+        "loads": Hello(hello.run_id, "truck", "hash", names, loads[:, :1]),
+        "hash": Hello(hello.run_id, "truck", "other", names, loads),
+        "finite": Hello(hello.run_id, "truck", "hash", names, np.full_like(loads, np.nan)),
+    }
+    messages = {}
+    for what, refused in refusals.items():
+        with pytest.raises(ProtocolError) as error:
+            session.join(refused)
+        messages[what] = str(error.value)
+        assert "\n" not in messages[what] and "'truck'" in messages[what]
+    assert f"names its tyres {', '.join(renamed)}; the scenario's are {', '.join(names)}" in messages["names"]
+    assert f"has {len(names) - 1} tyres" in messages["count"] and f"gives it {len(names)}" in messages["count"]
+    assert messages["loads"].startswith(f"vehicle 'truck' sent 1 initial_loads_n for its {len(names)} tyres")
+    assert "scenario_hash 'other'" in messages["hash"] and "non-finite" in messages["finite"]
+    assert session.joined == {} and session.state == "joining"
+    for client in clients.values():
+        session.join(client.hello())
+    assert session.ready

@@ -55,7 +55,7 @@ class Hello:
     vehicle: str
     scenario_hash: str
     tyre_names: tuple[str, ...]
-    initial_loads_n: np.ndarray  # (batch, tyres)
+    initial_loads_n: np.ndarray | None  # (batch, tyres); None: a plan request (docs/protocol.md)
 
 
 @dataclass(frozen=True)
@@ -119,6 +119,30 @@ class ProtocolError(InputError):
     """A peer broke the protocol in a way the run cannot survive (names the vehicle and what it sent)."""
 
 
+def check_hello(hello: Hello, scenario_hash: str, tyre_names: tuple, batch: int = 1) -> None:
+    """ProtocolError, in one line naming the vehicle and what differs, unless the hello's scenario hash, tyre names
+    (``None`` entries: only their count is known) and initial loads (absent for a plan request) fit the bridge's."""
+    vehicle = hello.vehicle
+    if hello.scenario_hash != scenario_hash:
+        raise ProtocolError(f"vehicle {vehicle!r} loaded a different scenario (scenario_hash {hello.scenario_hash!r}, "
+                            f"the bridge's {scenario_hash!r})")
+    names, expected = list(hello.tyre_names), list(tyre_names)
+    if len(names) != len(expected):
+        raise ProtocolError(f"vehicle {vehicle!r} has {len(names)} tyres ({', '.join(names) or 'none'}), the "
+                            f"scenario gives it {len(expected)}")
+    if any(name != want for name, want in zip(names, expected) if want is not None):
+        raise ProtocolError(f"vehicle {vehicle!r} names its tyres {', '.join(names)}; the scenario's are "
+                            f"{', '.join(expected)} (tyre_names: these, in this order)")
+    if hello.initial_loads_n is None:
+        return
+    loads = np.asarray(hello.initial_loads_n, dtype=float)
+    if loads.shape != (batch, len(expected)):
+        raise ProtocolError(f"vehicle {vehicle!r} sent {loads.size} initial_loads_n for its {len(expected)} tyres "
+                            "(one per tyre, N)")
+    if not np.isfinite(loads).all():
+        raise ProtocolError(f"vehicle {vehicle!r} sent non-finite initial_loads_n")
+
+
 def window_bounds(step_count: int, window_steps: int, contact_steps: int | None = None) -> list[tuple[int, int]]:
     """Windows [s, e] of W steps covering samples 0..step_count.
 
@@ -169,13 +193,14 @@ class BridgeSession:
     ``deck_length_m``, a window from the sample on which no tyre touches the deck again
     (:func:`vbi_common.crossing.contact_step_count`) has nothing to iterate: the bridge sends its iteration 0
     and commits it at once (the vehicles' answers to it are superseded), the same solution as iterating, since
-    loads off the deck add no modal force."""
+    loads off the deck add no modal force. ``tyre_names`` (vehicle -> names), if given, are checked against each
+    hello's."""
 
     def __init__(self, run_id: str, scenario_hash: str, half: BridgeHalf, tyre_x_m: np.ndarray,
                  tyre_speed_m_s: np.ndarray, vehicles: list[str], tyre_slices: list[slice],
                  windows: list[tuple[int, int]], tolerance: float, max_iterations: int,
                  on_commit: Callable[[int, int, int, BridgeWindow], None] | None = None, window_parts: int = 1,
-                 deck_length_m: float | None = None):
+                 deck_length_m: float | None = None, tyre_names: dict[str, list[str]] | None = None):
         if not (tolerance > 0 and np.isfinite(tolerance)):
             raise InputError(f"tolerance must be positive, got {tolerance}")
         if max_iterations < 1:
@@ -188,6 +213,7 @@ class BridgeSession:
         self.tyre_speed_m_s = np.broadcast_to(np.asarray(tyre_speed_m_s, dtype=float), tyre_x_m.shape[::2]).copy()
         self.vehicles = list(vehicles)
         self.slices = dict(zip(self.vehicles, tyre_slices))
+        self.tyre_names = {name: tuple(names) for name, names in (tyre_names or {}).items()}
         self.windows = windows
         self.tolerance, self.max_iterations = tolerance, max_iterations
         self.window_parts = window_parts
@@ -226,25 +252,21 @@ class BridgeSession:
         return []
 
     def join(self, hello: Hello) -> None:
-        """Accept a vehicle's hello (repeats of an accepted one are ignored); ProtocolError for a vehicle of this
-        run that loaded another scenario or has other tyres than the bridge's plan."""
+        """Accept a vehicle's hello (repeats of an accepted one are ignored); ProtocolError (:func:`check_hello`)
+        for a vehicle of this run that loaded another scenario or has other tyres than the bridge's plan."""
         if hello.run_id != self.run_id:
             return self._drop("other_run")
         if hello.vehicle not in self.slices:
             return self._drop("unknown_vehicle")
         if hello.vehicle in self.joined or self.state != "joining":
             return self._drop("duplicate")
-        if hello.scenario_hash != self.scenario_hash:
-            raise ProtocolError(f"vehicle {hello.vehicle!r} loaded a different scenario (hash mismatch)")
-        width = self.slices[hello.vehicle].stop - self.slices[hello.vehicle].start
-        loads = np.asarray(hello.initial_loads_n, dtype=float)
-        if len(hello.tyre_names) != width or loads.shape != (self._held_n.shape[0], width):
-            raise ProtocolError(f"vehicle {hello.vehicle!r} has {len(hello.tyre_names)} tyres, the scenario "
-                                f"gives it {width}")
-        if not np.isfinite(loads).all():
-            raise ProtocolError(f"vehicle {hello.vehicle!r} sent non-finite initial tyre loads")
+        columns = self.slices[hello.vehicle]
+        names = self.tyre_names.get(hello.vehicle, (None,) * (columns.stop - columns.start))
+        check_hello(hello, self.scenario_hash, names, self._held_n.shape[0])
+        if hello.initial_loads_n is None:
+            raise ProtocolError(f"vehicle {hello.vehicle!r} sent no initial_loads_n")
         self.joined[hello.vehicle] = hello
-        self._held_n[:, self.slices[hello.vehicle]] = loads
+        self._held_n[:, columns] = np.asarray(hello.initial_loads_n, dtype=float)
 
     def start(self) -> list[Message]:
         """Iteration 0 of the first window, once every vehicle joined."""
@@ -338,16 +360,17 @@ class BridgeSession:
             return "other_run", 0
         if message.vehicle not in self.slices:
             return "unknown_vehicle", 0
-        if 0 <= message.window < len(self._superseded_from) and message.iteration >= \
-                self._superseded_from[message.window]:
-            return "superseded", 0  # answers to parts sent before their window was committed
+        if 0 <= message.window < len(self._superseded_from):
+            if message.iteration >= self._superseded_from[message.window]:
+                return "superseded", 0  # answers to parts sent before their window was committed
+            return "duplicate", 0  # every answer to a committed window's earlier iterations has been used
         if self.state != "running" or message.window != self.window:
             return "unexpected_window_or_iteration", 0
         part = next((index for index, (start, _) in enumerate(self._parts) if start == message.start), None)
         if part is None:
             return "wrong_size", 0
         if message.iteration < self.iteration or (message.iteration == self.iteration and part < self._part):
-            return "unexpected_window_or_iteration", part
+            return "duplicate", part  # every vehicle's answer to these parts has been used
         if message.iteration > self.iteration + 1 or (message.iteration == self.iteration + 1 and part >= self._part):
             return "unexpected_window_or_iteration", part
         if message.vehicle in self._loads_n.get((message.iteration, part), ()):
@@ -466,7 +489,10 @@ class VehicleClient:
         """Integrate the part of the window the deflection covers: from the committed state for an iteration's
         first part, from the end of the part before otherwise."""
         window, iteration, start = message.window, message.iteration, message.start
-        if window != self.window or self.state == "finished":
+        if window < self.window or self.state == "finished":
+            self.dropped["duplicate"] += 1  # of a committed window: on one topic, in order, nothing comes late
+            return []
+        if window > self.window:
             self.dropped["unexpected_window_or_iteration"] += 1
             return []
         parts = self._answered.get(iteration)
@@ -500,6 +526,9 @@ class VehicleClient:
     def _on_commit(self, message: Commit) -> None:
         """Commit the response that answered the iteration before the converged one (its parts joined)."""
         parts = self._answered.get(message.iteration - 1)
+        if message.window < self.window or self.state == "finished":
+            self.dropped["duplicate"] += 1
+            return
         if message.window != self.window or not parts or parts[0][0] != message.start or \
                 parts[-1][1] != message.stop:
             self.dropped["unexpected_window_or_iteration"] += 1
@@ -528,6 +557,9 @@ class VehicleClient:
         self._window_start, self._answered = stop, {}
 
     def _on_finish(self, message: Finish) -> None:
+        if self.state == "finished":
+            self.dropped["duplicate"] += 1
+            return
         if message.windows != self.windows_committed:
             self.dropped["unexpected_window_or_iteration"] += 1
             return
