@@ -180,3 +180,49 @@ def test_campaign_of_a_traffic_scenario_is_one_line(tmp_path, capsys):
     out.mkdir()
     assert_one_line(["campaign", str(TRAFFIC), "--speeds-m-s", "20:21:1", "--out", str(out / "campaign"), "--quiet"],
                     "a campaign sweeps the speed of one vehicle", capsys, out)
+
+
+def lane_model(second_lane_m, second_direction, second_entry_s, second_speed_m_s):
+    from vbi.coupling import build_crossing_model
+    from vbi_common.scenario import with_sections
+
+    paper = load_scenario(PAPER_SCENARIO)
+    car = paper.vehicle.model_dump()
+    traffic = [dict(name="first", vehicle=car, lane_offset_m=1.0, direction="+x", entry_time_s=0.0, speed_m_s=20.0),
+               dict(name="second", vehicle=car, lane_offset_m=second_lane_m, direction=second_direction,
+                    entry_time_s=second_entry_s, speed_m_s=second_speed_m_s)]
+    return build_crossing_model(with_sections(paper, vehicle=None, traffic=traffic))
+
+
+@pytest.mark.parametrize("lane_m, direction, entry_s, speed, expected", [
+    # wheelbase a1 + a2 = 4.73 m: 0.1 s behind at 20 m/s is 2 m behind, inside the first car's axles
+    (1.0, "+x", 0.1, 20.0, "overlap at t = 0.10 s"),
+    (1.0, "+x", 1.0, 20.0, None),              # 20 m behind at the same speed: never together
+    (1.0, "+x", 1.0, 40.0, "overlap at t = "),   # 20 m behind at twice the speed: it drives through the first
+    (1.0, "-x", 0.0, 20.0, "meet head-on at t = 1.9"),  # closing at 40 m/s over 79.2 m less the two wheelbases
+    (5.0, "+x", 0.1, 20.0, None),              # the next lane (wheel lines 5.0-7.05 m against 1.0-3.05 m)
+    (5.0, "-x", 0.0, 20.0, None),
+    (2.0, "-x", 0.0, 20.0, "meet head-on"),    # lanes half overlapping are one lane for the tyres
+])
+def test_vehicles_in_one_lane_at_once_are_named(lane_m, direction, entry_s, speed, expected):
+    from vbi.coupling import lane_conflicts
+
+    conflicts = lane_conflicts(lane_model(lane_m, direction, entry_s, speed))
+    if expected is None:
+        assert conflicts == []
+    else:
+        assert len(conflicts) == 1 and "'first' and 'second' share a lane" in conflicts[0] and expected in \
+            conflicts[0], conflicts
+
+
+def test_simulate_warns_of_vehicles_in_one_lane_in_one_line_each(tmp_path, capsys):
+    data = read_yaml(TRAFFIC.read_text())
+    data["traffic"][2]["lane_offset_m"] = 1.0  # the oncoming car into the paper car's lane
+    scenario = tmp_path / "head_on.yaml"
+    scenario.write_text(yaml.safe_dump(data, sort_keys=False))
+    code, _, stderr = run_cli(["simulate", str(scenario), "--json"], capsys)
+    warnings = [line for line in stderr.splitlines() if "warning" in line]
+    assert code == 0 and len(warnings) == 1, stderr
+    assert "'paper_car' and 'oncoming' share a lane and meet head-on" in warnings[0]
+    code, _, stderr = run_cli(["simulate", str(TRAFFIC), "--json"], capsys)
+    assert code == 0 and "warning" not in stderr

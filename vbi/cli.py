@@ -334,6 +334,14 @@ def _traffic_label(scenario: Scenario, speeds: list[float]) -> str:
         f"{entry.name} {entry.speed_m_s:g} m/s {entry.direction}" for entry in scenario.traffic) + ")"
 
 
+def _warn_lane_conflicts(model, source: str) -> None:
+    """One warning line per pair of traffic vehicles in one lane at once (:func:`vbi.coupling.lane_conflicts`)."""
+    from vbi.coupling import lane_conflicts
+
+    for conflict in lane_conflicts(model):
+        print(f"vbi: warning: {source}: {conflict}", file=sys.stderr)
+
+
 def command_simulate(args: argparse.Namespace) -> int:
     """vbi simulate: one crossing by the iterative procedure of Figure 4; AF per point."""
     from bridge_sim.response import static_deflection_history
@@ -345,6 +353,7 @@ def command_simulate(args: argparse.Namespace) -> int:
     scenario = _scenario_for_run(args)
     speeds = _run_speeds(scenario, args)
     model = checked_crossing_model(scenario, args.scenario, speeds, args.model)
+    _warn_lane_conflicts(model, args.scenario)
     ids = [point.id for point in model.points]
     if args.point not in ids:
         raise InputError(f"--point: must be one of the sensor points {ids}, got {args.point}")
@@ -499,7 +508,7 @@ def command_run(args: argparse.Namespace) -> int:
     )
     validate(request)
     check_suite_points(len(scenario.sensor_points), args.scenario)
-    checked_crossing_model(scenario, args.scenario, speeds)
+    _warn_lane_conflicts(checked_crossing_model(scenario, args.scenario, speeds), args.scenario)
     try:
         summaries, wall_s = run_suite(request)
     except RunFailure as failure:

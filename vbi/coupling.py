@@ -112,6 +112,40 @@ def static_envelope(model: CrossingModel, motions: list[VehicleMotion]) -> np.nd
     return np.max(-history, axis=0)
 
 
+#: Time step [s] at which :func:`lane_conflicts` compares the vehicles' axle spans.
+LANE_CHECK_STEP_S = 0.01
+
+
+def lane_conflicts(model: CrossingModel) -> list[str]:
+    """Pairs of traffic vehicles whose wheel lines overlap across the deck and whose axle spans (first to last axle)
+    overlap along it at some time: one following through another, or two meeting head-on in one lane. The model
+    superposes their loads all the same; a real traffic cannot, so callers say so. One sentence per pair."""
+    if not model.has_traffic or len(model.vehicles) < 2:
+        return []
+    motions = model.motions()
+    start = min(motion.entry_time_s for motion in motions)
+    end = max(motion.exit_time_s for motion in motions)
+    times = np.arange(start, end + LANE_CHECK_STEP_S, LANE_CHECK_STEP_S)
+    axles = [motion.tyre_x_m(times) for motion in motions]
+    low = [x.min(axis=1) for x in axles]
+    high = [x.max(axis=1) for x in axles]
+    on_deck = [(h >= 0.0) & (lo <= motion.deck_length_m) for lo, h, motion in zip(low, high, motions)]
+    found = []
+    for first in range(len(motions)):
+        for second in range(first + 1, len(motions)):
+            a, b = motions[first], motions[second]
+            if min(a.tyre_y_m.max(), b.tyre_y_m.max()) < max(a.tyre_y_m.min(), b.tyre_y_m.min()):
+                continue  # lanes apart
+            touching = on_deck[first] & on_deck[second] & \
+                (np.minimum(high[first], high[second]) >= np.maximum(low[first], low[second]))
+            if touching.any():
+                how = "meet head-on" if a.direction != b.direction else "overlap"
+                found.append(f"traffic: {a.name!r} and {b.name!r} share a lane and {how} at t = "
+                             f"{times[np.argmax(touching)]:.2f} s (their axles occupy the same stretch of deck; the "
+                             "model superposes their loads)")
+    return found
+
+
 def build_crossing_model(
     scenario: Scenario,
     bridge_model: str = "plate",
