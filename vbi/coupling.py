@@ -61,10 +61,6 @@ class CrossingModel:
         return self.vehicles[0]
 
     @property
-    def integrator(self) -> VehicleIntegrator:
-        return self.integrators[0]
-
-    @property
     def has_traffic(self) -> bool:
         return self.scenario.traffic is not None
 
