@@ -22,7 +22,7 @@ from bridge_sim.beam_functions import (
     interval_overlap_integrals,
     overlap_integrals,
 )
-from vbi_common.scenario import Bridge, ExplicitDamping, RayleighDamping
+from vbi_common.scenario import Bridge, Damping, ExplicitDamping, ModalDamping, RayleighDamping
 
 FLEXURAL = "flexural"
 TORSIONAL = "torsional"
@@ -37,18 +37,24 @@ def rayleigh_coefficients(
     return float(alpha), float(beta)
 
 
-def modal_damping_ratios(damping: RayleighDamping | ExplicitDamping, omegas: np.ndarray) -> np.ndarray:
-    """zeta_k of every mode: eq 5 with Rayleigh coefficients fitted to two modes, or explicit ratios."""
+def modal_damping_ratios(damping: Damping, omegas: np.ndarray) -> np.ndarray:
+    """zeta_k of every mode: eq 5 with Rayleigh coefficients fitted to two modes, or the ratios given per mode
+    (explicit, modal)."""
     if isinstance(damping, ExplicitDamping):
         return np.asarray(damping.ratios[: omegas.size], dtype=float)
+    if isinstance(damping, ModalDamping):
+        return np.asarray(damping.mode_ratios(omegas.size), dtype=float)
     alpha, beta = rayleigh_coefficients(
         omegas[damping.mode_a - 1], damping.ratio_a, omegas[damping.mode_b - 1], damping.ratio_b
     )
     ratios = 0.5 * (alpha / omegas + beta * omegas)
     if np.any(ratios < 0) or np.any(ratios >= 1):
+        outside = np.flatnonzero((ratios < 0) | (ratios >= 1))
         raise ValueError(
-            "bridge.damping: the Rayleigh fit gives modal damping ratios outside [0, 1) "
-            f"({ratios.min():.3g} .. {ratios.max():.3g}); choose other modes or ratios"
+            f"bridge.damping: the Rayleigh fit (eq 5) gives modal damping ratios outside [0, 1) from mode "
+            f"{outside[0] + 1} of {omegas.size} ({ratios.min():.3g} .. {ratios.max():.3g}); choose other modes or "
+            "ratios, or give every mode its ratio: damping: {kind: modal, ratio: 0.02} (recommended with "
+            "modal_basis: converged)"
         )
     return ratios
 

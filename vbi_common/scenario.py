@@ -102,6 +102,32 @@ class ExplicitDamping(_Strict):
     ratios: list[Annotated[float, Field(ge=0, lt=1)]] = Field(min_length=1)
 
 
+class ModalDamping(_Strict):
+    """Modal damping (eq 3, third relation) without eq 5: ``ratio`` on every mode, ``ratios`` on modes 1, 2, ...
+    in the order of the state's frequencies (the modes beyond the list at ``ratio``). Recommended with the
+    ``converged`` basis, where eq 5 fitted to modes 1-2 grows with the frequency towards 1 at its
+    high modes."""
+
+    kind: Literal["modal"]
+    ratio: float | None = Field(None, ge=0, lt=1, allow_inf_nan=False)
+    ratios: list[Annotated[float, Field(ge=0, lt=1, allow_inf_nan=False)]] | None = Field(None, min_length=1)
+
+    @model_validator(mode="after")
+    def _given(self) -> "ModalDamping":
+        if self.ratio is None and self.ratios is None:
+            raise ValueError("give ratio (every mode), ratios (mode by mode), or both (ratio beyond the list)")
+        return self
+
+    def mode_ratios(self, count: int) -> list[float]:
+        """zeta_k of modes 1..count."""
+        listed = list(self.ratios or [])[:count]
+        return listed + [self.ratio] * (count - len(listed))
+
+
+#: The deck's damping: one of the kinds above, chosen by ``kind``.
+Damping = Annotated[RayleighDamping | ExplicitDamping | ModalDamping, Field(discriminator="kind")]
+
+
 class DamageRegion(_Strict):
     """A rectangle of the deck whose flexural rigidity D (i.e. E) is multiplied by ``stiffness_factor`` (mass
     unchanged): x along the deck from the first end support, y across it from the right border (y = 0)."""
@@ -150,7 +176,7 @@ class Bridge(_Strict):
     poisson_ratio: float = Field(gt=-1.0, lt=0.5, allow_inf_nan=False)
     mass_per_area_kg_m2: PositiveFloat
     modal_basis: ModalBasis = ModalBasis()
-    damping: Annotated[RayleighDamping | ExplicitDamping, Field(discriminator="kind")] = RayleighDamping()
+    damping: Damping = RayleighDamping()
     damage: list[DamageRegion] = Field(default_factory=list, max_length=MAX_DAMAGE_REGIONS)
     temperature: Temperature = Temperature()
 
@@ -195,6 +221,10 @@ class Bridge(_Strict):
         modes = self.modal_basis.modes
         if isinstance(self.damping, ExplicitDamping) and len(self.damping.ratios) < modes:
             raise ValueError(f"damping.ratios needs at least modal_basis.modes = {modes} entries")
+        damping = self.damping
+        if isinstance(damping, ModalDamping) and damping.ratio is None and len(damping.ratios) < modes:
+            raise ValueError(f"damping.ratios needs at least modal_basis.modes = {modes} entries, or damping.ratio "
+                             f"for the modes beyond its {len(damping.ratios)}")
         if isinstance(self.damping, RayleighDamping):
             highest = max(self.damping.mode_a, self.damping.mode_b)
             if highest > modes:
@@ -757,7 +787,7 @@ def read_yaml(text: str) -> object:
     return yaml.load(text, Loader=_Yaml12Loader)
 
 
-_UNION_TAGS = {"rayleigh", "explicit", "seven_dof", "sprung_mass", "constant_forces", "linear"}
+_UNION_TAGS = {"rayleigh", "explicit", "modal", "seven_dof", "sprung_mass", "constant_forces", "linear"}
 
 
 def _format_location(location: tuple) -> str:
