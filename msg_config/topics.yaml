@@ -22,6 +22,7 @@ lockstep:              # docs/protocol.md; {vehicle} is the vehicle's name in th
   status:     {topic: /vbi/lockstep/status,               type: std_msgs/msg/String,       qos: status}
   deflection: {topic: "/vbi/lockstep/{vehicle}/deflection", type: sensor_msgs/msg/JointState, qos: lockstep}
   loads:      {topic: "/vbi/lockstep/{vehicle}/loads",      type: sensor_msgs/msg/JointState, qos: lockstep}
+  road:       {topic: "/vbi/lockstep/{vehicle}/road",       type: sensor_msgs/msg/JointState, qos: status}
 
 clock: {topic: /clock, type: rosgraph_msgs/msg/Clock, qos: stream}
 

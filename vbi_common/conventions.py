@@ -54,6 +54,7 @@ class Lockstep(_Closed):
     status: TopicSpec
     deflection: TopicSpec  # bridge -> vehicle {vehicle}
     loads: TopicSpec  # vehicle {vehicle} -> bridge
+    road: TopicSpec  # bridge -> vehicle {vehicle}: the road under its tyres, latched
 
 
 class Sensors(_Closed):
@@ -90,7 +91,7 @@ class Conventions(_Closed):
         return spec.model_copy(update={"topic": spec.topic.format(vehicle=vehicle)})
 
     def lockstep_topic(self, kind: str, vehicle: str) -> TopicSpec:
-        """The deflection (bridge to vehicle) or loads (vehicle to bridge) topic of one vehicle."""
+        """The deflection or road (bridge to vehicle) or loads (vehicle to bridge) topic of one vehicle."""
         spec: TopicSpec = getattr(self.lockstep, kind)
         return spec.model_copy(update={"topic": spec.topic.format(vehicle=vehicle)})
 

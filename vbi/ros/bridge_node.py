@@ -30,7 +30,7 @@ from std_msgs.msg import String
 from bridge_sim.response import BridgeHalf, point_response
 from vbi.coupling import build_crossing_model, static_envelope
 from vbi.ground_truth import modal_ground_truth
-from vbi.protocol import BridgeSession, Finish, ProtocolError, crossing_windows
+from vbi.protocol import BridgeSession, Finish, ProtocolError, check_hello, crossing_windows
 from vbi.ros.batch_serializer import PUBLISH_SLICE_STEPS, BatchSerializer, CommittedBatch, publish_samples
 from vbi.ros.common import (
     BUSY,
@@ -42,13 +42,23 @@ from vbi.ros.common import (
     run_node,
     write_summary,
 )
-from vbi.ros.lockstep import MessageClock, decode_hello, decode_message, decode_status, encode_message, status_message
+from vbi.ros.lockstep import (
+    MessageClock,
+    decode_hello,
+    decode_message,
+    decode_status,
+    encode_message,
+    encode_road,
+    status_message,
+)
 from vbi.ros.parameters import declare_from_table
 from vbi_common.conventions import GRAVITY_M_S2, SENSOR_QUANTITIES, load_conventions
 from vbi_common.crossing import plan_traffic
-from vbi_common.node_parameters import check_suite_points
-from vbi_common.scenario import load_scenario, with_overrides
+from vbi_common.errors import VbiError
+from vbi_common.node_parameters import MAX_SPEED_M_S, MIN_SPEED_M_S, check_suite_points
+from vbi_common.scenario import Road, load_scenario, with_overrides
 from vbi_common.sensor_noise import sensor_noise
+from vehicle_sim.crossing import traffic_surface
 
 
 #: Message type and varying field of each sensor quantity (vertical, z up).
@@ -84,16 +94,20 @@ class BridgeNode(VbiNode):
         self.points = self.scenario.sensor_points
         self.point_shapes = self.crossing_model.point_shapes
         self.vehicle_names = [entry.name for entry in self.scenario.vehicles(1.0)]
+        self.tyre_names = {name: [tyre.name for tyre in vehicle.tyres]
+                           for name, vehicle in zip(self.vehicle_names, self.crossing_model.vehicles)}
         self.run_id = self.expected_run_id or uuid.uuid4().hex[:12]
         self.conventions = load_conventions()
         lockstep = self.conventions.lockstep
         qos = lambda spec: ros_qos(self.conventions.qos(spec))  # noqa: E731
         self.status_pub = self.create_publisher(String, lockstep.status.topic, qos(lockstep.status))
         self.create_subscription(String, lockstep.status.topic, self.on_status, qos(lockstep.status))
-        self.deflection_pubs, self.loads_subs = {}, {}
+        self.deflection_pubs, self.loads_subs, self.road_pubs = {}, {}, {}
         for name in self.vehicle_names:
             spec = self.conventions.lockstep_topic("deflection", name)
             self.deflection_pubs[name] = self.create_publisher(JointState, spec.topic, qos(spec))
+            spec = self.conventions.lockstep_topic("road", name)
+            self.road_pubs[name] = self.create_publisher(JointState, spec.topic, qos(spec))
             spec = self.conventions.lockstep_topic("loads", name)
             self.loads_subs[name] = self.create_subscription(
                 JointState, spec.topic, lambda raw, vehicle=name: self.on_loads(vehicle, raw), qos(spec), raw=True)
@@ -120,6 +134,8 @@ class BridgeNode(VbiNode):
         self.session: BridgeSession | None = None
         self.active: dict | None = None
         self.hellos: dict = {}
+        self.road: dict | None = None  # the run's road (Road as JSON), fixed by the first valid hello
+        self.rejected: dict[str, str] = {}  # vehicle -> the reason its last hello was rejected
         self.state = "waiting"
         self.done = False
         self.created = self.last_message = self.last_heartbeat = self.last_hello = time.monotonic()
@@ -130,15 +146,30 @@ class BridgeNode(VbiNode):
         self._announce()
 
     # --- handshake -------------------------------------------------------------------------------------
-    def _announce(self, **extra) -> None:
+    def _announce(self, state: str | None = None, **extra) -> None:
+        """The bridge's status (docs/protocol.md): once the run is planned with its timing and traffic, once the
+        road is fixed with its record."""
         joined = sorted(self.session.joined) if self.session is not None else []
-        timing = {}
+        planned = {}
         if self.active is not None:
-            timing = {"time_step_s": self.scenario.solver.time_step_s, "start_time_s": self.active["plan"].start_time_s,
-                      "step_count": self.active["plan"].step_count}
-        self.status_pub.publish(status_message(node="bridge", state=self.state, run_id=self.run_id,
-                                               scenario_hash=self.scenario_hash, vehicles=self.vehicle_names,
-                                               joined=joined, **timing, **extra))
+            plan = self.active["plan"]
+            planned = {"time_step_s": self.scenario.solver.time_step_s, "start_time_s": plan.start_time_s,
+                       "step_count": plan.step_count, "deck_length_m": self.scenario.bridge.length_m,
+                       "traffic": self._traffic_records()}
+        if self.road is not None:
+            planned["road"] = self.road
+        self.status_pub.publish(status_message(
+            node="bridge", state=state or self.state, run_id=self.run_id, scenario_hash=self.scenario_hash,
+            vehicles=self.vehicle_names, joined=joined, step_timeout_s=self.step_timeout_s,
+            startup_timeout_s=self.startup_timeout_s, **planned, **extra))
+
+    def _traffic_records(self) -> list[dict]:
+        """Each vehicle's kinematics as planned: speed, direction, entry time, deck y of its tyres, and the
+        steps it drives from static equilibrium before sample 0 (its approach)."""
+        plan = self.active["plan"]
+        return [{"name": m.name, "speed_m_s": m.speed_m_s, "direction": "+x" if m.direction > 0 else "-x",
+                 "entry_time_s": m.entry_time_s, "tyre_y_m": m.tyre_y_m.tolist(),
+                 "approach_steps": m.approach_steps(plan.start_time_s, plan.time_step_s)} for m in plan.vehicles]
 
     def on_status(self, message: String) -> None:
         status = decode_status(message)
@@ -152,33 +183,41 @@ class BridgeNode(VbiNode):
             return
         vehicle = status.get("vehicle")
         if status.get("state") in ("failed", "interrupted") and vehicle in self.vehicle_names:
-            raise NodeFailure(f"vehicle {vehicle!r} {status['state']}: {status.get('reason', 'no reason given')}")
+            reason = f"vehicle {vehicle!r} {status['state']}: {status.get('reason', 'no reason given')}"
+            if self.session is not None and vehicle in self.session.joined:
+                raise NodeFailure(reason)
+            self.get_logger().warning(f"{reason} (not joined: still waiting for a valid hello of it)")
         if status.get("state") == "hello" and self.state == "waiting":
             self._hello(status)
 
     def _hello(self, status: dict) -> None:
+        """A vehicle's hello: dropped if malformed or of an unknown vehicle, rejected (a status naming the vehicle;
+        the bridge goes on waiting) if it does not fit the run; else it fixes the plan and the road if not yet
+        fixed, and joins the vehicle unless it is a plan request (no initial_loads_n)."""
         hello = decode_hello(status, self.scenario_hash)
-        if hello is None:
-            return self.drop("malformed")
+        if hello is None or hello.run_id != self.run_id:
+            return self.drop("malformed" if hello is None else "other_run")
         if hello.vehicle not in self.vehicle_names:
             return self.drop("unknown_vehicle")
-        if hello.scenario_hash != self.scenario_hash:
-            self.state = "rejected"
-            self._announce(reason=f"vehicle {hello.vehicle!r} loaded a different scenario (hash mismatch)")
-            raise NodeFailure(f"vehicle {hello.vehicle!r} loaded a different scenario (hash mismatch)")
-        if self.session is None:
-            self._plan(status)
-        if hello.vehicle in self.session.joined:
+        if self.session is not None and hello.vehicle in self.session.joined:
             return None
-        road = status.get("road")
-        roads = {name: known.get("road") for name, known in self.hellos.items() if known.get("road") is not None}
-        if road is not None and any(other != road for other in roads.values()):
-            raise NodeFailure(f"vehicle {hello.vehicle!r} uses another road than {', '.join(roads)} (one surface for "
-                              "all: give every vehicle node the same road and seed)")
         try:
-            self.session.join(hello)
+            check_hello(hello, self.scenario_hash, tuple(self.tyre_names[hello.vehicle]))
+            road = self._hello_road(hello.vehicle, status.get("road"))
+            if self.session is None:
+                self._plan(status)
+            elif self.scenario.traffic is None and status.get("speed_m_s") != self.active["speed_m_s"]:
+                raise ProtocolError(f"vehicle {hello.vehicle!r} gives speed_m_s {status.get('speed_m_s')!r}, the run "
+                                    f"was planned at {self.active['speed_m_s']:g} m/s")
+            if self.road is None:
+                self._publish_road(road)
+            if hello.initial_loads_n is not None:
+                self.session.join(hello)
         except ProtocolError as error:
-            raise NodeFailure(str(error)) from None
+            return self._reject(hello.vehicle, str(error), status.get("instance"))
+        self.rejected.pop(hello.vehicle, None)
+        if hello.initial_loads_n is None:
+            return self._announce()  # a plan request: the timing and the road are in this status
         self.hellos[hello.vehicle] = status
         self.get_logger().info(f"vehicle {hello.vehicle!r} joined ({len(self.session.joined)} of "
                                f"{len(self.vehicle_names)})")
@@ -187,23 +226,69 @@ class BridgeNode(VbiNode):
             self.state = "preparing"
             self.awaited = None  # decided in the main loop (_decide_wait)
 
+    def _hello_road(self, vehicle: str, record) -> Road:
+        """The road a hello runs on: its ``road`` record (a project vehicle node's) or the scenario's; ProtocolError
+        if it is not a road or not the run's."""
+        if record is None:
+            return self.scenario.road
+        try:
+            road = Road.model_validate(record)
+        except ValueError as error:
+            raise ProtocolError(f"vehicle {vehicle!r} sent a road that is not one: "
+                                f"{str(error).splitlines()[0]}") from None
+        if self.road is not None and road.model_dump(mode="json") != self.road["road"]:
+            raise ProtocolError(f"vehicle {vehicle!r} runs another road than the run's (surface {road.surface}, seed "
+                                f"{road.seed}; the run's: {self.road['road']['surface']}, seed "
+                                f"{self.road['road']['seed']}): give every vehicle the same road and seed")
+        return road
+
+    def _publish_road(self, road: Road) -> None:
+        """Fix the run's road and publish, per vehicle on its latched road topic, the surface as run under each of
+        its tyres (:func:`vbi.ros.lockstep.encode_road`)."""
+        plan = self.active["plan"]
+        try:
+            surface = traffic_surface(road, plan, road.seed)
+        except VbiError as error:
+            raise NodeFailure(f"the run's road: {error}") from None
+        for motion in plan.vehicles:
+            lines = [surface.line_index(y) for y in motion.tyre_y_m]
+            self.road_pubs[motion.name].publish(encode_road(
+                self.run_id, self.tyre_names[motion.name], surface.x_m, surface.elevation_m[lines].T,
+                np.stack([surface.slope(surface.x_m, line) for line in lines], axis=1)))
+        self.road = {"road": road.model_dump(mode="json"), "topic": self.conventions.lockstep.road.topic,
+                     "station_count": int(surface.x_m.size), "x_m": [float(surface.x_m[0]), float(surface.x_m[-1])]}
+        self.get_logger().info(f"road: {road.surface}, seed {road.seed}, {surface.x_m.size} stations from x = "
+                               f"{surface.x_m[0]:g} to {surface.x_m[-1]:g} m")
+
+    def _reject(self, vehicle: str, reason: str, instance) -> None:
+        """Refuse a vehicle's hello in a status naming it and echoing the hello's ``instance`` (a rejection stays
+        in the status topic's history: a later vehicle of that name must not take it for its own); the run goes
+        on waiting (startup_timeout_s)."""
+        self.drop("rejected_hello")
+        if self.rejected.get(vehicle) != reason:
+            self.get_logger().warning(f"rejected a hello: {reason}")
+        self.rejected[vehicle] = reason
+        self._announce(state="rejected", vehicle=vehicle, instance=instance, reason=reason)
+
     def _plan(self, hello: dict) -> None:
         """The session of the run: the traffic's kinematics (a single vehicle at the speed of its hello), the
         windows, the static envelope of the AF."""
         scenario = self.scenario
         speed = None
         if scenario.traffic is None:
-            speed = float(hello.get("speed_m_s", 0.0) or 0.0)
-            if not speed > 0:
-                raise NodeFailure("the vehicle's hello gives no speed_m_s (needed for a scenario with one vehicle)")
+            speed = hello.get("speed_m_s")
+            if not (isinstance(speed, (int, float)) and MIN_SPEED_M_S <= speed <= MAX_SPEED_M_S):
+                raise ProtocolError(f"vehicle {hello.get('vehicle')!r}: the hello's speed_m_s must be "
+                                    f"{MIN_SPEED_M_S:g} to {MAX_SPEED_M_S:g} m/s (a scenario with one vehicle), "
+                                    f"got {speed!r}")
+            speed = float(speed)
         motions = self.crossing_model.motions(speed)
         plan = plan_traffic(scenario, motions)
         tyre_x = plan.tyre_x_m()[None]
         windows = crossing_windows(tyre_x, scenario.solver.window_steps, scenario.bridge.length_m)
         self.active = {
             "plan": plan, "windows": windows, "clock": MessageClock(plan.start_time_s, scenario.solver.time_step_s),
-            "tyre_names": {motion.name: [tyre.name for tyre in vehicle.tyres]
-                           for motion, vehicle in zip(motions, self.crossing_model.vehicles)},
+            "tyre_names": self.tyre_names,
             "committed": CommittedBatch(), "pending": deque(), "static": static_envelope(self.crossing_model, motions),
             "max_down": np.full(len(self.points), -np.inf),
             "noise": self._noise(plan.step_count // self.scenario.sensor_decimation + 1),
@@ -215,7 +300,7 @@ class BridgeNode(VbiNode):
             scenario.solver.tolerance, scenario.solver.max_iterations,
             on_commit=lambda window, start, stop, solution: self.active["committed"].add(
                 (window, solution), stop - start + (window == 0)), window_parts=self.window_parts,
-            deck_length_m=scenario.bridge.length_m)
+            deck_length_m=scenario.bridge.length_m, tyre_names=self.tyre_names)
         self.get_logger().info(f"run {self.run_id}: {plan.step_count} steps, {len(windows)} window(s), "
                                f"{len(motions)} vehicle(s)")
 
@@ -260,12 +345,8 @@ class BridgeNode(VbiNode):
     def _start(self) -> None:
         self.lockstep_started = time.monotonic()
         self.state = "accepted"
-        first = self.hellos[self.vehicle_names[0]]
-        traffic = [{"name": m.name, "speed_m_s": m.speed_m_s, "direction": "+x" if m.direction > 0 else "-x",
-                    "entry_time_s": m.entry_time_s, "tyre_y_m": m.tyre_y_m.tolist()}
-                   for m in self.active["plan"].vehicles]
         self._announce(recorder=self.recorder_topics is not None, window_steps=self.scenario.solver.window_steps,
-                       road=first.get("road"), traffic=traffic, speed_m_s=self.active["speed_m_s"],
+                       speed_m_s=self.active["speed_m_s"],
                        ground_truth=modal_ground_truth(self.model, self.points, self.bridge_model))
         self._send(self.session.start())
 
@@ -360,9 +441,10 @@ class BridgeNode(VbiNode):
         self.last_message = time.monotonic()
 
     def _heartbeat(self) -> None:
-        """While preparing and publishing committed samples for long (many topics, slow subscribers), say so every
-        0.5 s on the status topic with a growing count: the peers' waits restart on progress instead of timing
-        out."""
+        """From the last vehicle's hello to the end, while waiting (for subscribers, for the vehicles' answers) and
+        while publishing committed samples for long (many topics, slow subscribers), say so every 0.5 s on the
+        status topic with a growing count: the peers' waits restart on progress instead of timing out, and a
+        vehicle's own timeout only detects a bridge that is gone."""
         now = time.monotonic()
         if now - self.last_heartbeat < 0.5:
             return
@@ -460,6 +542,8 @@ class BridgeNode(VbiNode):
             waited = f"vehicle node of {', '.join(waited)} joined" if self.state == "waiting" else \
                 "subscriber on every awaited stream"
             raise NodeFailure(f"no {waited} within startup_timeout_s = {self.startup_timeout_s:g} s")
+        if self.state in ("preparing", "accepted"):
+            self._heartbeat()
         if self.state != "accepted" or self.done:
             return True if self.done else None
         limit = self.step_timeout_s if self.active["answered"] else self.startup_timeout_s

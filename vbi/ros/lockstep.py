@@ -77,9 +77,10 @@ def _window_layout(frame_id_size: int, names: tuple[str, ...], size: int) -> tup
     return bytes(buffer), layout[0][0] + 4, tuple(starts)
 
 
-def encode_window(key: LockstepKey, time_ns: int, tyre_names: list[str], position, velocity, effort) -> bytes:
-    """The serialised JointState of a window message: header, names, and three float64 arrays of equal size."""
-    frame_id = key.encode().encode()
+def encode_window(key: LockstepKey | str, time_ns: int, tyre_names: list[str], position, velocity, effort) -> bytes:
+    """The serialised JointState of a window message (or of any frame id given as a string): header, names, and
+    three float64 arrays of equal size."""
+    frame_id = (key if isinstance(key, str) else key.encode()).encode()
     arrays = [np.ascontiguousarray(values, dtype="<f8").ravel() for values in (position, velocity, effort)]
     template, frame_offset, starts = _window_layout(len(frame_id), tuple(tyre_names), arrays[0].size)
     buffer = bytearray(template)
@@ -203,6 +204,15 @@ def decode_message(raw: bytes, vehicle: str, tyres: int, kinds: tuple[str, ...])
     return Commit(key.run_id, vehicle, key.window, key.iteration, key.start, stop, position, velocity), ""
 
 
+def encode_road(run_id: str, tyre_names: list[str], x_m: np.ndarray, elevation_m: np.ndarray,
+                slope: np.ndarray) -> bytes:
+    """A vehicle's road message (docs/protocol.md): frame id ``run_id``, one joint per tyre, station-major:
+    position = r(x_i) on the tyre's wheel line [m, up], velocity = dr/dx there [-], effort = x_i [m]; ``x_m``
+    (stations,), ``elevation_m`` and ``slope`` (stations, tyres)."""
+    stations = np.repeat(np.asarray(x_m, dtype=float)[:, None], len(tyre_names), axis=1)
+    return encode_window(run_id, 0, tyre_names, elevation_m, slope, stations)
+
+
 def status_message(**fields) -> String:
     return String(data=json.dumps(fields, sort_keys=True))
 
@@ -224,10 +234,12 @@ def hello_status(hello: Hello, **extra) -> String:
 
 def decode_hello(status: dict, scenario_hash: str) -> Hello | None:
     """The hello in a vehicle's status, or None if it is not a well-formed one; a hello without a scenario hash
-    (an external vehicle) is taken as agreeing with ``scenario_hash``."""
+    (an external vehicle) is taken as agreeing with ``scenario_hash``, one without ``initial_loads_n`` is a plan
+    request (its loads None)."""
     try:
         names = tuple(str(name) for name in status["tyre_names"])
-        loads = np.asarray(status["initial_loads_n"], dtype=float).reshape(1, -1)
+        loads = status.get("initial_loads_n")
+        loads = None if loads is None else np.asarray(loads, dtype=float).reshape(1, -1)
         return Hello(str(status["run_id"]), str(status["vehicle"]), str(status.get("scenario_hash") or scenario_hash),
                      names, loads)
     except (KeyError, TypeError, ValueError):

@@ -17,6 +17,7 @@ if __name__ == "__main__":  # before the heavy imports: a signal during start-up
 
 import sys
 import time
+import uuid
 from collections import deque
 
 import numpy as np
@@ -111,6 +112,7 @@ class VehicleNode(VbiNode):
         self.stream_publish_s = 0.0
         self.contact_loss: dict | None = None
         self.last_message = time.monotonic()
+        self.instance = uuid.uuid4().hex  # names this node's hellos: a rejection echoes it
         self.state = "hello"
 
     def _stream_publishers(self, conventions, qos) -> dict:
@@ -153,9 +155,13 @@ class VehicleNode(VbiNode):
             return
         if self.client is not None and status.get("run_id") != self.client.run_id:
             return
+        if status.get("state") == "rejected":  # a hello refused: this node's cannot change, another's is not ours
+            if status.get("vehicle") == self.name and status.get("instance") == self.instance:
+                raise NodeFailure(f"the bridge node rejected this vehicle: {status.get('reason', 'no reason given')}")
+            return
         self.bridge_state = status
         self.last_message = time.monotonic()
-        if status.get("state") in ("failed", "interrupted", "rejected"):
+        if status.get("state") in ("failed", "interrupted"):
             raise NodeFailure(f"the bridge node {status['state']}: {status.get('reason', 'no reason given')}")
         if self.client is None and status.get("run_id"):
             self._join(str(status["run_id"]))
@@ -168,7 +174,7 @@ class VehicleNode(VbiNode):
 
     def _hello(self) -> None:
         self.status_pub.publish(hello_status(self.client.hello(), speed_m_s=self.motion.speed_m_s,
-                                             road=self.scenario.road.model_dump(mode="json")))
+                                             road=self.scenario.road.model_dump(mode="json"), instance=self.instance))
 
     def bridge_progress(self):
         """What the bridge node last reported: its state and how much it has published (see its heartbeat)."""
