@@ -152,6 +152,55 @@ def test_export_skips_a_json_channel_and_names_it(tmp_path, capsys):
     assert arrays["vehicle_vehicle_tyre_loads__values"].shape == (PER_TOPIC, 4)
 
 
+def run_record(**values):
+    """extra for write_log: a vbi.run Metadata record with these values (JSON strings, as the recorder writes)."""
+    def add(writer: Writer, schemas: dict) -> None:
+        writer.add_metadata("vbi.run", {key: json.dumps(value) for key, value in values.items()})
+    return add
+
+
+@pytest.mark.parametrize("includes, column", [(True, "acceleration_plus_g_m_s2"), (False, "acceleration_m_s2"),
+                                              (None, "linear_acceleration_z_m_s2")])
+def test_export_names_the_acceleration_by_its_g_convention(includes, column, tmp_path, capsys):
+    """The column says whether the log's bridge accelerations include g (the run record's
+    bridge_acceleration_includes_gravity; a log without one does not say), and metadata.json says it again."""
+    log = tmp_path / "run.mcap"
+    record = {} if includes is None else {"bridge_acceleration_includes_gravity": includes, "gravity_m_s2": 9.81}
+    write_log(log, run_record(**record) if includes is not None else None)
+    out = tmp_path / "export"
+    code, _, stderr = run_cli(["export", log, "--out", out], capsys)
+    assert code == 0, stderr
+    assert (out / "bridge_sensors_p5_acceleration.csv").read_text().splitlines()[0] == f"time_s,{column}"
+    exported = json.loads((out / "metadata.json").read_text())["vbi.export"]
+    stream = exported["streams"]["bridge_sensors_p5_acceleration"]
+    assert stream["includes_gravity"] is includes and stream["columns"] == [column] and stream["units"] == ["m/s^2"]
+    assert exported["gravity_m_s2"] == 9.81
+    assert list(np.load(out / "streams.npz")["bridge_sensors_p5_acceleration__columns"]) == [column]
+
+
+def test_export_names_every_column_with_its_units(tmp_path, capsys):
+    """CSV headers and streams.npz's __columns: displacement in m, tyre loads per tyre in N; metadata.json has the
+    tyre names. The sample log's first tyre loads are the static ones: down positive, they sum to the weight."""
+    log = tmp_path / "run.mcap"
+    write_log(log)
+    out = tmp_path / "export"
+    code, _, stderr = run_cli(["export", log, "--out", out], capsys)
+    assert code == 0, stderr
+    tyres = ["front_left", "front_right", "rear_left", "rear_right"]
+    header = (out / "vehicle_vehicle_tyre_loads.csv").read_text().splitlines()[0]
+    assert header == "time_s," + ",".join(f"{tyre}_force_n" for tyre in tyres)
+    assert (out / "bridge_sensors_p5_displacement.csv").read_text().splitlines()[0] == "time_s,displacement_m"
+    arrays = np.load(out / "streams.npz")
+    assert list(arrays["vehicle_vehicle_tyre_loads__columns"]) == [f"{tyre}_force_n" for tyre in tyres]
+    assert list(arrays["bridge_sensors_p5_displacement__columns"]) == ["displacement_m"]
+    exported = json.loads((out / "metadata.json").read_text())["vbi.export"]
+    assert exported["tyre_names"] == {"vehicle": tyres} and exported["dof_names"] == {}
+    loads = exported["streams"]["vehicle_vehicle_tyre_loads"]
+    assert loads["units"] == ["N"] * 4 and loads["topic"] == "/vehicle/vehicle/tyre_loads"
+    first = arrays["vehicle_vehicle_tyre_loads__values"][0]
+    assert first.sum() == pytest.approx(9.81 * (17000.0 + 600.0 + 1000.0), rel=1e-6) and np.all(first > 0)
+
+
 def test_export_skips_an_undecodable_channel_and_keeps_the_rest(tmp_path, capsys):
     log = tmp_path / "broken.mcap"
     write_log(log, broken_imu_channel)

@@ -244,12 +244,15 @@ def test_export_round_trips_the_values(whole_crossing_bag, tmp_path):
         if topic.endswith("acceleration"):
             values = values + 9.81
         rows = (out / f"{name}.csv").read_text().splitlines()
-        assert rows[0] == "time_s,value" and len(rows) == len(series) + 1
+        column = {"displacement": "displacement_m", "velocity": "velocity_m_s",
+                  "acceleration": "acceleration_plus_g_m_s2"}[topic.rsplit("/", 1)[1]]
+        assert rows[0] == f"time_s,{column}" and len(rows) == len(series) + 1
         csv_values = np.array([float(row.split(",")[1]) for row in rows[1:]])
         np.testing.assert_array_equal(csv_values, values)
         np.testing.assert_array_equal(arrays[f"{name}__values"], values)
         np.testing.assert_allclose(arrays[f"{name}__time_s"], times, rtol=0, atol=1e-12)
-    assert (out / "vehicle_vehicle_tyre_loads.csv").read_text().splitlines()[0] == "time_s,front_left,front_right,rear_left,rear_right"
+    assert (out / "vehicle_vehicle_tyre_loads.csv").read_text().splitlines()[0] == \
+        "time_s,front_left_force_n,front_right_force_n,rear_left_force_n,rear_right_force_n"
 
 
 def test_shipped_sample_log():

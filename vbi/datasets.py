@@ -682,6 +682,7 @@ def store_attributes(study: Study) -> dict:
                      "(noise_name, noise_parameters) with its seed (noise_seed) added" if _noisy(study) else
                      "none: the time series are noise-free",
             "series_include_noise": _noisy(study),
+            "acceleration_includes_gravity": False,  # a of `acceleration`; the logs' Imu streams carry a + g
             "description": study.spec.description}
 
 

@@ -22,40 +22,58 @@ def save_figure(figure, path: Path) -> None:
         plt.close(figure)
 
 
-def plot_mode_shapes(model, path: Path, title: str = "", count: int = 8, regions=()) -> None:
-    """The first modes as deflected surfaces over the deck plan, like Figure 7; damage regions outlined on the
-    deck plane with their stiffness factors."""
+def mode_shapes_figure(model, title: str = "", count: int = 8, regions=()):
+    """The first modes over the deck plan (cf. Figure 7): each Phi_k / max|Phi_k| in colour on one scale (the
+    colour bar), its nodal lines, the supports as lines across the deck (x ticks and triangles at their
+    positions) and the damage regions outlined with their stiffness factors."""
     count = min(count, model.mode_count)
-    x = np.linspace(0.0, model.length_m, 121)
-    y = np.linspace(0.0, model.width_m, 21)
+    x = np.linspace(0.0, model.length_m, 241)
+    y = np.linspace(0.0, model.width_m, 41)
     grid_x, grid_y = np.meshgrid(x, y)
     shapes = model.shapes(grid_x.ravel(), grid_y.ravel())
+    supports_m = model.x_functions.support_positions * model.length_m
     rows = (count + 1) // 2
-    figure = plt.figure(figsize=(12, 2.5 * rows))
-    for index in range(count):
-        axis = figure.add_subplot(rows, 2, index + 1, projection="3d")
+    figure, axes = plt.subplots(rows, 2, figsize=(12, 0.9 + 1.45 * rows), sharex=True, sharey=True, squeeze=False)
+    figure.subplots_adjust(left=0.06, right=0.9, bottom=0.7 / figure.get_figheight(),
+                           top=1.0 - 0.55 / figure.get_figheight(), wspace=0.1, hspace=0.55)
+    for index, axis in enumerate(axes.flat):
+        if index >= count:
+            axis.set_visible(False)
+            continue
         surface = shapes[:, index].reshape(grid_x.shape)
         surface = surface / np.max(np.abs(surface))
-        axis.plot_surface(grid_x, grid_y, surface, cmap="coolwarm", linewidth=0, antialiased=True, vmin=-1, vmax=1)
-        axis.set_box_aspect((model.length_m, model.width_m * 2.5, 18.0), zoom=1.15)
-        axis.set_zlim(-1, 1)
-        axis.set_zticks([])
-        axis.set_yticks([0, model.width_m])
-        axis.set_xlabel("x [m]", labelpad=-2)
+        image = axis.pcolormesh(x, y, surface, cmap="coolwarm", vmin=-1.0, vmax=1.0, shading="gouraud")
+        if np.ptp(np.sign(surface)) > 0:
+            axis.contour(x, y, surface, levels=[0.0], colors="0.25", linewidths=0.6)
+        for position in supports_m:
+            axis.axvline(position, color="black", lw=1.6)
+        axis.plot(supports_m, np.zeros_like(supports_m), linestyle="none", marker="^", markersize=9, color="black",
+                  clip_on=False, zorder=5, label="supports")
         for region in regions:
             (x0, x1), (y0, y1) = region.x_m, region.y_m
-            axis.plot([x0, x1, x1, x0, x0], [y0, y0, y1, y1, y0], -1.0, color="black", lw=1.2)
-            if index == 0:
-                axis.text(0.5 * (x0 + x1), y1, -1.0, f"x{region.stiffness_factor:g}", fontsize=7)
-        axis.view_init(elev=28, azim=-62)
-        axis.set_title(
-            f"({chr(97 + index)}) mode {index + 1}, f = {model.modal_frequencies_hz[index]:.2f} Hz, "
-            f"{model.kinds[index]}",
-            fontsize=9,
-        )
-    figure.suptitle(f"{title}: first {count} mode shapes (cf. Figure 7)")
-    figure.subplots_adjust(left=0.0, right=1.0, bottom=0.02, top=0.93, wspace=0.0, hspace=0.25)
-    save_figure(figure, path)
+            axis.plot([x0, x1, x1, x0, x0], [y0, y0, y1, y1, y0], color="black", lw=1.2, linestyle="--")
+            axis.text(0.5 * (x0 + x1), 0.5 * (y0 + y1), f"x{region.stiffness_factor:g}", fontsize=8, ha="center",
+                      va="center")
+        axis.set_xlim(0.0, model.length_m)
+        axis.set_ylim(0.0, model.width_m)
+        axis.set_xticks(supports_m, [f"{position:g}" for position in supports_m])
+        axis.set_yticks([0.0, model.width_m], ["0", f"{model.width_m:g}"])
+        if index % 2 == 0:
+            axis.set_ylabel("y [m]")
+        if index >= count - 2:
+            axis.set_xlabel("x [m] (ticks: supports)")
+            axis.xaxis.set_tick_params(labelbottom=True)
+        axis.set_title(f"({chr(97 + index)}) mode {index + 1}, f = {model.modal_frequencies_hz[index]:.2f} Hz, "
+                       f"{model.kinds[index]}", fontsize=9)
+    bar = figure.colorbar(image, ax=axes.ravel().tolist(), fraction=0.025, pad=0.015, ticks=np.linspace(-1, 1, 5))
+    bar.set_label(r"deflection $\Phi_k\,/\,\max|\Phi_k|$")
+    figure.suptitle(f"{title}: first {count} mode shapes, plan view (cf. Figure 7)")
+    return figure
+
+
+def plot_mode_shapes(model, path: Path, title: str = "", count: int = 8, regions=()) -> None:
+    """Write :func:`mode_shapes_figure` to ``path``."""
+    save_figure(mode_shapes_figure(model, title, count, regions), path)
 
 
 def plot_road(

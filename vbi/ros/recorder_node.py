@@ -119,7 +119,7 @@ class RecorderNode(VbiNode):
         acceptance), each written once as an MCAP Metadata record."""
         if status["node"] == "bridge" and status["state"] == "accepted" and RUN not in self.recorded_metadata:
             keys = ("run_id", "vehicles", "traffic", "speed_m_s", "road", "window_steps", "time_step_s",
-                    "start_time_s", "step_count")
+                    "start_time_s", "step_count", "tyre_names", "gravity_m_s2", "bridge_acceleration_includes_gravity")
             self.log.add_metadata(RUN, json_record({key: status.get(key) for key in keys}))
             self.recorded_metadata.add(RUN)
         if status["node"] == "bridge" and "ground_truth" in status and GROUND_TRUTH not in self.recorded_metadata:
