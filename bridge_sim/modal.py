@@ -151,6 +151,68 @@ def stiffness_cells(bridge: Bridge) -> list[tuple[float, float, float, float, fl
     return cells
 
 
+def softest_cell(bridge: Bridge) -> tuple[float, float, str] | None:
+    """The lowest stiffness factor of a damage cell (:func:`stiffness_cells`), the contrast (that factor over the
+    highest on the deck, 1 where no region lies) and the field that gives it: the region's ``stiffness_factor``, or
+    the regions overlapping there whose factors multiply to it; None undamaged."""
+    cells = stiffness_cells(bridge)
+    if not cells:
+        return None
+    x0, x1, y0, y1, factor = min(cells, key=lambda cell: cell[4])
+    covered = sum((c[1] - c[0]) * (c[3] - c[2]) for c in cells) >= bridge.length_m * bridge.width_m * (1 - 1e-12)
+    highest = max(cell[4] for cell in cells) if covered else max(1.0, max(cell[4] for cell in cells))
+    contrast = 1.0 if factor == highest else factor / highest
+    x, y = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
+    covering = [index for index, region in enumerate(bridge.damage)
+                if region.x_m[0] <= x <= region.x_m[1] and region.y_m[0] <= y <= region.y_m[1]]
+    if len(covering) == 1:
+        return factor, contrast, f"bridge.damage[{covering[0]}].stiffness_factor = {factor:g}"
+    shown = covering if len(covering) <= 4 else [covering[0], covering[1], "...", covering[-1]]
+    return factor, contrast, (
+        f"bridge.damage[{', '.join(map(str, shown))}].stiffness_factor: {len(covering)} regions overlap on "
+        f"x [{x0:g}, {x1:g}] m, y [{y0:g}, {y1:g}] m and their factors multiply to {factor:.3g}")
+
+
+def _singular(bridge: Bridge, problem: str, otherwise: str) -> None:
+    """Raise ValueError for an eigenproblem whose eigenvalues are not all positive: with damage, naming the
+    softest cell's field (:func:`softest_cell`); else ``otherwise``."""
+    softest = softest_cell(bridge)
+    if softest is None:
+        raise ValueError(otherwise or f"{problem} has eigenvalues that are not all positive")
+    raise ValueError(
+        f"{softest[2]}: a deck this soft has no positive lowest eigenvalue in {problem} (f1 -> 0, an unbounded "
+        f"static deflection); the linear model stands behind a static deflection of at most span/"
+        f"{MIN_SPAN_OVER_DEFLECTION:g} (docs/validity.md)")
+
+
+def uniform_load_modal_forces(model, pressure_pa: float) -> np.ndarray:
+    """F_k = -p times the integral of Phi_k over the deck (eq 2's modal force of a uniform downward pressure p), by
+    Gauss–Legendre on every span (the basis functions are smooth within a span) and across the width."""
+    support = np.concatenate(([0.0], np.cumsum(model.x_functions.span_fractions))) * model.length_m
+    count_x = model.x_functions.count + 16
+    count_y = getattr(model, "y_functions", None)
+    count_y = (count_y.count if count_y is not None else 1) + 16
+    nodes_x, weights_x = np.polynomial.legendre.leggauss(count_x)
+    nodes_y, weights_y = np.polynomial.legendre.leggauss(count_y)
+    y = 0.5 * model.width_m * (nodes_y + 1.0)
+    w_y = 0.5 * model.width_m * weights_y
+    forces = np.zeros(model.mode_count)
+    for start, stop in zip(support[:-1], support[1:]):
+        x = start + 0.5 * (stop - start) * (nodes_x + 1.0)
+        w_x = 0.5 * (stop - start) * weights_x
+        grid_x, grid_y = np.meshgrid(x, y, indexing="ij")
+        forces -= pressure_pa * np.outer(w_x, w_y).ravel() @ model.shapes(grid_x.ravel(), grid_y.ravel())
+    return forces
+
+
+#: The linear model's validity bound (docs/validity.md): the deck's largest static deflection, under its own
+#: weight and a vehicle's, at most its span divided by this.
+MIN_SPAN_OVER_DEFLECTION = 100.0
+#: The lowest stiffness contrast the Ritz bases follow (docs/validity.md): a damage cell's factor over the highest
+#: on the deck; below it the bending concentrates in the soft region more than the smooth functions of eq 12 can.
+MIN_STIFFNESS_CONTRAST = 0.1
+
+
 def _plate_stiffness(e: dict, f: dict, aspect: float, nu: float) -> np.ndarray:
     """The strain-energy matrix of eq 13 (divided by D) from the integrals E, F of eq 14 over one region."""
     return (
@@ -185,11 +247,10 @@ def plate_modal_model(bridge: Bridge, terms: tuple[int, int] | None = None) -> P
     modes = min(basis.modes, count_x * count_y)
     eigenvalues, vectors = scipy.linalg.eigh(stiffness, mass, subset_by_index=[0, modes - 1])
     if not (np.all(np.isfinite(eigenvalues)) and eigenvalues[0] > 0):
-        raise ValueError(
+        _singular(bridge, "the plate eigenproblem (eq 13)", (
             f"bridge.span_lengths_m: the plate eigenproblem (eq 13) is numerically singular for a deck of length "
             f"{length:g} m and width {width:g} m (L/b = {aspect:.3g}): its eigenvalues are not all positive; "
-            "use the beam model for so slender a deck"
-        )
+            "use the beam model for so slender a deck"))
     rigidity = bridge.flexural_rigidity_n_m * bridge.temperature.modulus_factor
     density = bridge.mass_per_area_kg_m2
     omegas = np.sqrt(eigenvalues * rigidity / (density * length**4))
@@ -236,6 +297,8 @@ def continuous_beam_modal_model(bridge: Bridge, modes: int | None = None) -> Con
                 x_functions, x0 / bridge.length_m, x1 / bridge.length_m)[2, 2]
             for x0, x1, y0, y1, factor in cells)
         eigenvalues, coefficients = scipy.linalg.eigh(0.5 * (stiffness + stiffness.T), subset_by_index=[0, solved - 1])
+        if not (np.all(np.isfinite(eigenvalues)) and eigenvalues[0] > 0):
+            _singular(bridge, "the damaged beam's Ritz eigenproblem (eq 14)", "")
     omegas = np.sqrt(eigenvalues[:solved]) / bridge.length_m**2 * np.sqrt(bending_stiffness / mass_per_length)
     ratios = modal_damping_ratios(damping, omegas)
     return ContinuousBeamModalModel(
@@ -273,23 +336,46 @@ def inspection_grid(model, points_x: int = 61, points_y: int = 11) -> tuple[np.n
     return grid_x.ravel(), grid_y.ravel()
 
 
+#: A mode is seen at the sensor points when its RMS there is at least this fraction of its RMS on the dense grid;
+#: below it the points lie on its nodal lines and its MAC at the points is a ratio of round-off (not reported).
+POINT_VISIBILITY = 1e-3
+
+
 @dataclass(frozen=True)
 class ModePairing:
-    """Each mode of a state paired with the baseline mode of highest MAC on a dense grid."""
+    """Each mode of a state paired one-to-one with a baseline mode, maximising the total MAC on a dense grid;
+    -1 and NaN for a mode left without a partner (a baseline with fewer modes)."""
 
-    baseline_index: np.ndarray  # (modes,) 0-based
+    baseline_index: np.ndarray  # (modes,) 0-based, -1 unpaired
     mac_grid: np.ndarray  # MAC of the pair on the dense grid
-    mac_points: np.ndarray  # MAC of the pair at the sensor points
+    mac_points: np.ndarray  # MAC of the pair at the sensor points; NaN where either mode is not seen there
     frequency_change: np.ndarray  # f / f_baseline - 1
 
 
+def point_visibility(model, points_x_m, points_y_m) -> np.ndarray:
+    """RMS of each mode shape at the points over its RMS on the dense grid (:func:`inspection_grid`)."""
+    at_points = model.shapes(points_x_m, points_y_m)
+    on_grid = model.shapes(*inspection_grid(model))
+    return np.sqrt(np.mean(at_points**2, axis=0) / np.mean(on_grid**2, axis=0))
+
+
 def pair_modes(model, baseline, points_x_m, points_y_m) -> ModePairing:
-    """Pair every mode of ``model`` with the ``baseline`` mode whose shape on a dense grid matches it best (MAC),
-    and report the MAC at the sensor points and the relative frequency change."""
+    """Pair the modes of ``model`` and ``baseline`` one-to-one by their shapes on a dense grid (the assignment of
+    largest total MAC, ``scipy.optimize.linear_sum_assignment``), and report the MAC at the sensor points (NaN
+    for a mode the points do not see, :data:`POINT_VISIBILITY`) and the relative frequency change."""
+    from scipy.optimize import linear_sum_assignment
+
     grid = inspection_grid(model)
     mac = modal_assurance(model.shapes(*grid), baseline.shapes(*grid))
-    index = np.argmax(mac, axis=1)
-    at_points = modal_assurance(model.shapes(points_x_m, points_y_m), baseline.shapes(points_x_m, points_y_m))
-    rows = np.arange(model.mode_count)
-    return ModePairing(index, mac[rows, index], at_points[rows, index],
-                       model.modal_frequencies_hz / baseline.modal_frequencies_hz[index] - 1.0)
+    rows, columns = linear_sum_assignment(mac, maximize=True)
+    index = np.full(model.mode_count, -1)
+    index[rows] = columns
+    with np.errstate(invalid="ignore", divide="ignore"):
+        at_points = modal_assurance(model.shapes(points_x_m, points_y_m), baseline.shapes(points_x_m, points_y_m))
+    seen = np.outer(point_visibility(model, points_x_m, points_y_m) >= POINT_VISIBILITY,
+                    point_visibility(baseline, points_x_m, points_y_m) >= POINT_VISIBILITY)
+    mac_grid, mac_points, change = (np.full(model.mode_count, np.nan) for _ in range(3))
+    mac_grid[rows] = mac[rows, columns]
+    mac_points[rows] = np.where(seen[rows, columns], at_points[rows, columns], np.nan)
+    change[rows] = model.modal_frequencies_hz[rows] / baseline.modal_frequencies_hz[columns] - 1.0
+    return ModePairing(index, mac_grid, mac_points, change)

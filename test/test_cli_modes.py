@@ -61,7 +61,10 @@ def test_modes_against_a_baseline(tmp_path):
     baseline = json.loads(result.stdout)["baseline"]
     assert baseline["mode"] == list(range(1, 14))
     assert all(abs(change - 100 * (1.045**0.5 - 1)) < 1e-9 for change in baseline["frequency_change_percent"])
-    assert min(baseline["mac_grid"]) > 1 - 1e-12 and min(baseline["mac_points"]) > 1 - 1e-12
+    assert min(baseline["mac_grid"]) > 1 - 1e-12
+    # modes 6 and 10 are zero at the mid-span points: no MAC there (test/test_modes_baseline.py)
+    assert [m is None for m in baseline["mac_points"]] == [i in (5, 9) for i in range(13)]
+    assert min(m for m in baseline["mac_points"] if m is not None) > 1 - 1e-12
     damaged = tmp_path / "damaged.yaml"
     damaged.write_text(PAPER_SCENARIO.read_text().replace(
         "  modal_basis:", "  damage: [{x_m: [26.4, 52.8], y_m: [0.0, 10.7], stiffness_factor: 0.7}]\n  modal_basis:", 1))

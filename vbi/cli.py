@@ -52,6 +52,8 @@ def _scenario_with_terms(args: argparse.Namespace, path: str | None = None) -> S
 
 def command_modes(args: argparse.Namespace) -> int:
     """vbi modes: natural frequencies, damping ratios and kinds of the deck (Table 1, Figure 7)."""
+    import numpy as np
+
     from vbi.preflight import checked_modal_model
 
     plot_path = _output_path(args.plot, ".png") if args.plot else None
@@ -59,33 +61,56 @@ def command_modes(args: argparse.Namespace) -> int:
     model = checked_modal_model(scenario, args.scenario, args.model)
     pairing = None
     if args.baseline:
-        from bridge_sim.modal import pair_modes
+        from bridge_sim.modal import POINT_VISIBILITY, pair_modes
+        from vbi.ground_truth import baseline_differences
+        from vbi_common.errors import ScenarioError
 
         baseline_scenario = _scenario_with_terms(args, args.baseline)
+        refused, noted = baseline_differences(scenario, baseline_scenario)
+        if refused:
+            raise ScenarioError(f"{args.baseline}: the baseline is another deck (scenario against baseline): "
+                                f"{'; '.join(refused)}; --baseline compares states (damage, temperature) of one deck")
+        if noted:
+            print(f"vbi: note: the baseline differs also in (scenario against baseline) {'; '.join(noted)}: part of "
+                  "each frequency change is theirs", file=sys.stderr)
         baseline = checked_modal_model(baseline_scenario, args.baseline, args.model)
         points = scenario.sensor_points
         pairing = pair_modes(model, baseline, [p.x_m for p in points], [p.y_m for p in points])
+        paired = pairing.baseline_index >= 0
     frequencies = model.modal_frequencies_hz.tolist()
     ratios = model.damping_ratios.tolist()
     if args.json:
         result = {"frequencies_hz": frequencies, "damping_ratios": ratios, "kinds": list(model.kinds)}
         if pairing is not None:
+            def listed(values):
+                return [None if np.isnan(value) else float(value) for value in values]
+
             result["baseline"] = {
-                "mode": (pairing.baseline_index + 1).tolist(),
-                "frequencies_hz": baseline.modal_frequencies_hz[pairing.baseline_index].tolist(),
-                "frequency_change_percent": (100.0 * pairing.frequency_change).tolist(),
-                "mac_grid": pairing.mac_grid.tolist(), "mac_points": pairing.mac_points.tolist(),
+                "mode": [int(i) + 1 if i >= 0 else None for i in pairing.baseline_index],
+                "frequencies_hz": listed(np.where(paired, baseline.modal_frequencies_hz[pairing.baseline_index],
+                                                  np.nan)),
+                "frequency_change_percent": listed(100.0 * pairing.frequency_change),
+                "mac_grid": listed(pairing.mac_grid), "mac_points": listed(pairing.mac_points),
             }
         print(json.dumps(result))
     elif pairing is not None:
-        print(f"{scenario.name} against {baseline_scenario.name} ({args.baseline}), modes paired by MAC on a dense grid")
+        print(f"{scenario.name} against {baseline_scenario.name} ({args.baseline}), modes paired one-to-one by MAC on "
+              "a dense grid")
         print(f"{'mode':>4}  {'frequency_hz':>12}  {'damping_ratio':>13}  {'kind':<9}  {'baseline':>8}  "
               f"{'baseline_hz':>11}  {'change_%':>8}  {'MAC_grid':>8}  {'MAC_points':>10}")
+        def cell(value, width: int, digits: int) -> str:
+            return f"{'-':>{width}}" if np.isnan(value) else f"{value:>{width}.{digits}f}"
+
         for index, (frequency, ratio, kind) in enumerate(zip(frequencies, ratios, model.kinds)):
             other = pairing.baseline_index[index]
-            print(f"{index + 1:>4}  {frequency:>12.3f}  {ratio:>13.4f}  {kind:<9}  {other + 1:>8}  "
-                  f"{baseline.modal_frequencies_hz[other]:>11.3f}  {100 * pairing.frequency_change[index]:>8.3f}  "
-                  f"{pairing.mac_grid[index]:>8.4f}  {pairing.mac_points[index]:>10.4f}")
+            print(f"{index + 1:>4}  {frequency:>12.3f}  {ratio:>13.4f}  {kind:<9}  "
+                  f"{other + 1 if other >= 0 else '-':>8}  "
+                  f"{cell(baseline.modal_frequencies_hz[other] if other >= 0 else np.nan, 11, 3)}  "
+                  f"{cell(100 * pairing.frequency_change[index], 8, 3)}  {cell(pairing.mac_grid[index], 8, 4)}  "
+                  f"{cell(pairing.mac_points[index], 10, 4)}")
+        if np.isnan(pairing.mac_points[paired]).any():
+            print(f"MAC_points -: the sensor points lie on the mode's nodal lines (its RMS there below "
+                  f"{POINT_VISIBILITY:g} of its RMS on the grid), where a MAC is a ratio of round-off")
     else:
         basis = scenario.bridge.modal_basis
         label = (

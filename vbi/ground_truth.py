@@ -56,3 +56,40 @@ def decoded(records: dict[str, dict[str, str]]) -> dict[str, dict]:
         else:
             result[name] = dict(data)
     return result
+
+
+def _shown(value) -> str:
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(f"{v:g}" for v in value) + "]"
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def _points_difference(points, baseline_points) -> str | None:
+    if len(points) != len(baseline_points):
+        return f"{len(points)} sensor points against {len(baseline_points)}"
+    for mine, theirs in zip(points, baseline_points):
+        if (mine.id, mine.x_m, mine.y_m) != (theirs.id, theirs.x_m, theirs.y_m):
+            return (f"sensor point {mine.id} at ({mine.x_m:g}, {mine.y_m:g}) m against point {theirs.id} at "
+                    f"({theirs.x_m:g}, {theirs.y_m:g}) m")
+    return None
+
+
+def baseline_differences(scenario: Scenario, baseline: Scenario) -> tuple[list[str], list[str]]:
+    """What separates a state from the baseline it is compared with (``vbi modes --baseline``): the deck's
+    geometry and the sensor points, which make the comparison meaningless (first list), and the other deck data,
+    which change the frequencies beside the state (second list). Each entry names the field, the scenario's value
+    first."""
+    deck, other = scenario.bridge, baseline.bridge
+    refused = [f"bridge.{name} {_shown(getattr(deck, name))} against {_shown(getattr(other, name))}"
+               for name in ("span_lengths_m", "width_m") if getattr(deck, name) != getattr(other, name)]
+    points = _points_difference(scenario.sensor_points, baseline.sensor_points)
+    if points and not refused:
+        refused.append(points)
+    noted = [f"bridge.{name} {_shown(getattr(deck, name))} against {_shown(getattr(other, name))}"
+             for name in ("thickness_m", "youngs_modulus_pa", "poisson_ratio", "mass_per_area_kg_m2")
+             if getattr(deck, name) != getattr(other, name)]
+    basis, base = deck.modal_basis, other.modal_basis
+    if basis != base:
+        noted.append(f"bridge.modal_basis {basis.longitudinal_terms} x {basis.transverse_terms} terms, {basis.modes} "
+                     f"modes against {base.longitudinal_terms} x {base.transverse_terms}, {base.modes}")
+    return refused, noted

@@ -155,6 +155,122 @@ def check_traffic_size(scenario: Scenario, vehicles, source: str) -> CrossingSiz
     return size
 
 
+@dataclass(frozen=True)
+class StaticDeflection:
+    """The deck's largest static deflection relative to its span (downwards, m): under its own weight plus the
+    worst position of the heaviest-deflecting vehicle, at the grid point (x, y) of span ``span_m``."""
+
+    deflection_m: float
+    own_weight_m: float
+    vehicle_m: float
+    x_m: float
+    y_m: float
+    span_m: float
+
+    @property
+    def span_over_deflection(self) -> float:
+        return self.span_m / self.deflection_m if self.deflection_m > 0 else np.inf
+
+
+def static_deflection(modal_model, bridge, vehicles=(), tyre_y_m=()) -> StaticDeflection:
+    """The largest static deflection over span (downwards) on a grid of the deck (39 points inside every span,
+    11 across and every tyre line): w = sum_k Phi_k F_k / omega_k^2 (eq 2 at rest) with F_k the deck's own weight
+    (m g, :func:`bridge_sim.modal.uniform_load_modal_forces`) plus, of the ``vehicles`` (each on its tyre lines
+    ``tyre_y_m``, in order) moved alone across the deck in steps of a 40th of the shortest span, the largest."""
+    from bridge_sim.modal import uniform_load_modal_forces
+    from bridge_sim.response import static_deflection_history
+    from vbi_common.conventions import GRAVITY_M_S2
+
+    supports = np.asarray(bridge.support_positions_m)
+    spans = np.diff(supports)
+    inside = np.linspace(0.0, 1.0, 41)[1:-1]
+    x = (supports[:-1, None] + spans[:, None] * inside[None, :]).ravel()
+    span_of_x = np.repeat(spans, inside.size)
+    lines = np.unique(np.concatenate([np.linspace(0.0, bridge.width_m, 11), np.asarray(tyre_y_m, dtype=float)]))
+    grid_x, grid_y = np.meshgrid(x, lines, indexing="ij")
+    shapes = modal_model.shapes(grid_x.ravel(), grid_y.ravel())
+    omega2 = modal_model.angular_frequencies_rad_s**2
+    own = -(shapes @ (uniform_load_modal_forces(modal_model, bridge.mass_per_area_kg_m2 * GRAVITY_M_S2) / omega2))
+    traffic = np.zeros_like(own)
+    start = 0
+    for vehicle in vehicles:
+        offsets = np.asarray(vehicle.tyre_x_offsets_m, dtype=float)
+        tyre_y = np.asarray(tyre_y_m[start:start + offsets.size], dtype=float)
+        start += offsets.size
+        reference = np.arange(-offsets.max(), bridge.length_m - offsets.min() + spans.min() / 40, spans.min() / 40)
+        history = static_deflection_history(modal_model, shapes, reference[:, None] + offsets[None, :], tyre_y,
+                                            vehicle.static_tyre_loads_n)
+        traffic = np.maximum(traffic, np.max(-history, axis=0))
+    total = own + traffic
+    span = np.repeat(span_of_x, lines.size)
+    worst = int(np.argmax(total / span))
+    return StaticDeflection(float(total[worst]), float(own[worst]), float(traffic[worst]), float(grid_x.ravel()[worst]),
+                            float(grid_y.ravel()[worst]), float(span[worst]))
+
+
+def _softest_region(bridge, x_m: float, y_m: float) -> int:
+    """The damage region of the lowest factor covering (x, y), else of the lowest factor on the deck."""
+    regions = bridge.damage
+    covering = [i for i, r in enumerate(regions) if r.x_m[0] <= x_m <= r.x_m[1] and r.y_m[0] <= y_m <= r.y_m[1]]
+    return min(covering or range(len(regions)), key=lambda index: regions[index].stiffness_factor)
+
+
+def check_linear_validity(scenario: Scenario, modal_model, source: str, bridge_model: str = "plate",
+                          vehicles=(), tyre_y_m=()) -> StaticDeflection:
+    """Refuse a state the linear model cannot stand behind (docs/validity.md): the deck's static deflection under
+    its own weight and the vehicles' (:func:`static_deflection`) beyond span / MIN_SPAN_OVER_DEFLECTION. The line
+    names what makes it so: the temperature (exactly, as E scales every deflection), else a damage region (when the
+    undamaged deck at the reference temperature is within the bound), else the deck's and vehicles' own data."""
+    from bridge_sim.modal import MIN_SPAN_OVER_DEFLECTION, bridge_modal_model
+
+    bridge = scenario.bridge
+    found = static_deflection(modal_model, bridge, vehicles, tyre_y_m)
+    allowed_m = found.span_m / MIN_SPAN_OVER_DEFLECTION
+    if found.deflection_m <= allowed_m:
+        return found
+    parts = (f" (own weight {found.own_weight_m:.3g} m, vehicle {found.vehicle_m:.3g} m)" if len(vehicles) else
+             " under its own weight")
+    where = (f"the deck's static deflection is {found.deflection_m:.3g} m{parts} at x = {found.x_m:.4g} m, "
+             f"y = {found.y_m:.4g} m: span/"
+             f"{found.span_over_deflection:.3g} of its {found.span_m:g} m span, beyond the span/"
+             f"{MIN_SPAN_OVER_DEFLECTION:g} the linear model stands behind (docs/validity.md)")
+    temperature = bridge.temperature
+    factor = temperature.modulus_factor
+    if factor < 1.0 and found.deflection_m * factor <= allowed_m:
+        needed = found.deflection_m * factor / allowed_m
+        change = temperature.deck_c - temperature.reference_c
+        bound = (needed - 1.0) / change
+        raise ScenarioError(
+            f"{source}: bridge.temperature.modulus_coefficient_per_c = {temperature.modulus_coefficient_per_c:g} at "
+            f"deck_c = {temperature.deck_c:g} (E times {factor:.3g}): {where}; at this temperature it must be "
+            f"{'at least' if change > 0 else 'at most'} {bound:.4g} (E times at least {needed:.3g})")
+    if bridge.damage:
+        undamaged = bridge.model_copy(update={"damage": [], "temperature": type(temperature)()})
+        healthy = static_deflection(bridge_modal_model(undamaged, bridge_model), undamaged, vehicles, tyre_y_m)
+        if healthy.deflection_m <= healthy.span_m / MIN_SPAN_OVER_DEFLECTION:
+            index = _softest_region(bridge, found.x_m, found.y_m)
+            raise ScenarioError(f"{source}: bridge.damage[{index}].stiffness_factor = "
+                                f"{bridge.damage[index].stiffness_factor:g}: {where}")
+    if found.vehicle_m > found.own_weight_m:
+        blame = "vehicle: its weight" if scenario.traffic is None else "traffic: a vehicle's weight"
+    else:
+        blame = "bridge.youngs_modulus_pa, thickness_m and mass_per_area_kg_m2"
+    raise ScenarioError(f"{source}: {blame}: {where}")
+
+
+def check_damage_resolution(bridge, source: str) -> None:
+    """Refuse a damage cell softer than :data:`bridge_sim.modal.MIN_STIFFNESS_CONTRAST` times the deck's stiffest
+    part (docs/validity.md), naming the region, or the overlapping regions, that make it."""
+    from bridge_sim.modal import MIN_STIFFNESS_CONTRAST, softest_cell
+
+    softest = softest_cell(bridge)
+    if softest is not None and softest[1] < MIN_STIFFNESS_CONTRAST:
+        raise ScenarioError(
+            f"{source}: {softest[2]}: {softest[1]:.3g} times the stiffness of the deck's stiffest part; the Ritz "
+            f"bases (eq 12, the beam's) follow a contrast down to {MIN_STIFFNESS_CONTRAST:g} (docs/validity.md): a "
+            f"cell's factor must be at least {MIN_STIFFNESS_CONTRAST:g} times the highest")
+
+
 def _model_error(error: Exception, source: str) -> ScenarioError:
     message = str(error).strip() or type(error).__name__
     return ScenarioError(message if message.startswith(source) else f"{source}: {message}")
@@ -164,10 +280,13 @@ def checked_modal_model(scenario: Scenario, source: str, bridge_model: str = "pl
     """The deck's modal model, any failure of it a ScenarioError naming the file."""
     from bridge_sim.modal import bridge_modal_model
 
+    check_damage_resolution(scenario.bridge, source)
     try:
-        return bridge_modal_model(scenario.bridge, bridge_model)
+        model = bridge_modal_model(scenario.bridge, bridge_model)
     except (ValueError, ArithmeticError, np.linalg.LinAlgError) as error:
         raise _model_error(error, source) from None
+    check_linear_validity(scenario, model, source, bridge_model)
+    return model
 
 
 def checked_crossing_model(scenario: Scenario, source: str, speeds_m_s, bridge_model: str = "plate",
@@ -178,6 +297,7 @@ def checked_crossing_model(scenario: Scenario, source: str, speeds_m_s, bridge_m
     from vbi.coupling import build_crossing_model
     from vehicle_sim.models import vehicle_from_config
 
+    check_damage_resolution(scenario.bridge, source)
     try:
         vehicles = [vehicle_from_config(entry.vehicle, damping_scale) for entry in scenario.vehicles(1.0)]
     except ValueError as error:
@@ -187,8 +307,10 @@ def checked_crossing_model(scenario: Scenario, source: str, speeds_m_s, bridge_m
     else:
         check_traffic_size(scenario, vehicles, source)
     try:
-        return build_crossing_model(scenario, bridge_model, damping_scale, integration_method)
+        model = build_crossing_model(scenario, bridge_model, damping_scale, integration_method)
     except ScenarioError:
         raise
     except (InputError, ValueError, ArithmeticError, np.linalg.LinAlgError) as error:
         raise _model_error(error, source) from None
+    check_linear_validity(scenario, model.modal_model, source, bridge_model, model.vehicles, model.tyre_y_m)
+    return model

@@ -334,10 +334,13 @@ def _check_matrix(rows: list[list[float]], dof_names: list[str] | None, definite
         raise ValueError(f"must be symmetric (relative 1e-9): [{i}][{j}] = {matrix[i, j]:g} but [{j}][{i}] = "
                          f"{matrix[j, i]:g}")
     eigenvalues = np.linalg.eigvalsh(0.5 * (matrix + matrix.T))
-    if definite and not eigenvalues[0] > 1e-12 * max(eigenvalues[-1], 0.0):
-        raise ValueError(f"must be positive definite, smallest eigenvalue {eigenvalues[0]:g}")
-    if not definite and eigenvalues[0] < -1e-9 * max(eigenvalues[-1], 0.0):
-        raise ValueError(f"must be positive semidefinite, smallest eigenvalue {eigenvalues[0]:g}")
+    largest = max(eigenvalues[-1], 0.0)
+    if definite and not eigenvalues[0] > 1e-12 * largest:
+        raise ValueError(f"must be positive definite with its smallest eigenvalue above 1e-12 times its largest "
+                         f"({largest:g}), i.e. above {1e-12 * largest:.3g}; got {eigenvalues[0]:g}")
+    if not definite and eigenvalues[0] < -1e-9 * largest:
+        raise ValueError(f"must be positive semidefinite with its smallest eigenvalue at least -1e-9 times its "
+                         f"largest ({largest:g}), i.e. at least {-1e-9 * largest:.3g}; got {eigenvalues[0]:g}")
     return rows
 
 
