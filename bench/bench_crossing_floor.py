@@ -38,6 +38,13 @@ COMPLEX_BYTES = 16
 DIRECT_STEPS = 64
 
 
+#: The tree's functions whose cumulative time the profile reports: the halves, the protocol and the set-up.
+WHERE = ("solve", "prepare_traffic", "traffic_surface", "on_surfaces", "approach_state", "plan_traffic",
+         "crossing_windows", "run_in_process", "_open_window", "_advance", "_on_deflection", "_on_commit",
+         "_check_loads", "deflection_residual", "accelerations", "keep", "states", "modal_forces", "propagate",
+         "under_tyres", "_modal_filter", "response", "outputs")
+
+
 # --- the worker: one tree, in its own process ---------------------------------------------------------------
 
 def _worker(tree: str) -> None:
@@ -111,6 +118,12 @@ def _worker(tree: str) -> None:
                 entry["on_deck"] = [int(on_deck[:, :, tyre].any(axis=0).sum()) for tyre in range(x.shape[2])]
             answer.append(entry)
         model = models[cases[request["case"]]["scenario"]]
+        crossing_x = next(owner for half, _, _, owner, _ in calls if half == "bridge")._crossing_x
+        shapes_s = []
+        for _ in range(5):  # the table BridgeHalf builds for a new speed (reused while the positions repeat)
+            begin = time.perf_counter()
+            model.bridge_system.path_shapes.along_tyres(crossing_x)
+            shapes_s.append(time.perf_counter() - begin)
         discrete = getattr(model.integrators[0], "_discrete", None)
         modal = None if discrete is None else discrete._modal
         return {"calls": answer, "iterations": result.iterations, "windows": result.windows,
@@ -118,7 +131,8 @@ def _worker(tree: str) -> None:
                 "tyres": model.vehicle.tyre_count, "axles": len({float(x) for x in model.vehicle.tyre_x_offsets_m}),
                 "x_functions": model.bridge_system.path_shapes.function_count,
                 "states": model.vehicle.state_size, "dofs": model.vehicle.dof_count,
-                "modal_coordinates": None if modal is None else int(modal[0].size)}
+                "modal_coordinates": None if modal is None else int(modal[0].size),
+                "tyre_shapes_s": statistics.median(shapes_s)}
 
     def results(request):
         result = crossing(request["case"])
@@ -139,8 +153,13 @@ def _worker(tree: str) -> None:
         stats = pstats.Stats(profiler)
         total = sum(entry[2] for entry in stats.stats.values())
         top = sorted(stats.stats.items(), key=lambda item: -item[1][2])[: request["top"]]
+        where = sorted(((key, value) for key, value in stats.stats.items()
+                        if key[2] in WHERE and key[0].startswith(tree) and "site-packages" not in key[0]),
+                       key=lambda item: -item[1][3])[:16]
         return {"calls": stats.total_calls / count, "primitive_calls": stats.prim_calls / count,
                 "total_s": total / count,
+                "where": [{"function": f"{Path(key[0]).relative_to(tree)}:{key[2]}", "calls": value[1] / count,
+                           "cumtime_s": value[3] / count} for key, value in where],
                 "top": [{"function": pstats.func_std_string(key), "calls": value[1] / count,
                          "tottime_s": value[2] / count, "cumtime_s": value[3] / count} for key, value in top]}
 
@@ -482,7 +501,8 @@ def report_counts(name: str, record: dict, counts: dict, base_iterations: int, p
           f"({record['modal_coordinates']} complex modal coordinates), {record['samples']} samples, contact "
           f"window {counts['contact_samples']} samples (on deck per tyre {counts['on_deck']}), "
           f"{record['windows']} windows, {record['iterations']} iterations (baseline {base_iterations}); "
-          f"solves per crossing {counts['solves']}")
+          f"solves per crossing {counts['solves']}; the shapes under the tyres for a new speed "
+          f"{1e3 * record['tyre_shapes_s']:.1f} ms (median of 5)")
     print("| half | kernel | Mflop per iteration | MB per iteration | Mflop per crossing | MB per crossing |")
     print("| --- | --- | --- | --- | --- | --- |")
     for half in ("bridge", "vehicle"):
@@ -532,6 +552,9 @@ def report_profile(name: str, who: str, profile: dict, crossings: int) -> None:
     for item in profile["top"]:
         print(f"| {item['function']} | {item['calls']:.0f} | {1e3 * item['tottime_s']:.2f} | "
               f"{item['tottime_s'] / profile['total_s']:.0%} | {1e3 * item['cumtime_s']:.2f} |")
+    print("cumulative, by part: " + "; ".join(
+        f"{item['function']} x{item['calls']:.0f} {1e3 * item['cumtime_s']:.1f} ms "
+        f"({item['cumtime_s'] / profile['total_s']:.0%})" for item in profile["where"]))
 
 
 if __name__ == "__main__":
