@@ -10,6 +10,8 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+import pytest
 import yaml
 
 from test.conftest import ROOT
@@ -77,6 +79,30 @@ def test_by_hand_with_the_shipped_params_file_records_every_message(ros_environm
         logs["vehicle_node"]
     assert f"recorded 34320 messages on 33 topics; closed the complete log {tmp_path / 'run.mcap'}" in \
         logs["recorder_node"]
+
+
+def test_the_log_and_its_export_say_whether_accelerations_include_g(ros_environment, tmp_path):
+    """The bridge run by hand with accelerometer_includes_gravity false: the log's run record says so, the export
+    names the column without g, and the first sample (the deck at rest before the vehicle enters) is 0, where the
+    vehicle's IMU (always a + g, the vehicle at rest on a smooth road) reads g."""
+    from vbi.ros.export import export_log
+    from vbi.ros.mcap_log import read_metadata
+
+    params = yaml.safe_load((ROOT / PARAMS).read_text())
+    params["bridge_node"]["ros__parameters"]["accelerometer_includes_gravity"] = False
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
+    run_by_hand(lambda node: [sys.executable, "-m", f"vbi.ros.{node}"], ros_environment, tmp_path,
+                params=str(tmp_path / "params.yaml"))
+    run = {key: json.loads(value) for key, value in read_metadata(tmp_path / "run.mcap")["vbi.run"].items()}
+    assert run["bridge_acceleration_includes_gravity"] is False and run["gravity_m_s2"] == 9.81
+    assert run["tyre_names"] == {"vehicle": ["front_left", "front_right", "rear_left", "rear_right"]}
+    export_log(tmp_path / "run.mcap", tmp_path / "export")
+    exported = json.loads((tmp_path / "export" / "metadata.json").read_text())["vbi.export"]["streams"]
+    arrays = np.load(tmp_path / "export" / "streams.npz")
+    for name, column, first in (("bridge_sensors_p5_acceleration", "acceleration_m_s2", 0.0),
+                                ("vehicle_vehicle_body_imu", "acceleration_plus_g_m_s2", 9.81)):
+        assert exported[name]["columns"] == [column] and exported[name]["includes_gravity"] is (first > 0)
+        assert arrays[f"{name}__values"][0] == pytest.approx(first, abs=1e-9)
 
 
 def test_without_a_recorder_the_producers_say_they_do_not_wait(ros_environment, tmp_path):
