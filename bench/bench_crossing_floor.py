@@ -513,8 +513,8 @@ def report_counts(name: str, record: dict, counts: dict, base_iterations: int, p
     for kernel, (flops, size) in counts["once"].items():
         print(f"| outside | {kernel} | | | {flops / 1e6:.3f} | {size / 1e6:.2f} |")
     print("| part | Mflop per crossing | floor A ms | floor B ms | current ms | achieved A / B | baseline ms "
-          "| achieved A / B |")
-    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
+          "| achieved A / B | best of the rounds: current ms, achieved A |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for part in ("bridge", "vehicle", "crossing"):
         kernels = counts["crossing"][part] if part != "crossing" else \
             {**counts["crossing"]["bridge"], **counts["crossing"]["vehicle"]}
@@ -525,6 +525,9 @@ def report_counts(name: str, record: dict, counts: dict, base_iterations: int, p
         for who in (1, 2):
             cells.append(f"{1e3 * median(r[who] for r in rows):.1f}")
             cells.append(f"{median(r[0][0] / r[who] for r in rows):.0%} / {median(r[0][1] / r[who] for r in rows):.0%}")
+        best = min(pair["current"][part] for pair in pairs)
+        best_floor = flops / max(pair["rates"]["multiply_add"] for pair in pairs)
+        cells.append(f"{1e3 * best:.1f}, {best_floor / best:.0%}")
         print(f"| {part} | {flops / 1e6:.2f} | {1e3 * floor_a:.2f} | {1e3 * floor_b:.2f} | " + " | ".join(cells) + " |")
 
 
@@ -532,8 +535,8 @@ def report_pairs(paired: dict, arguments) -> None:
     print(f"\npaired timing: medians of {arguments.rounds} (paper) / {arguments.converged_rounds} (converged) "
           f"alternating pairs, a run the median of {arguments.reps} / 1 crossings; 'rest' = crossing - halves")
     print("| case | baseline ms (bridge / vehicle / rest) | current ms (bridge / vehicle / rest) "
-          "| baseline / current (range) |")
-    print("| --- | --- | --- | --- |")
+          "| baseline / current (range) | fastest run: baseline / current ms |")
+    print("| --- | --- | --- | --- | --- |")
     for name, pairs in paired.items():
         ratios = sorted(p["baseline"]["crossing"] / p["current"]["crossing"] for p in pairs)
         cells = []
@@ -541,7 +544,9 @@ def report_pairs(paired: dict, arguments) -> None:
             parts = [median(p[who][k] for p in pairs) for k in ("crossing", "bridge", "vehicle")]
             rest = median(p[who]["crossing"] - p[who]["bridge"] - p[who]["vehicle"] for p in pairs)
             cells.append(f"{1e3 * parts[0]:.1f} ({1e3 * parts[1]:.1f} / {1e3 * parts[2]:.1f} / {1e3 * rest:.1f})")
-        print(f"| {name} | {cells[0]} | {cells[1]} | {median(ratios):.2f}x ({ratios[0]:.2f}-{ratios[-1]:.2f}) |")
+        fastest = [1e3 * min(p[who]["crossing"] for p in pairs) for who in ("baseline", "current")]
+        print(f"| {name} | {cells[0]} | {cells[1]} | {median(ratios):.2f}x ({ratios[0]:.2f}-{ratios[-1]:.2f}) | "
+              f"{fastest[0]:.1f} / {fastest[1]:.1f} |")
 
 
 def report_profile(name: str, who: str, profile: dict, crossings: int) -> None:
