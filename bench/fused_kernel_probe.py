@@ -6,7 +6,8 @@ window's last iteration: its tyre loads for the bridge, its deflection and rate 
 loops compute per sample what the numpy code computes per kernel over the window: the bridge's modal forces,
 the all-pole modal filters and their three-tap outputs T and T', the deflection and its rate under every tyre;
 the vehicle's contact input, its complex modal recurrences and its tyre loads. The shapes along the tyre paths
-are laid out once per crossing as (samples, modes) per tyre, so that a sample's modes are contiguous.
+are laid out once per crossing as (samples, modes) per tyre, and T, T' are written as (samples, modes), so that
+a sample's modes are contiguous (written as today's (modes, samples), the same loop ran 1.5-2x slower).
 
 numba is not a dependency of the project: run with it on the path, e.g.
   pip install --target /tmp/numba-pkgs --no-deps numba llvmlite
@@ -66,7 +67,8 @@ def kernels(numba, cache: bool, fastmath: bool):
     @numba.njit(cache=cache, fastmath=fastmath)
     def bridge_window(values, slopes, first, count, loads, speed, pole_sum, pole_product, d_taps, v_taps,
                       before_last, last, displacement, velocity, deflection, rate):
-        """values/slopes[l]: (n_l, M) from sample first[l]; loads (S, T); d/v_taps (3, M); y_-2, y_-1 (M)."""
+        """values/slopes[l]: (n_l, M) from sample first[l]; loads (S, T); d/v_taps (3, M); y_-2, y_-1 (M);
+        T, T' out as (S, M)."""
         samples, tyres = loads.shape
         modes = pole_sum.size
         y2 = before_last.copy()
@@ -82,8 +84,8 @@ def kernels(numba, cache: bool, fastmath: bool):
                         force[m] += values[l, j, m] * p
             for m in range(modes):
                 y = force[m] + (pole_sum[m] * y1[m] + (-pole_product[m]) * y2[m])
-                displacement[m, k] = d_taps[0, m] * y + d_taps[1, m] * y1[m] + d_taps[2, m] * y2[m]
-                velocity[m, k] = v_taps[0, m] * y + v_taps[1, m] * y1[m] + v_taps[2, m] * y2[m]
+                displacement[k, m] = d_taps[0, m] * y + d_taps[1, m] * y1[m] + d_taps[2, m] * y2[m]
+                velocity[k, m] = v_taps[0, m] * y + v_taps[1, m] * y1[m] + v_taps[2, m] * y2[m]
                 y2[m] = y1[m]
                 y1[m] = y
             for l in range(tyres):
@@ -93,9 +95,9 @@ def kernels(numba, cache: bool, fastmath: bool):
                     wt = 0.0
                     wx = 0.0
                     for m in range(modes):
-                        w += values[l, j, m] * displacement[m, k]
-                        wt += values[l, j, m] * velocity[m, k]
-                        wx += slopes[l, j, m] * displacement[m, k]
+                        w += values[l, j, m] * displacement[k, m]
+                        wt += values[l, j, m] * velocity[k, m]
+                        wx += slopes[l, j, m] * displacement[k, m]
                     deflection[k, l] = w
                     rate[k, l] = wt + wx * speed[k, l]
                 else:
@@ -158,7 +160,7 @@ def bridge_inputs(half, tyre_x, speeds, loads, start):
     before_last = history.imag / oscillators.transition.imag
     last = history.real + oscillators.transition.real * before_last
     speed = np.broadcast_to(speeds[0], (samples, loads.shape[2])).copy()
-    outputs = [np.empty((modes, samples)), np.empty((modes, samples)), np.empty((samples, loads.shape[2])),
+    outputs = [np.empty((samples, modes)), np.empty((samples, modes)), np.empty((samples, loads.shape[2])),
                np.empty((samples, loads.shape[2]))]
     return [values, slopes, first, count, np.ascontiguousarray(loads[0]), speed, oscillators._pole_sum,
             oscillators._pole_product, np.ascontiguousarray(oscillators._displacement_taps[:, :, 0]),
@@ -230,8 +232,8 @@ def main() -> None:
           f"{bridge_half.mode_count} modes, window {loads.shape[1]} samples")
     differences = [("bridge deflection", b_in[14], reference.deflection_m[0]),
                    ("rate", b_in[15], reference.deflection_rate_m_s[0]),
-                   ("T", b_in[12], reference.modal_displacement[0]),
-                   ("T'", b_in[13], reference.modal_velocity[0]),
+                   ("T", b_in[12].T, reference.modal_displacement[0]),
+                   ("T'", b_in[13].T, reference.modal_velocity[0]),
                    ("vehicle loads", v_in[-1], v_reference.tyre_loads_n[0])]
     print("fused against numpy (max |difference| / max |numpy|): " +
           ", ".join(f"{name} {relative(fused, numpy):.1e}" for name, fused, numpy in differences))
@@ -250,7 +252,8 @@ def main() -> None:
         ratios = sorted(a / b for a, b in zip(numpy_s, fused_s))
         print(f"{half}, one iteration: numpy {1e3 * statistics.median(numpy_s):.2f} ms, fused "
               f"{1e3 * statistics.median(fused_s):.2f} ms, numpy / fused {statistics.median(ratios):.1f}x "
-              f"({ratios[0]:.1f}-{ratios[-1]:.1f}; medians of {arguments.rounds} alternating pairs of medians of 3)")
+              f"({ratios[0]:.1f}-{ratios[-1]:.1f}; medians of {arguments.rounds} alternating pairs of medians of 3); "
+              f"fastest {1e3 * min(numpy_s):.2f} / {1e3 * min(fused_s):.2f} ms = {min(numpy_s) / min(fused_s):.1f}x")
     print(f"total {time.perf_counter() - started:.1f} s")
 
 
