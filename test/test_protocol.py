@@ -23,6 +23,7 @@ from vbi.ros.lockstep import MessageClock, decode_message, encode_message
 from vbi_common.conventions import LockstepKey
 from vbi_common.crossing import plan_traffic
 from vbi_common.scenario import load_scenario, with_overrides
+from vbi_common.threads import one_blas_thread
 from vehicle_sim.crossing import prepare_traffic
 
 from test.conftest import PAPER_SCENARIO
@@ -112,7 +113,8 @@ def test_protocol_over_bytes_equals_simulate(window_steps, window_parts, chaos):
     scenario = with_overrides(load_scenario(TRAFFIC), solver={"window_steps": window_steps},
                               road={"surface": "rough", "seed": 5})
     model, plan, session, clients, modal_states = session_and_clients(scenario, window_parts=window_parts)
-    dropped_bytes = ByteTransport(session, clients, plan, chaos).run()
+    with one_blas_thread():  # as solve_traffic: bit for bit needs the same BLAS threading
+        dropped_bytes = ByteTransport(session, clients, plan, chaos).run()
     assert session.state == "finished" and all(client.state == "finished" for client in clients.values())
     (reference,) = solve_traffic(build_crossing_model(scenario))
     count = plan.own_step_count + 1
