@@ -5,7 +5,8 @@ The inputs are captured from one crossing of the paper scenario at 20 m/s on the
 window's last iteration: its tyre loads for the bridge, its deflection and rate for the vehicle). The fused
 loops compute per sample what the numpy code computes per kernel over the window: the bridge's modal forces,
 the all-pole modal filters and their three-tap outputs T and T', the deflection and its rate under every tyre;
-the vehicle's contact input, its complex modal recurrences and its tyre loads. The shapes along the tyre paths
+the vehicle's contact input, its complex modal recurrences and its tyre loads (in complex arithmetic, and again
+with Re and Im as separate real arrays). The shapes along the tyre paths
 are laid out once per crossing as (samples, modes) per tyre, and T, T' are written as (samples, modes), so that
 a sample's modes are contiguous (written as today's (modes, samples), the same loop ran 1.5-2x slower).
 
@@ -137,7 +138,57 @@ def kernels(numba, cache: bool, fastmath: bool):
                 z[c] = eigenvalues[c] * z[c] + f
         return z
 
-    return bridge_window, vehicle_window
+    @numba.njit(cache=cache, fastmath=fastmath)
+    def vehicle_window_real(deflection, rate, elevation, road_rate, z0_real, z0_imag, transition_real,
+                            transition_imag, gains, output_real, output_imag, direct, static, loads):
+        """The same in real arithmetic: gains (2c, 2m) map [w_k, w_k+1] to [Re f; Im f], coordinates innermost."""
+        samples, tyres = deflection.shape
+        coordinates = z0_real.size
+        inputs = 2 * tyres
+        both = np.empty(2 * inputs)
+        forcing = np.empty(2 * coordinates)
+        zr = z0_real.copy()
+        zi = z0_imag.copy()
+        for t in range(tyres):
+            both[inputs + t] = deflection[0, t] + elevation[0, t]
+            both[inputs + tyres + t] = rate[0, t] + road_rate[0, t]
+        for k in range(samples):
+            for i in range(inputs):
+                both[i] = both[inputs + i]
+            for t in range(tyres):
+                total = static[t]
+                for c in range(coordinates):
+                    total += output_real[t, c] * zr[c] - output_imag[t, c] * zi[c]
+                for i in range(inputs):
+                    total += direct[t, i] * both[i]
+                loads[k, t] = -total
+            if k + 1 == samples:
+                break
+            for t in range(tyres):
+                both[inputs + t] = deflection[k + 1, t] + elevation[k + 1, t]
+                both[inputs + tyres + t] = rate[k + 1, t] + road_rate[k + 1, t]
+            forcing[:] = 0.0
+            for i in range(2 * inputs):
+                value = both[i]
+                for r in range(2 * coordinates):
+                    forcing[r] += gains[i, r] * value
+            for c in range(coordinates):
+                real = transition_real[c] * zr[c] - transition_imag[c] * zi[c] + forcing[c]
+                zi[c] = transition_real[c] * zi[c] + transition_imag[c] * zr[c] + forcing[coordinates + c]
+                zr[c] = real
+
+    return bridge_window, vehicle_window, vehicle_window_real
+
+
+def real_vehicle_inputs(arguments):
+    """The real-arithmetic loop's arguments from the complex one's."""
+    deflection, rate, elevation, road_rate, z0, eigenvalues, start_gain, end_gain, output, direct, static, _ = \
+        arguments
+    gains = np.vstack([np.hstack([start_gain.real.T, start_gain.imag.T]),
+                       np.hstack([end_gain.real.T, end_gain.imag.T])])
+    return [deflection, rate, elevation, road_rate, z0.real.copy(), z0.imag.copy(), eigenvalues.real.copy(),
+            eigenvalues.imag.copy(), np.ascontiguousarray(gains), np.ascontiguousarray(output.real),
+            np.ascontiguousarray(output.imag), direct, static, np.empty(deflection.shape)]
 
 
 def bridge_inputs(half, tyre_x, speeds, loads, start):
@@ -215,12 +266,14 @@ def main() -> None:
     path.write_text(yaml.safe_dump(data, sort_keys=False))
     model = build_crossing_model(load_scenario(path))
     (bridge_half, bridge_args), (vehicle_half, vehicle_args) = capture(model)
-    bridge_window, vehicle_window = kernels(numba, arguments.cache, arguments.fastmath)
+    bridge_window, vehicle_window, vehicle_window_real = kernels(numba, arguments.cache, arguments.fastmath)
     b_in = bridge_inputs(bridge_half, *bridge_args)
     v_in = vehicle_inputs(vehicle_half, *vehicle_args)
+    v_real = real_vehicle_inputs(v_in)
     begin = time.perf_counter()
     bridge_window(*b_in)
     vehicle_window(*v_in)
+    vehicle_window_real(*v_real)
     compile_seconds = time.perf_counter() - begin
     zero = np.zeros((1, 2 * bridge_half.mode_count))
     tyre_x, speeds, loads, start = bridge_args
@@ -234,26 +287,28 @@ def main() -> None:
                    ("rate", b_in[15], reference.deflection_rate_m_s[0]),
                    ("T", b_in[12].T, reference.modal_displacement[0]),
                    ("T'", b_in[13].T, reference.modal_velocity[0]),
-                   ("vehicle loads", v_in[-1], v_reference.tyre_loads_n[0])]
+                   ("vehicle loads", v_in[-1], v_reference.tyre_loads_n[0]),
+                   ("vehicle loads (real loop)", v_real[-1], v_reference.tyre_loads_n[0])]
     print("fused against numpy (max |difference| / max |numpy|): " +
           ", ".join(f"{name} {relative(fused, numpy):.1e}" for name, fused, numpy in differences))
     runs = {"bridge numpy": lambda: bridge_half.solve(tyre_x, speeds, loads, start, initial_state=zero),
             "bridge fused": lambda: bridge_window(*b_in),
             "vehicle numpy": lambda: vehicle_half.solve(v_start, deflection, rate, initial_state=state).tyre_loads_n,
-            "vehicle fused": lambda: vehicle_window(*v_in)}
+            "vehicle fused": lambda: vehicle_window(*v_in),
+            "vehicle real": lambda: vehicle_window_real(*v_real)}
     times = {name: [] for name in runs}
     for index in range(arguments.rounds):
-        for half in ("bridge", "vehicle"):
-            order = ("numpy", "fused") if index % 2 == 0 else ("fused", "numpy")
-            for how in order:
-                times[f"{half} {how}"].append(median_time(runs[f"{half} {how}"], 3))
-    for half in ("bridge", "vehicle"):
-        numpy_s, fused_s = times[f"{half} numpy"], times[f"{half} fused"]
+        names = list(runs) if index % 2 == 0 else list(runs)[::-1]
+        for name in names:
+            times[name].append(median_time(runs[name], 3))
+    for name in ("bridge fused", "vehicle fused", "vehicle real"):
+        numpy_s, fused_s = times[name.split()[0] + " numpy"], times[name]
         ratios = sorted(a / b for a, b in zip(numpy_s, fused_s))
-        print(f"{half}, one iteration: numpy {1e3 * statistics.median(numpy_s):.2f} ms, fused "
+        print(f"{name}, one iteration: numpy {1e3 * statistics.median(numpy_s):.2f} ms, fused "
               f"{1e3 * statistics.median(fused_s):.2f} ms, numpy / fused {statistics.median(ratios):.1f}x "
-              f"({ratios[0]:.1f}-{ratios[-1]:.1f}; medians of {arguments.rounds} alternating pairs of medians of 3); "
-              f"fastest {1e3 * min(numpy_s):.2f} / {1e3 * min(fused_s):.2f} ms = {min(numpy_s) / min(fused_s):.1f}x")
+              f"({ratios[0]:.1f}-{ratios[-1]:.1f}; medians of {arguments.rounds} alternating rounds of medians of "
+              f"3); fastest {1e3 * min(numpy_s):.2f} / {1e3 * min(fused_s):.2f} ms = "
+              f"{min(numpy_s) / min(fused_s):.1f}x")
     print(f"total {time.perf_counter() - started:.1f} s")
 
 
