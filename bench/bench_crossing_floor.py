@@ -10,7 +10,7 @@ For the paper scenario at 20 m/s (smooth and rough road) and its ``modal_basis: 
   achieved fraction of it;
 * paired timings against a baseline commit (default 0cd1170, the issue's), each tree in its own subprocess with
   its own cwd and ``sys.path``, one BLAS thread (threadpoolctl), alternating; the results compared;
-* cProfile of the current tree (top items, Python calls per crossing).
+* cProfile of both trees on the rough road (top items, cumulative time by part, Python calls per crossing).
 
 Run: .venv/bin/python bench/bench_crossing_floor.py [--baseline 0cd1170] [--rounds 15] [--converged-rounds 7]
 The baseline's worktree is made under /tmp (``git worktree add``) and removed at the end if made here.
@@ -64,7 +64,7 @@ def _worker(tree: str) -> None:
     bridge_solve, vehicle_solve = BridgeHalf.solve, VehicleHalf.solve
 
     def bridge(self, tyre_x_m, *args, **kwargs):
-        """BridgeHalf.solve, timed; its window's first sample and size kept."""
+        """BridgeHalf.solve, timed; the window's size, the half and the tyre positions kept (for :func:`record`)."""
         begin = time.perf_counter()
         answer = bridge_solve(self, tyre_x_m, *args, **kwargs)
         calls.append(("bridge", time.perf_counter() - begin, np.shape(tyre_x_m)[1], self, tyre_x_m))

@@ -6,9 +6,9 @@ window's last iteration: its tyre loads for the bridge, its deflection and rate 
 loops compute per sample what the numpy code computes per kernel over the window: the bridge's modal forces,
 the all-pole modal filters and their three-tap outputs T and T', the deflection and its rate under every tyre;
 the vehicle's contact input, its complex modal recurrences and its tyre loads (in complex arithmetic, and again
-with Re and Im as separate real arrays). The shapes along the tyre paths
-are laid out once per crossing as (samples, modes) per tyre, and T, T' are written as (samples, modes), so that
-a sample's modes are contiguous (written as today's (modes, samples), the same loop ran 1.5-2x slower).
+with Re and Im as separate real arrays). The shapes along the tyre paths are laid out once per crossing as
+(samples, modes) per tyre, and T, T' are written as (samples, modes), so that a sample's modes are contiguous
+(written as today's (modes, samples), the same loop ran 1.5-2x slower).
 
 numba is not a dependency of the project: run with it on the path, e.g.
   pip install --target /tmp/numba-pkgs --no-deps numba llvmlite
