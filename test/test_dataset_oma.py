@@ -1,6 +1,8 @@
 """The worked example of docs/datasets.md at test size: a dataset's free vibration, identified by covariance-driven
 SSI (koma), gives each state's ground-truth f1-f3 within 0.2 %, and the damaged state's f1 change within 0.2 % of
-f1 of the true change (docs/oma_example.py does the same on 20 crossings per state)."""
+f1 of the true change (docs/oma_example.py does the same on 20 crossings per state). The same crossings through
+pyOMA2's SSI (covariance- and data-driven, issue 14) give f1-f3 within 1e-4 of the store's
+``state_frequencies_hz`` and zeta1-zeta3 within 5 % of its ``state_damping_ratios``."""
 
 from __future__ import annotations
 
@@ -15,6 +17,7 @@ pytest.importorskip("xarray")
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "docs" / "oma_example.py"
 TOLERANCE = 0.002
+STATES = ("healthy", "span2_loss")
 
 
 def _example():
@@ -99,3 +102,119 @@ def test_identification_does_not_need_the_truth():
     # damping comes out low (~0.015-0.018 for 0.02): koma's xcorr_lag divides lag k by N - k, which slows a
     # transient's apparent decay; docs/datasets.md has the numbers
     assert ((damping[np.isin(found, matched[:2])] > 0.01) & (damping[np.isin(found, matched[:2])] < 0.02)).all()
+
+
+# --- pyOMA2 (PyPI pyoma-2, import pyoma2) -------------------------------------------------------------------------
+
+#: pyOMA2's SSI variants: covariance-driven (SSIcov) and data-driven (SSIdat)
+PYOMA2_METHODS = ("cov", "dat")
+#: f1-f3 of a noise-free free vibration (the identified system is the store's own, 13 modes, 26 states)
+PYOMA2_FREQUENCY_TOLERANCE = 1e-4
+PYOMA2_DAMPING_TOLERANCE = 0.05
+
+
+def pyoma2_modes(data: np.ndarray, fs: float, method: str, block_rows: int = 20, max_order: int = 40,
+                 group_tolerance: float = 0.005, min_poles: int = 4) -> tuple[np.ndarray, np.ndarray]:
+    """pyOMA2's SSI (``pyoma2.algorithms.SSI``, ``method`` 'cov' or 'dat') on ``data`` (samples x channels at
+    ``fs``) in a ``SingleSetup``, orders 0 to ``max_order`` in steps of 2: the poles its soft criteria label stable
+    (``result.Lab == 1``: frequency 5 %, damping 10 %, MAC 0.05 between orders) sorted by frequency, split where
+    neighbours differ by more than ``group_tolerance`` (groups of fewer than ``min_poles`` dropped). Returns the
+    groups' median frequencies (Hz) and damping ratios; nothing in it knows the ground truth."""
+    import logging
+
+    from pyoma2.algorithms import SSI
+    from pyoma2.setup import SingleSetup
+
+    logging.getLogger("pyoma2").setLevel(logging.WARNING)
+    setup = SingleSetup(data, fs)
+    setup.add_algorithms(SSI(name="ssi", method=method, br=block_rows, ordmax=max_order, step=2))
+    setup.run_by_name("ssi")
+    result = setup["ssi"].result
+    stable = (result.Lab == 1) & np.isfinite(result.Fn_poles)
+    frequencies, damping = result.Fn_poles[stable], result.Xi_poles[stable]
+    order = np.argsort(frequencies)
+    frequencies, damping = frequencies[order], damping[order]
+    splits = np.flatnonzero(np.diff(frequencies) / frequencies[:-1] > group_tolerance) + 1
+    groups = [(np.median(f), np.median(z)) for f, z in zip(np.split(frequencies, splits), np.split(damping, splits))
+              if f.size >= min_poles]
+    return np.array([g[0] for g in groups]), np.array([g[1] for g in groups])
+
+
+@pytest.fixture(scope="module")
+def pyoma2_identified(identified):
+    """Per SSI variant: f1-f3 and zeta1-zeta3 of every crossing of the store (crossing x mode), each identified
+    mode the nearest within 2 % of its state's true frequency (NaN if none)."""
+    example, dataset, _ = identified
+    fs = float(dataset.attrs["sample_rate_hz"])
+    states = [str(s) for s in dataset["state"].values]
+    names = dataset["state_name"].values
+    truth = dataset["state_frequencies_hz"].values[:, :3]
+    results = {}
+    for method in PYOMA2_METHODS:
+        frequencies = np.full((dataset.sizes["crossing"], 3), np.nan)
+        damping = np.full_like(frequencies, np.nan)
+        for crossing in range(dataset.sizes["crossing"]):
+            found, ratios = pyoma2_modes(example.free_vibration(dataset, crossing), fs, method)
+            frequencies[crossing] = example.match(found, truth[states.index(str(names[crossing]))])
+            for mode, value in enumerate(frequencies[crossing]):
+                if np.isfinite(value):
+                    damping[crossing, mode] = ratios[np.argmin(np.abs(found - value))]
+        results[method] = frequencies, damping
+    return results
+
+
+def test_pyoma2_is_the_version_of_the_requirements():
+    from importlib import metadata
+
+    requirement = next(line for line in (EXAMPLE.parents[1] / "requirements.txt").read_text().splitlines()
+                       if line.startswith("pyoma-2=="))
+    assert metadata.version("pyoma-2") == requirement.split("==")[1]
+
+
+@pytest.mark.parametrize("method", PYOMA2_METHODS)
+def test_pyoma2_ssi_gives_every_crossings_f1_to_f3_and_damping(identified, pyoma2_identified, method):
+    _, dataset, _ = identified
+    frequencies, damping = pyoma2_identified[method]
+    names = dataset["state_name"].values
+    truth = dataset["state_frequencies_hz"].values[:, :3]
+    true_damping = dataset["state_damping_ratios"].values[:, :3]
+    for index, state in enumerate(str(s) for s in dataset["state"].values):
+        mine = frequencies[names == state]
+        assert np.isfinite(mine).all(), f"{method} {state}: a mode not identified in {mine}"
+        error = np.abs(mine / truth[index] - 1)
+        assert (error <= PYOMA2_FREQUENCY_TOLERANCE).all(), f"{method} {state}: {mine} against {truth[index]}"
+        assert (np.abs(damping[names == state] / true_damping[index] - 1) <= PYOMA2_DAMPING_TOLERANCE).all(), \
+            f"{method} {state}: damping {damping[names == state]} against {true_damping[index]}"
+        # against the other state's truth it fails (f1 and f3 differ by ~4-5 %, f2 by 0.7 %)
+        assert (np.abs(mine / truth[1 - index] - 1) > PYOMA2_FREQUENCY_TOLERANCE).all()
+
+
+def test_pyoma2_and_koma_agree_on_the_damaged_f1_change(identified, pyoma2_identified):
+    """The f1 change damaged - healthy, from pyOMA2 (either variant) within 1e-4 of f1 of the true change, and
+    koma's within its 0.2 %."""
+    example, dataset, koma = identified
+    names = dataset["state_name"].values
+    f1, damaged_f1 = (float(dataset["state_frequencies_hz"].sel(state=state, mode=1)) for state in STATES)
+    true_change = damaged_f1 - f1
+    for method in PYOMA2_METHODS:
+        frequencies, _ = pyoma2_identified[method]
+        change = frequencies[names == "span2_loss", 0].mean() - frequencies[names == "healthy", 0].mean()
+        assert abs(change - true_change) <= PYOMA2_FREQUENCY_TOLERANCE * f1, (method, change, true_change)
+    koma_change = example.summary(dataset, koma)["span2_loss"]["df1_identified"]
+    assert abs(koma_change - true_change) <= TOLERANCE * f1
+
+
+def test_pyoma2_identification_does_not_need_the_truth():
+    """A decaying two-mode signal: both SSI variants give its own frequencies and damping ratios, and a true
+    frequency with no mode near it is matched to nothing."""
+    example = _example()
+    fs, time = 200.0, np.arange(1200) / 200.0
+    modes = [(4.0, 0.02, [1.0, 0.5, -0.3]), (7.5, 0.03, [0.2, -1.0, 0.8])]
+    data = sum(np.exp(-z * 2 * np.pi * f * time)[:, None] * np.cos(2 * np.pi * f * np.sqrt(1 - z * z) * time)[:, None]
+               * np.array(shape)[None, :] for f, z, shape in modes)
+    for method in PYOMA2_METHODS:
+        found, damping = pyoma2_modes(data, fs, method)
+        matched = example.match(found, np.array([4.0, 7.5, 10.0]))
+        assert np.allclose(matched[:2], [4.0, 7.5], rtol=1e-6) and np.isnan(matched[2]), (method, found)
+        ratios = [damping[np.argmin(np.abs(found - f))] for f in matched[:2]]
+        assert np.allclose(ratios, [0.02, 0.03], rtol=1e-3), (method, ratios)
