@@ -106,7 +106,8 @@ class DaskCluster:
         assert self.address.startswith("tcp://127.0.0.1:"), self.address
         for number in range(self.count):
             self.add_worker(number)
-        self.wait_for_workers(self.count)
+        if self.count:
+            self.wait_for_workers(self.count)
 
     def add_worker(self, number: int) -> subprocess.Popen:
         worker = start([BIN / "dask", "worker", self.address, "--nworkers", "1", "--nthreads", "1",

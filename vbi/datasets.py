@@ -545,6 +545,31 @@ _STORE_CACHE = 4
 _BLOCK_ARRAYS = (*SERIES, "valid_samples", "error", "completed")
 
 
+#: The file of a store that names the run writing it (:func:`run_study`): its tasks write only while it does.
+RUN_ID_FILE = "vbi_run_id"
+
+
+@dataclass(frozen=True)
+class BlockWriteFailure:
+    """A block's outcome when its store could not be written (a full disk, ...): the operating system's error."""
+
+    message: str
+
+    def __len__(self) -> int:
+        return 0
+
+
+def _own_store(store: str, run_id: str | None) -> bool:
+    """The store at ``store`` is still the one of run ``run_id`` (always, without a run id): its
+    :data:`RUN_ID_FILE` names it. A store removed, made again by another run, or whose run was interrupted is not."""
+    if run_id is None:
+        return True
+    try:
+        return (Path(store) / RUN_ID_FILE).read_text() == run_id
+    except OSError:
+        return False
+
+
 def _store_arrays(study: Study, store: str) -> dict:
     """The arrays of the study's store at ``store`` that a block writes, and ``time_s``: opened (the consolidated
     metadata read) once per process, store and study (the last :data:`_STORE_CACHE` kept). The same study makes
@@ -563,10 +588,14 @@ def _store_arrays(study: Study, store: str) -> dict:
     return arrays
 
 
-def dataset_block(study: Study, store: str, block: int) -> list[tuple[int, str]]:
+def dataset_block(study: Study, store: str, block: int, run_id: str | None = None) -> list[tuple[int, str]]:
     """The task: solve block ``block``'s crossings one by one and write their region of every time series into
     the Zarr store at ``store`` (aligned to its chunks), then ``error`` and ``valid_samples``, then ``completed``.
-    A crossing that fails is NaN, its error recorded and not completed. Returns (crossing, error or "")."""
+    A crossing that fails is NaN, its error recorded and not completed. Returns (crossing, error or ""). With a
+    ``run_id``, the store is checked to be that run's (:func:`_own_store`) before the block, before each crossing
+    and before each array is written: a task of a run that ended (interrupted, its store removed or made again)
+    stops and writes nothing (returns ``[]``). A store that cannot be written (a full disk) gives a
+    :class:`BlockWriteFailure`."""
     global _BLAS_LIMIT
     from vbi.coupling import solve_crossings
     from vbi_common.threads import single_threaded_blas
@@ -574,6 +603,8 @@ def dataset_block(study: Study, store: str, block: int) -> list[tuple[int, str]]
     if _BLAS_LIMIT is None:
         _BLAS_LIMIT = single_threaded_blas()
     span = study.block(block)
+    if not _own_store(store, run_id):
+        return []
     crossings = study_crossings(study, span.start, span.stop)
     group = _store_arrays(study, store)
     samples = group["time_s"].shape[0]
@@ -584,6 +615,8 @@ def dataset_block(study: Study, store: str, block: int) -> list[tuple[int, str]]
     errors = [""] * len(span)
     outcomes = []
     for row in range(len(span)):
+        if not _own_store(store, run_id):
+            return []
         try:
             model = crossing_model(study, int(crossings.state_index[row]), int(crossings.temperature_index[row]),
                                    int(crossings.vehicle_index[row]))
@@ -606,15 +639,24 @@ def dataset_block(study: Study, store: str, block: int) -> list[tuple[int, str]]
             errors[row] = f"{type(error).__name__}: {message}"[:500]
         outcomes.append((int(crossings.index[row]), errors[row]))
     region = slice(span.start, span.stop)
-    for name, values in arrays.items():
-        group[name][region] = values
-    group["valid_samples"][region] = valid
-    group["error"][region] = np.array(errors, dtype=str)
-    group["completed"][region] = np.array([not e for e in errors])
+    written = {**arrays, "valid_samples": valid, "error": np.array(errors, dtype=str),
+               "completed": np.array([not e for e in errors])}
+    try:
+        for name, values in written.items():  # completed last
+            if not _own_store(store, run_id):
+                return []
+            group[name][region] = values
+    except OSError as error:
+        return BlockWriteFailure(f"{error.strerror or type(error).__name__} (errno {error.errno})"
+                                 if error.errno else _write_error(error))
     return outcomes
 
 
 # --- the store -------------------------------------------------------------------------------------------
+
+def _write_error(error: BaseException) -> str:
+    return (str(error).strip().splitlines() or [type(error).__name__])[0][:200]
+
 
 def _ground_truth(study: Study) -> dict:
     """Per state: the modes (frequencies, damping, kinds, shapes at the points) at its own temperature, the
@@ -811,11 +853,21 @@ def check_store(study: Study, path: str | Path) -> None:
         raise InputError(f"--resume: {path} was made from another version of the scenario {study.spec.scenario!r}")
 
 
-def pending_blocks(study: Study, path: str | Path) -> list[int]:
-    """The blocks with a crossing not completed."""
+def completed_mask(path: str | Path) -> np.ndarray:
+    """The store's ``completed`` array; InputError naming ``--resume`` should it be unreadable (a damaged chunk)."""
     import zarr
 
-    completed = zarr.open_group(str(path), mode="r")["completed"][...]
+    try:
+        return np.asarray(zarr.open_group(str(path), mode="r")["completed"][...], dtype=bool)
+    except Exception as error:  # noqa: BLE001 (whatever zarr or its codec raises on damaged bytes)
+        raise InputError(f"--resume: {path}: its completion mask (completed) is unreadable ({type(error).__name__}: "
+                         f"{_write_error(error)[:120]}); the store is damaged: remove it and run the study "
+                         "again") from None
+
+
+def pending_blocks(study: Study, path: str | Path) -> list[int]:
+    """The blocks with a crossing not completed."""
+    completed = completed_mask(path)
     done = np.zeros(study.block_count * study.chunk_crossings, dtype=bool)
     done[: completed.size] = completed
     done[completed.size:] = True
@@ -859,63 +911,138 @@ def check_out(path: str | Path, resume: bool) -> Path:
     return path
 
 
+def _create_store(study: Study, path: Path) -> None:
+    """:func:`create_store`, which a Ctrl-C stops with nothing left behind: the writes still queued on zarr's I/O
+    loop are cancelled and awaited (they would go on writing, then be destroyed pending at exit), and the
+    ``.NAME.creating-*`` folder made is removed."""
+    pattern = f".{path.name}.creating-*"
+    before = set(path.parent.glob(pattern))
+    try:
+        create_store(study, path)
+    except KeyboardInterrupt:
+        from vbi.execution import sigint_deferred
+
+        with sigint_deferred():  # one Ctrl-C is enough: the clean-up is bounded
+            _cancel_zarr_io()
+            for left in set(path.parent.glob(pattern)) - before:
+                shutil.rmtree(left, ignore_errors=True)
+        raise
+
+
+def _cancel_zarr_io(timeout_s: float = 10.0) -> None:
+    """Cancel every task on zarr's I/O event loop and wait (at most ``timeout_s``) for them to end."""
+    import asyncio
+    import concurrent.futures
+
+    from zarr.core import sync
+
+    loop = sync.loop[0]
+    if loop is None or loop.is_closed() or not loop.is_running():
+        return
+
+    async def cancel_all():
+        tasks = [task for task in asyncio.all_tasks() if task is not asyncio.current_task()]
+        for task in tasks:
+            task.cancel()
+        await asyncio.gather(*tasks, return_exceptions=True)
+
+    concurrent.futures.wait([asyncio.run_coroutine_threadsafe(cancel_all(), loop)], timeout=timeout_s)
+
+
+def _write_run_id(store: Path) -> str:
+    """A new run id written to the store's :data:`RUN_ID_FILE` (replaced atomically): the run's own tasks write."""
+    run_id = uuid.uuid4().hex
+    temporary = store / f".{RUN_ID_FILE}-{run_id[:8]}"
+    temporary.write_text(run_id)
+    os.replace(temporary, store / RUN_ID_FILE)
+    return run_id
+
+
+def _end_run(store: Path) -> None:
+    """The store belongs to no run any more: a task still running writes nothing (:func:`_own_store`)."""
+    with contextlib.suppress(OSError):
+        (store / RUN_ID_FILE).unlink()
+
+
+def _io_error(error: OSError, path: Path) -> InputError:
+    reason = error.strerror or type(error).__name__
+    return InputError(f"--out: cannot write {path}: {reason}{f' (errno {error.errno})' if error.errno else ''}; "
+                      "make room (or fix the folder) and run again with --resume")
+
+
 def run_study(study: Study, path: str | Path, scheduler: str | None = None, workers: int | None = None,
               resume: bool = False, progress: bool = True, client=None,
               scheduler_timeout_s: float | None = None) -> DatasetRun:
     """Create the study's store at ``path`` (or, with ``resume``, reopen the one the same study made; a missing
     one is created) and run every block not complete on the execution layer (:func:`vbi.execution.run_tasks`;
     ``workers`` is ignored with ``scheduler``, which must answer within ``scheduler_timeout_s``; ``client``, a
-    connected Client, replaces both). Ctrl-C cancels what is pending and returns with
-    ``interrupted`` set; the store then holds what completed, and ``resume`` finishes it."""
-    import zarr
-
-    from vbi.execution import SCHEDULER_TIMEOUT_S, check_scheduler_address, dask_client, run_tasks
+    connected Client, replaces both). Every run writes a new run id into the store and its tasks write only while
+    the store names it (:func:`dataset_block`). Ctrl-C at any moment (cluster start, store creation, the run)
+    returns with ``interrupted`` set, after the running tasks were told to stop and waited for (bounded) and
+    before the lock is released; the store then holds what completed (counted from its mask), and ``resume``
+    finishes it. A store that cannot be written (a full disk) is an InputError naming ``--out``."""
+    from vbi.execution import SCHEDULER_TIMEOUT_S, check_scheduler_address, check_workers, dask_client, run_tasks
     from vbi_common.files import OutputLock
 
     start = time.perf_counter()
     path = check_out(path, resume)
     if scheduler is not None:
         scheduler = check_scheduler_address(scheduler)
-    if workers is not None and workers < 1:
-        raise InputError(f"--workers: must be >= 1, got {workers}")
-    with contextlib.ExitStack() as stack:
-        stack.enter_context(OutputLock(path, "--out"))
-        store = str(path.resolve())
-        exists = path.exists()
-        if exists:
-            check_store(study, path)
-        blocks = pending_blocks(study, path) if exists else list(range(study.block_count))
-        if blocks and client is None:  # reach the cluster before anything is written
-            client = stack.enter_context(dask_client(scheduler, workers, scheduler_timeout_s or SCHEDULER_TIMEOUT_S))
-        if not exists:
-            create_store(study, path)
-        before = int(np.count_nonzero(zarr.open_group(store, mode="r")["completed"][...]))
-        todo = sum(len(study.block(b)) for b in blocks)
-        interrupted = False
-        if blocks:
-            tasks = ((study, store, block) for block in blocks)
-            # the key names the study and the store: two runs of one study into two stores on one cluster never
-            # share a task (a shared key would run once and write only one of the stores)
-            where = hashlib.sha256(store.encode()).hexdigest()[:12]
-            keys = (f"vbi-dataset-{study.key}-{where}-block-{block}" for block in blocks)
-            try:
-                for _ in run_tasks(dataset_block, tasks, keys, progress=progress, total=todo, size=len,
-                                   description="dataset", unit="crossing", client=client):
-                    pass
-            except KeyboardInterrupt:
-                interrupted = True
-        group = zarr.open_group(store, mode="r")
-        mask = group["completed"][...]
+    if workers is not None:
+        check_workers(workers)
+    store = str(path.resolve())
+    blocks: list[int] = []
+    before = 0
+    interrupted = False
+    with OutputLock(path, "--out"):
+        try:
+            # closed before the store is read and the lock released: the tasks stopped, the cluster closed
+            with contextlib.ExitStack() as stack:
+                exists = path.exists()
+                if exists:
+                    check_store(study, path)
+                blocks = pending_blocks(study, path) if exists else list(range(study.block_count))
+                if blocks and client is None:  # reach the cluster before anything is written
+                    client = stack.enter_context(dask_client(scheduler, workers,
+                                                             scheduler_timeout_s or SCHEDULER_TIMEOUT_S))
+                if not exists:
+                    _create_store(study, path)
+                before = int(np.count_nonzero(completed_mask(store)))
+                if blocks:
+                    run_id = _write_run_id(path)
+                    stack.callback(_end_run, path)
+                    tasks = ((study, store, block, run_id) for block in blocks)
+                    # the key names the study, the store and the run: two runs of one study into two stores (or
+                    # one after the other into one) on one cluster never share a task
+                    where = hashlib.sha256(store.encode()).hexdigest()[:12]
+                    keys = (f"vbi-dataset-{study.key}-{where}-{run_id[:12]}-block-{block}" for block in blocks)
+                    outcomes = stack.enter_context(contextlib.closing(run_tasks(
+                        dataset_block, tasks, keys, progress=progress,
+                        total=sum(len(study.block(b)) for b in blocks), size=len, description="dataset",
+                        unit="crossing", client=client, on_cancel=lambda: _end_run(path))))
+                    for _, outcome in outcomes:
+                        if isinstance(outcome, BlockWriteFailure):
+                            raise InputError(f"--out: cannot write {path}: {outcome.message}; make room and run "
+                                             "again with --resume")
+        except KeyboardInterrupt:
+            interrupted = True
+        except OSError as error:
+            raise _io_error(error, path) from None
+        exists = (path / "zarr.json").exists()
+        mask = completed_mask(store) if exists else np.zeros(0, dtype=bool)
         completed = int(np.count_nonzero(mask))
-        error_text = group["error"][...]
-        errors = {int(i): str(error_text[i]) for i in np.flatnonzero(error_text != "")}
-        missing = 0
-        if not interrupted:  # every crossing of a block that ran is completed or names its error: never a gap
-            ran = np.zeros(mask.size, dtype=bool)
-            for block in blocks:
-                span = study.block(block)
-                ran[span.start:span.stop] = True
-            missing = int(np.count_nonzero(ran & ~mask & (error_text == "")))
+        errors, missing = {}, 0
+        if exists:
+            import zarr
+
+            error_text = zarr.open_group(store, mode="r")["error"][...]
+            errors = {int(i): str(error_text[i]) for i in np.flatnonzero(error_text != "")}
+            if not interrupted:  # every crossing of a block that ran is completed or names its error: never a gap
+                ran = np.zeros(mask.size, dtype=bool)
+                for block in blocks:
+                    span = study.block(block)
+                    ran[span.start:span.stop] = True
+                missing = int(np.count_nonzero(ran & ~mask & (error_text == "")))
     solved = max(0, completed - before) + len(errors)
     return DatasetRun(path, study.crossing_count, completed, len(errors), solved, study.block_count - len(blocks),
                       time.perf_counter() - start, interrupted, errors, missing)

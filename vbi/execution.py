@@ -2,12 +2,14 @@
 
 :func:`run_tasks` takes a top-level (picklable) task function and an iterable of argument tuples and yields each
 task's (small) result as it completes. With no scheduler it starts a :class:`distributed.LocalCluster` on
-127.0.0.1 (worker processes, one thread each, no dashboard, quiet logs) and stops it at the end; with
-``scheduler="tcp://HOST:PORT"`` it connects a :class:`distributed.Client` to that cluster (a scheduler that does not
-answer within ``timeout_s`` is an :class:`InputError` naming it). Tasks carry deterministic keys and
+127.0.0.1 (worker processes, one thread each, no dashboard, quiet logs; at most :func:`max_local_workers`) and
+stops it at the end; with ``scheduler="tcp://HOST:PORT"`` it connects a :class:`distributed.Client` to that
+cluster: whatever the endpoint (silent, not Dask, TLS without settings, no worker joining) the whole connection is
+bounded by ``timeout_s`` and its failure is one :class:`InputError` naming it. Tasks carry deterministic keys and
 ``retries=2``, so the tasks of a killed worker are run again by Dask; at most a few tasks per worker thread are in
 flight, so the client's memory is flat in the number of tasks. Leaving the iteration early (Ctrl-C, an error)
-cancels what is pending and stops what this layer started.
+cancels what is pending, waits (bounded) until no worker still runs a cancelled task, and stops what this layer
+started.
 """
 
 from __future__ import annotations
@@ -17,7 +19,9 @@ import logging
 import os
 import re
 import signal
+import sys
 import threading
+import time
 from collections.abc import Callable, Iterable, Iterator
 
 from vbi_common.errors import InputError
@@ -28,6 +32,14 @@ SCHEDULER_TIMEOUT_S = 10.0
 TASKS_IN_FLIGHT_PER_THREAD = 4
 #: Times Dask runs a task again after its worker died (or the task raised).
 TASK_RETRIES = 2
+#: Seconds without a worker on a scheduler after which a note says so (the wait goes on to the timeout).
+NO_WORKER_NOTE_S = 3.0
+#: Seconds that leaving :func:`run_tasks` early waits for the cancelled tasks still running on the workers.
+DRAIN_TIMEOUT_S = 30.0
+#: Most local worker processes per CPU of this machine, and the memory each is given at least (bytes): a
+#: worker process with the solver imported takes about 0.1 GB before its first crossing.
+MAX_WORKERS_PER_CPU = 4
+WORKER_MEMORY_BYTES = 256 * 2**20
 
 #: The worker environment variable of Dask's nanny that the local cluster leaves unset (:func:`dask_client`).
 WORKER_MALLOC_KEY = "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_"
@@ -48,6 +60,22 @@ def check_scheduler_address(address: str, option: str = "--scheduler") -> str:
     return text
 
 
+def max_local_workers() -> int:
+    """Most worker processes of a local cluster on this machine: :data:`MAX_WORKERS_PER_CPU` per CPU, and no
+    more than its memory holds at :data:`WORKER_MEMORY_BYTES` each."""
+    memory = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    return max(1, min(MAX_WORKERS_PER_CPU * (os.cpu_count() or 1), memory // WORKER_MEMORY_BYTES))
+
+
+def check_workers(workers: int, option: str = "--workers") -> int:
+    """``workers`` if it is 1 to :func:`max_local_workers`, else InputError naming ``option`` and the bound."""
+    bound = max_local_workers()
+    if isinstance(workers, bool) or not isinstance(workers, int) or not 1 <= workers <= bound:
+        raise InputError(f"{option}: must be 1 to {bound} on this machine ({MAX_WORKERS_PER_CPU} per CPU of its "
+                         f"{os.cpu_count() or 1}, {WORKER_MEMORY_BYTES // 2**20} MB of memory each), got {workers}")
+    return workers
+
+
 @contextlib.contextmanager
 def sigint_handler(handler):
     """SIGINT goes to ``handler`` inside the block (main thread only: elsewhere SIGINT never interrupts); with
@@ -60,6 +88,108 @@ def sigint_handler(handler):
         yield
     finally:
         signal.signal(signal.SIGINT, previous)
+
+
+@contextlib.contextmanager
+def sigint_deferred():
+    """A Ctrl-C inside the block raises KeyboardInterrupt when the block ends, so the block runs whole (main
+    thread only). The processes a local cluster spawns ignore SIGINT from their start (vbi.cli)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    received = []
+    with sigint_handler(lambda signum, frame: received.append(signum)):
+        yield
+    if received:
+        raise KeyboardInterrupt
+
+
+def _first_line(error: BaseException) -> str:
+    return ((str(error).strip().splitlines() or [""])[0] or type(error).__name__)[:200]
+
+
+async def _identity(address: str, timeout_s: float) -> object:
+    """The reply of the endpoint at ``address`` to Dask's ``identity`` request."""
+    from distributed.comm import connect
+    from distributed.security import Security
+
+    comm = await connect(address, timeout=timeout_s, **Security().get_connection_args("client"))
+    try:
+        await comm.write({"op": "identity"})
+        return await comm.read()
+    finally:
+        comm.abort()
+
+
+def _scheduler_identity(address: str, timeout_s: float) -> dict:
+    """The identity of the Dask scheduler at ``address``, within ``timeout_s`` whatever the endpoint does (an
+    endpoint that accepts and stays silent, answers HTTP or garbage, or a ``tls://`` one without Dask's TLS
+    settings); else InputError naming it."""
+    import asyncio
+
+    try:
+        reply = asyncio.run(asyncio.wait_for(_identity(address, timeout_s), timeout_s))
+    except (TimeoutError, asyncio.TimeoutError):
+        raise InputError(f"--scheduler: cannot reach the Dask scheduler at {address} within {timeout_s:g} s (no "
+                         "answer)") from None
+    except OSError as error:
+        raise InputError(f"--scheduler: cannot reach the Dask scheduler at {address} within {timeout_s:g} s "
+                         f"({_first_line(error)})") from None
+    except TypeError as error:
+        if address.startswith("tls://") and "ssl" in str(error).lower():
+            raise InputError(f"--scheduler: {address} is tls:// but Dask has no TLS settings (set "
+                             "distributed.comm.tls.ca-file, .client.cert and .client.key)") from None
+        raise InputError(f"--scheduler: {address} does not answer as a Dask scheduler ({type(error).__name__}: "
+                         f"{_first_line(error)})") from None
+    except Exception as error:  # noqa: BLE001 (whatever a non-Dask answer makes Dask's protocol raise)
+        raise InputError(f"--scheduler: {address} does not answer as a Dask scheduler ({type(error).__name__}: "
+                         f"{_first_line(error)})") from None
+    if not isinstance(reply, dict) or reply.get("type") != "Scheduler":
+        raise InputError(f"--scheduler: {address} answers but is not a Dask scheduler (its identity: "
+                         f"{str(reply)[:100]!r})")
+    return reply
+
+
+def _wait_for_a_worker(client, address: str, deadline: float, timeout_s: float) -> None:
+    """Until the cluster has a worker, bounded by ``deadline``: a note on stderr after :data:`NO_WORKER_NOTE_S`,
+    InputError at the deadline."""
+    if client.nthreads():
+        return
+    noted = False
+    while True:
+        remaining = deadline - time.monotonic()
+        wait_s = remaining if noted else min(remaining, NO_WORKER_NOTE_S)
+        try:
+            client.wait_for_workers(1, timeout=max(0.01, wait_s))
+            return
+        except TimeoutError:
+            if time.monotonic() >= deadline - 0.01:
+                raise InputError(f"--scheduler: the Dask scheduler at {address} has no worker (none joined within "
+                                 f"{timeout_s:g} s); start workers (dask worker {address}) or give a longer "
+                                 "--scheduler-timeout-s") from None
+            if not noted:
+                print(f"vbi: note: the Dask scheduler at {address} has no worker yet; waiting up to "
+                      f"{timeout_s:g} s (--scheduler-timeout-s) for one", file=sys.stderr, flush=True)
+                noted = True
+
+
+def _scheduler_client(address: str, timeout_s: float):
+    """A Client connected to the scheduler at ``address`` that has a worker, all within ``timeout_s``."""
+    from distributed import Client
+
+    deadline = time.monotonic() + timeout_s
+    _scheduler_identity(address, timeout_s)
+    try:
+        client = Client(address, timeout=max(0.1, deadline - time.monotonic()), set_as_default=False)
+    except Exception as error:  # noqa: BLE001 (the scheduler went away or stalled after its identity)
+        raise InputError(f"--scheduler: cannot connect to the Dask scheduler at {address} within {timeout_s:g} s "
+                         f"({type(error).__name__}: {_first_line(error)})") from None
+    try:
+        _wait_for_a_worker(client, address, deadline, timeout_s)
+    except BaseException:
+        client.close(timeout=timeout_s)
+        raise
+    return client
 
 
 @contextlib.contextmanager
@@ -89,21 +219,13 @@ def dask_client(scheduler: str | None = None, workers: int | None = None,
     from distributed import Client, LocalCluster
 
     if scheduler is not None:
-        address = check_scheduler_address(scheduler)
-        try:
-            client = Client(address, timeout=timeout_s, set_as_default=False)
-        except (OSError, TimeoutError) as error:
-            reason = (str(error).strip().splitlines() or [type(error).__name__])[0]
-            raise InputError(f"--scheduler: cannot reach the Dask scheduler at {address} within {timeout_s:g} s "
-                             f"({reason[:200]})") from None
+        client = _scheduler_client(check_scheduler_address(scheduler), timeout_s)
         try:
             yield client
         finally:
             client.close(timeout=timeout_s)
         return
-    count = workers or os.cpu_count() or 1
-    if count < 1:
-        raise InputError(f"--workers: must be >= 1, got {count}")
+    count = check_workers(min(os.cpu_count() or 1, max_local_workers()) if workers is None else workers)
     quiet = logging.getLogger("distributed")
     level = quiet.level
     quiet.setLevel(logging.ERROR)
@@ -114,19 +236,22 @@ def dask_client(scheduler: str | None = None, workers: int | None = None,
             # Dask's profiler samples each worker's stack every 10 ms and keeps one call tree per second for the
             # last distributed.admin.low-level-log-length (1000) seconds: the worker's memory then grows with the
             # run's wall time for 17 minutes (measured: its trees were 80 % of a worker's growth)
-            with sigint_handler(signal.SIG_IGN), dask.config.set({WORKER_MALLOC_KEY: None, WORKER_PROFILE_KEY: False}):
-                cluster = LocalCluster(n_workers=count, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                       dashboard_address=None, silence_logs=logging.ERROR,
-                                       # no dashboard; the scheduler's health routes on a free port, not 8787
-                                       scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})
+            # a Ctrl-C while the cluster starts stops the command once it is up
+            cluster = None
             try:
+                with sigint_deferred(), dask.config.set({WORKER_MALLOC_KEY: None, WORKER_PROFILE_KEY: False}):
+                    cluster = LocalCluster(n_workers=count, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                           dashboard_address=None, silence_logs=logging.ERROR,
+                                           # no dashboard; the scheduler's health routes on a free port, not 8787
+                                           scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})
                 client = Client(cluster, set_as_default=False)
                 try:
                     yield client
                 finally:
                     client.close()
             finally:
-                cluster.close()
+                if cluster is not None:
+                    cluster.close()
     finally:
         quiet.setLevel(level)
 
@@ -143,11 +268,14 @@ def run_tasks(
     description: str = "tasks",
     unit: str = "task",
     client=None,
+    on_cancel: Callable[[], None] | None = None,
 ) -> Iterator[tuple[int, object]]:
     """``function(*arguments)`` for every tuple of ``tasks`` (with the matching key of ``keys``, which must be
     unique and deterministic), on Dask: yields (task number, result) in the order the tasks complete, with a
     progress bar on stderr that advances by ``size(result)`` towards ``total``. ``client`` (a connected Client)
-    is used as given; else one is made by :func:`dask_client` from ``scheduler`` and ``workers``."""
+    is used as given; else one is made by :func:`dask_client` from ``scheduler`` and ``workers``. Left early, the
+    tasks not done are cancelled, ``on_cancel()`` is called (e.g. to tell the running ones to stop) and the
+    workers are waited for (:func:`wait_cancelled`) until none runs them."""
     from distributed import as_completed
     from tqdm import tqdm
 
@@ -185,4 +313,32 @@ def run_tasks(
                 submit_next()
         finally:
             if futures:
-                client.cancel(list(futures), force=True)
+                keys_left = [future.key for future in futures]
+                with sigint_deferred():  # one Ctrl-C is enough: the wait is bounded
+                    client.cancel(list(futures), force=True)
+                    if on_cancel is not None:
+                        on_cancel()
+                    wait_cancelled(client, keys_left)
+
+
+def _executing(keys: list[str], dask_worker=None) -> list[str]:
+    """The ``keys`` this worker is executing (cancelled ones too: a cancelled task runs to its end)."""
+    wanted = set(keys)
+    return [state.key for state in (*dask_worker.state.executing, *dask_worker.state.long_running)
+            if state.key in wanted]
+
+
+def wait_cancelled(client, keys: list[str], timeout_s: float = DRAIN_TIMEOUT_S) -> bool:
+    """Until no worker of ``client``'s cluster executes a task of ``keys`` (Dask cannot stop a running task:
+    cancelled, it runs to its end), at most ``timeout_s``; whether none does."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            running = client.run(_executing, list(keys), on_error="ignore")
+        except Exception:  # noqa: BLE001 (a cluster that went away runs nothing)
+            return True
+        if not any(running.values()):
+            return True
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.05)

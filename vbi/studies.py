@@ -25,7 +25,7 @@ from typing import Iterator
 import numpy as np
 
 from vbi.coupling import CrossingModel, CrossingResult, build_crossing_model, solve_crossings
-from vbi.execution import sigint_handler
+from vbi.execution import check_workers, sigint_deferred
 from vbi_common.errors import InputError
 from vbi_common.files import atomic_output
 from vbi_common.node_parameters import MAX_SEED, NODE_PARAMETERS
@@ -118,16 +118,6 @@ def _solve_crossing(model: CrossingModel, seed: int, speed: float, surface: str)
         _BLAS_LIMIT = single_threaded_blas()
     result = solve_crossings(model, [speed], seeds=[seed], road_surface=surface)[0]
     return result.amplification_factors, result.iterations, result.contact_loss is not None
-
-
-@contextlib.contextmanager
-def _sigint_deferred():
-    """A Ctrl-C inside the block raises KeyboardInterrupt when the block ends, so the block runs whole."""
-    received = []
-    with sigint_handler(lambda signum, frame: received.append(signum)):
-        yield
-    if received:
-        raise KeyboardInterrupt
 
 
 class _CampaignTasks:
@@ -287,8 +277,8 @@ def run_campaign(
     speeds = np.asarray(speeds_m_s, dtype=float)
     seeds = campaign_seeds(profiles, seed, road_surface, speeds.size)
     total = len(seeds) * speeds.size
-    if workers is not None and workers < 1:
-        raise InputError(f"--workers: must be >= 1, got {workers}")
+    if workers is not None:
+        check_workers(workers)
     if scheduler is not None:
         from vbi.execution import check_scheduler_address
 
@@ -318,7 +308,7 @@ def run_campaign(
         outcomes = stack.enter_context(contextlib.closing(_crossing_outcomes(model, tasks, client, where=where)))
         with contextlib.suppress(KeyboardInterrupt):  # Ctrl-C: keep the crossings finished so far
             for (profile, speed_index), (values, count, lost) in zip(np.ndindex(len(seeds), speeds.size), outcomes):
-                with _sigint_deferred():
+                with sigint_deferred():
                     statistics.add(speed_index, values)
                     contact_losses[speed_index] += lost
                     if rows is not None:
@@ -361,7 +351,7 @@ def _draw(name: str, result: CampaignResult, path: Path, title: str) -> None:
 @contextlib.contextmanager
 def plot_workers(count: int = 2) -> Iterator[multiprocessing.pool.Pool]:
     """Processes that import matplotlib at once and draw a campaign's figures side by side; terminated on exit."""
-    with sigint_handler(signal.SIG_IGN):
+    with sigint_deferred():  # the pool's processes never see Ctrl-C
         pool = multiprocessing.get_context("fork").Pool(count, initializer=_plot_worker_start)
     with pool:
         yield pool
