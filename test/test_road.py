@@ -10,6 +10,9 @@ import pytest
 from test.conftest import PAPER_SCENARIO
 from vbi_common.errors import InputError
 from vehicle_sim.road import (
+    MAX_PROFILE_CSV_BYTES,
+    MAX_PROFILE_CSV_STATIONS,
+    RoadProfile,
     estimate_spectra,
     generate_profile,
     isotropic_coherence,
@@ -113,6 +116,9 @@ def test_csv_round_trip_and_interpolation(rough_road, tmp_path):
         ("x_m,left_m,right_m\n0,0,a\n1,0,0\n", "must be numbers"),
         ("x_m,left_m,right_m\n0,0,nan\n1,0,0\n", "finite"),
         ("x_m,left_m,right_m\n0,0,0\n", "at least two rows"),
+        ("x_m,left_m,right_m\n0,0,0\n1,0,0\n3,0,0\n4,0,0\n",
+         "evenly spaced: the step after x = 1 m is 2 m, the others 1 m"),
+        ("x_m,left_m,right_m\n0,0,0\n0.02,0,0\n0.0400001,0,0\n0.06,0,0\n", "evenly spaced"),
     ],
 )
 def test_bad_csv(tmp_path, content, message):
@@ -120,6 +126,42 @@ def test_bad_csv(tmp_path, content, message):
     path.write_text(content)
     with pytest.raises(InputError, match=message):
         load_profile_csv(path)
+
+
+def test_csv_steps_rounded_to_9_digits_are_even(tmp_path):
+    """x written with 9 significant digits far from the origin (steps 0.02 m at x ~ 1e5 m) is accepted."""
+    path = tmp_path / "far.csv"
+    x = 99000.0 + 0.02 * np.arange(50)
+    path.write_text("x_m,left_m,right_m\n" + "".join(f"{value:.9g},0,0\n" for value in x))
+    np.testing.assert_allclose(load_profile_csv(path).x_m, x, rtol=0, atol=1e-9)
+
+
+def test_the_longest_profile_csv_reads_back_and_a_longer_one_is_not_written(tmp_path):
+    """MAX_PROFILE_CSV_STATIONS rows of the longest numbers %.9g writes fit the loader's 32 MiB; one more station is
+    refused before anything is written."""
+    count = MAX_PROFILE_CSV_STATIONS
+    x = -99999.9999 + 1e-4 * np.arange(count)
+    values = np.full(count, -1.23456789e-100)
+    path = tmp_path / "longest.csv"
+    RoadProfile(x, values, values).write_csv(path)
+    assert path.stat().st_size <= MAX_PROFILE_CSV_BYTES
+    loaded = load_profile_csv(path)
+    assert loaded.x_m.size == count and loaded.left_m[-1] == -1.23456789e-100
+    longer = tmp_path / "longer.csv"
+    with pytest.raises(InputError, match=f"holds at most {count:,} stations .* got {count + 1:,}"):
+        RoadProfile(np.arange(count + 1.0), np.zeros(count + 1), np.zeros(count + 1)).write_csv(longer)
+    assert not longer.exists()
+
+
+def test_vbi_road_refuses_a_road_whose_csv_would_not_read_back(tmp_path):
+    out = tmp_path / "road.csv"
+    length = f"{MAX_PROFILE_CSV_STATIONS * 0.02:.10g}"
+    result = vbi("road", str(PAPER_SCENARIO), "--length-m", length, "--out", str(out))
+    assert result.returncode == 2 and not out.exists()
+    assert result.stderr.strip() == (
+        f"vbi: error: --length-m: {MAX_PROFILE_CSV_STATIONS * 0.02:g} m at road.sample_spacing_m = 0.02 m is "
+        f"{MAX_PROFILE_CSV_STATIONS + 1:.3g} road stations, at most {MAX_PROFILE_CSV_STATIONS:,} (12.91 km) allowed in "
+        "a profile CSV (road.profile_csv reads at most 32 MiB)")
 
 
 def vbi(*args):

@@ -21,6 +21,7 @@ from vehicle_sim.road import (
     smooth_surface,
     station_count,
     surface_from_profile,
+    tile_stations,
 )
 
 FOUR_LINES_Y_M = [7.0, 5.2, 3.0, 1.2]
@@ -35,23 +36,35 @@ def rough_road(paper_scenario):
 
 
 def two_track_formula(road, length_m, track_width_m, seed, start_m=0.0):
-    """The two-track generation as it was before the multi-line surface (left, right), written out here."""
+    """The two-track generation (left, right) written out here: stations x = j dx covering the stretch; tiles of
+    n stations starting at station t n/2 - n/4, each the two-track spectral representation (left phasor, chi of
+    it plus sqrt(1 - chi^2) of an own one for the right) with phases from SeedSequence([seed, t >= 0 ? 2t :
+    -2t - 1]), weighted by sin(pi u / n) at its station u and summed."""
     spacing = road.sample_spacing_m
-    count = station_count(length_m, spacing)
-    samples = 1 << int(np.ceil(np.log2(max(count, 2))))
-    generator = np.random.default_rng(seed)
-    frequency = np.fft.rfftfreq(samples, d=spacing)
+    first = int(np.floor(start_m / spacing + 1e-9))
+    last = int(np.ceil((start_m + length_m) / spacing - 1e-9))
+    stations = np.arange(first, last + 1)
+    n = tile_stations(road)
+    frequency = np.fft.rfftfreq(n, d=spacing)
     psd = roughness_psd(frequency, roughness_coefficient(road), road.cutoff_low_cycles_m, road.cutoff_high_cycles_m)
-    amplitude = np.sqrt(2.0 * psd * frequency[1])
+    amplitude = np.sqrt(2.0 * psd * frequency[1]) * (n / 2.0)
     coherence = isotropic_coherence(frequency, track_width_m)
-    phase_left = generator.uniform(0.0, 2.0 * np.pi, frequency.size)
-    phase_own = generator.uniform(0.0, 2.0 * np.pi, frequency.size)
-    left_lines = amplitude * np.exp(1j * phase_left)
-    right_lines = amplitude * (coherence * np.exp(1j * phase_left) + np.sqrt(1.0 - coherence**2) * np.exp(1j * phase_own))
-    scale = samples / 2.0
-    left = np.fft.irfft(left_lines * scale, n=samples)[:count]
-    right = np.fft.irfft(right_lines * scale, n=samples)[:count]
-    return start_m + spacing * np.arange(count), left, right
+    left, right = np.zeros(stations.size), np.zeros(stations.size)
+    for tile in range(-1000, 1000):
+        begin = tile * (n // 2) - n // 4
+        inside = (stations >= begin) & (stations < begin + n)
+        if not inside.any():
+            continue
+        generator = np.random.default_rng(np.random.SeedSequence([seed, 2 * tile if tile >= 0 else -2 * tile - 1]))
+        phase_left = generator.uniform(0.0, 2.0 * np.pi, frequency.size)
+        phase_own = generator.uniform(0.0, 2.0 * np.pi, frequency.size)
+        left_lines = amplitude * np.exp(1j * phase_left)
+        right_lines = amplitude * (coherence * np.exp(1j * phase_left) + np.sqrt(1.0 - coherence**2) * np.exp(1j * phase_own))
+        u = stations[inside] - begin
+        weight = np.sin(np.pi * np.arange(n) / n)[u]
+        left[inside] += weight * np.fft.irfft(left_lines, n=n)[u]
+        right[inside] += weight * np.fft.irfft(right_lines, n=n)[u]
+    return stations * spacing, left, right
 
 
 @pytest.mark.parametrize(
@@ -75,10 +88,12 @@ def test_two_lines_anywhere_on_the_deck_and_in_frequency_blocks(rough_road, monk
     left_y, right_y = 3.5, 1.7
     _, left, right = two_track_formula(rough_road, 80.0, left_y - right_y, seed=9)
     monkeypatch.setattr(road_module, "_FACTOR_BLOCK_ELEMENTS", 4 * 777)
-    surface = generate_surface(rough_road, 80.0, [right_y, left_y], seed=9)
-    assert surface.lines_y_m.tolist() == [left_y, right_y]
-    np.testing.assert_array_equal(surface.elevation_m[surface.line_index(left_y)], left)
-    np.testing.assert_array_equal(surface.elevation_m[surface.line_index(right_y)], right)
+    for kept in (road_module._FACTOR_CACHE_ELEMENTS, 0):  # factors kept between calls, or made per tile
+        monkeypatch.setattr(road_module, "_FACTOR_CACHE_ELEMENTS", kept)
+        surface = generate_surface(rough_road, 80.0, [right_y, left_y], seed=9)
+        assert surface.lines_y_m.tolist() == [left_y, right_y]
+        np.testing.assert_array_equal(surface.elevation_m[surface.line_index(left_y)], left)
+        np.testing.assert_array_equal(surface.elevation_m[surface.line_index(right_y)], right)
 
 
 def test_two_line_factor_is_chi_and_its_complement_bit_for_bit():

@@ -6,12 +6,21 @@
   n0 = 0.1 cycles/m, waviness 2, so a = Gd(n0) n0^2).
 * Two lines a distance d apart on an isotropic surface (eq 18) have the coherence of eq 19,
   chi = |S_lr| / S, whose closed form for this PSD is chi = 2 pi gamma d K1(2 pi gamma d).
-* Generation by spectral representation (the sum-of-cosines procedure of Hwang & Nowak, ref. 8) on an FFT
-  grid: each frequency line has the PSD's amplitude and uniform random phases. For several wheel lines (lanes,
-  both directions) each frequency combines one independent unit phasor per line through the lower Cholesky
-  factor of the lines' coherence matrix C_ij = chi(gamma, |y_i - y_j|), so every pair of lines at separation
-  dy has the coherence of eq 19 at dy. For two tracks this is the left track's phasor for the left track and
-  chi of it plus sqrt(1 - chi^2) of an independent one for the right (:func:`generate_profile`).
+* Generation by spectral representation (the sum-of-cosines procedure of Hwang & Nowak, ref. 8): each frequency
+  line has the PSD's amplitude and uniform random phases. For several wheel lines (lanes, both directions) each
+  frequency combines one independent unit phasor per line through the lower Cholesky factor of the lines'
+  coherence matrix C_ij = chi(gamma, |y_i - y_j|), so every pair of lines at separation dy has the coherence of
+  eq 19 at dy. For two tracks this is the left track's phasor for the left track and chi of it plus
+  sqrt(1 - chi^2) of an independent one for the right (:func:`generate_profile`).
+* One surface per seed, whatever the stretch asked for: stations lie on one grid x = j dx (j integer, dx the
+  road's ``sample_spacing_m``), and the surface is a sum of tiles fixed by the seed alone. Tile t is a spectral
+  representation of n stations (:func:`tile_stations`: at least :data:`TILE_LONGEST_WAVELENGTHS` of the longest
+  wavelength 1/gamma_0) with its phases from ``SeedSequence([seed, t'])`` (t' = 2t, or -2t - 1 for t < 0),
+  covering stations (t - 1/2) n/2 to (t + 3/2) n/2, weighted by sin(pi u / n) at its station u; each station
+  lies in two tiles whose weights are sine and cosine of one angle, so the variance and the coherence of eq 19
+  hold everywhere and the surface is smooth. Two stations dx_lag apart share the tiles' weights up to
+  cos(pi dx_lag / (n dx)), a PSD shifted by 1/(2 n dx) (0.0008 cycles/m at the defaults, 5 % of gamma_0). A
+  stretch is the tiles' sum at its stations: equal on any common part of two stretches, bit for bit.
 """
 
 from __future__ import annotations
@@ -19,7 +28,7 @@ from __future__ import annotations
 import csv
 import io
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -39,16 +48,29 @@ ISO_CLASS_GD_N0 = {name: 16e-6 * 4.0**index for index, name in enumerate("ABCDEF
 MAX_ROAD_STATIONS = 2**24
 #: Largest road profile CSV read (about 800,000 stations, 16 km at 0.02 m; its parse in bench/README.md).
 MAX_PROFILE_CSV_BYTES = 32 * 2**20
+#: Longest row of :meth:`RoadProfile.write_csv`: three numbers in %.9g (at most 16 characters, "-1.23456789e-100"),
+#: two commas and the line end "\r\n".
+PROFILE_CSV_ROW_BYTES = 3 * 16 + 2 + 2
+#: Most stations of a profile CSV written, so that :func:`load_profile_csv` reads it back (12.9 km at 0.02 m).
+MAX_PROFILE_CSV_STATIONS = (MAX_PROFILE_CSV_BYTES - len("x_m,left_m,right_m\r\n")) // PROFILE_CSV_ROW_BYTES
+#: Steps of a profile CSV's x_m may differ by this much of the step (and by the rounding of 9 digits of x).
+PROFILE_CSV_STEP_TOLERANCE = 1e-6
 #: Fewest samples per segment of a Welch estimate (:func:`estimate_spectra`).
 MIN_WELCH_SEGMENT_SAMPLES = 64
 #: Most wheel lines of one road surface.
 MAX_SURFACE_LINES = 64
-#: Most lines × stations of one road surface (generation holds two complex arrays of lines × frequencies).
+#: Most lines × stations of one road surface (its elevations are held at once).
 MAX_SURFACE_SAMPLES = 4 * MAX_ROAD_STATIONS
 #: Lines y closer than this (m) are one line.
 LINE_TOLERANCE_M = 1e-9
+#: A tile of the synthesis holds at least this many of the longest wavelength 1/gamma_0 (:func:`tile_stations`).
+TILE_LONGEST_WAVELENGTHS = 8
+#: Fewest and most stations of a tile.
+TILE_STATIONS_RANGE = (2**10, 2**20)
 #: Most elements (lines^2 × frequencies) of the coherence matrices factored at once.
 _FACTOR_BLOCK_ELEMENTS = 2**21
+#: Most elements of a tile's coherence factors kept between calls (those of more lines are factored per tile).
+_FACTOR_CACHE_ELEMENTS = 2**22
 
 
 def roughness_coefficient(road: Road) -> float:
@@ -119,7 +141,11 @@ class RoadProfile:
         return np.interp(x_m, self.x_m, self._gradients[side], left=0.0, right=0.0)
 
     def write_csv(self, path: Path) -> None:
-        """Columns x_m,left_m,right_m; written atomically."""
+        """Columns x_m,left_m,right_m; written atomically; InputError beyond :data:`MAX_PROFILE_CSV_STATIONS`
+        (a file :func:`load_profile_csv` would refuse), before anything is written."""
+        if self.x_m.size > MAX_PROFILE_CSV_STATIONS:
+            raise InputError(f"{path}: a road profile CSV holds at most {MAX_PROFILE_CSV_STATIONS:,} stations (road."
+                             f"profile_csv reads at most {MAX_PROFILE_CSV_BYTES // 2**20} MiB), got {self.x_m.size:,}")
         with atomic_output(path) as temporary, open(temporary, "w", newline="") as handle:
             writer = csv.writer(handle)
             writer.writerow(["x_m", "left_m", "right_m"])
@@ -128,16 +154,25 @@ class RoadProfile:
             )
 
 
-def station_count(length_m: float, spacing_m: float, option: str = "road length") -> int:
+def station_count(length_m: float, spacing_m: float, option: str = "road length", limit: int = MAX_ROAD_STATIONS,
+                  why: str = "") -> int:
     """Stations of a profile covering ``length_m`` every ``spacing_m`` (both ends included); InputError naming
-    ``option`` beyond :data:`MAX_ROAD_STATIONS`, before anything is allocated."""
+    ``option`` (and ``why``) beyond ``limit`` (:data:`MAX_ROAD_STATIONS`), before anything is allocated."""
     stations = np.ceil(length_m / spacing_m) + 1
-    if not stations <= MAX_ROAD_STATIONS:
+    if not stations <= limit:
         raise InputError(
             f"{option}: {length_m:g} m at road.sample_spacing_m = {spacing_m:g} m is {stations:.3g} road stations, "
-            f"at most {MAX_ROAD_STATIONS:,} ({(MAX_ROAD_STATIONS - 1) * spacing_m / 1e3:.4g} km) allowed"
+            f"at most {limit:,} ({(limit - 1) * spacing_m / 1e3:.4g} km) allowed{why}"
         )
     return int(stations)
+
+
+def profile_csv_station_count(length_m: float, spacing_m: float, option: str) -> int:
+    """:func:`station_count` within :data:`MAX_ROAD_STATIONS` and then :data:`MAX_PROFILE_CSV_STATIONS`: a profile
+    whose CSV reads back."""
+    station_count(length_m, spacing_m, option)
+    return station_count(length_m, spacing_m, option, MAX_PROFILE_CSV_STATIONS,
+                         f" in a profile CSV (road.profile_csv reads at most {MAX_PROFILE_CSV_BYTES // 2**20} MiB)")
 
 
 def smooth_profile(start_m: float, length_m: float, spacing_m: float) -> RoadProfile:
@@ -165,8 +200,9 @@ def generate_profile(
 
 
 def load_profile_csv(path: str | Path) -> RoadProfile:
-    """A measured profile: CSV with header x_m,left_m,right_m, x strictly increasing and evenly spaced; a regular
-    file of at most :data:`MAX_PROFILE_CSV_BYTES`."""
+    """A measured profile: CSV with header x_m,left_m,right_m, x strictly increasing and evenly spaced (steps
+    equal within :data:`PROFILE_CSV_STEP_TOLERANCE` of the step and the rounding of 9 digits of x); a regular file
+    of at most :data:`MAX_PROFILE_CSV_BYTES`."""
     path = Path(path)
     content = read_input_file(path, MAX_PROFILE_CSV_BYTES, "road profile CSV (road.profile_csv)", InputError)
     try:
@@ -189,6 +225,12 @@ def load_profile_csv(path: str | Path) -> RoadProfile:
     steps = np.diff(x)
     if np.any(steps <= 0):
         raise InputError(f"{path}: x_m must be strictly increasing")
+    step = float(np.median(steps))
+    deviation = np.abs(steps - step)
+    worst = int(np.argmax(deviation))
+    if deviation[worst] > PROFILE_CSV_STEP_TOLERANCE * step + 2e-8 * np.max(np.abs(x)):
+        raise InputError(f"{path}: x_m must be evenly spaced: the step after x = {x[worst]:.9g} m is "
+                         f"{steps[worst]:.9g} m, the others {step:.9g} m")
     return RoadProfile(x, data[:, 1], data[:, 2])
 
 
@@ -340,37 +382,99 @@ def _coherence_factor(frequency_cycles_m: np.ndarray, lines_y_m: np.ndarray) -> 
     return factor
 
 
+def tile_stations(road: Road) -> int:
+    """Stations n of a tile of the synthesis: the least power of two of at least
+    :data:`TILE_LONGEST_WAVELENGTHS` / (gamma_0 dx), within :data:`TILE_STATIONS_RANGE` (2^15, 655 m, at the
+    defaults)."""
+    wanted = TILE_LONGEST_WAVELENGTHS / (road.cutoff_low_cycles_m * road.sample_spacing_m)
+    low, high = TILE_STATIONS_RANGE
+    return int(np.clip(2.0 ** np.ceil(np.log2(max(wanted, 1.0))), low, high))
+
+
+def grid_stations(start_m: float, length_m: float, spacing_m: float) -> np.ndarray:
+    """Indices j of the road grid x = j dx covering [start, start + length]: the first at or before the start, the
+    last at or after the end; InputError beyond :data:`MAX_ROAD_STATIONS` before anything is allocated."""
+    station_count(length_m, spacing_m)
+    first = int(np.floor(start_m / spacing_m + 1e-9))
+    last = max(int(np.ceil((start_m + length_m) / spacing_m - 1e-9)), first + 1)
+    station_count((last - first) * spacing_m, spacing_m)
+    return np.arange(first, last + 1)
+
+
+def _factor_blocks(lines_y_m: np.ndarray, tile: int, spacing_m: float):
+    """(frequency slice, coherence factor) over a tile's frequencies, :data:`_FACTOR_BLOCK_ELEMENTS` at a time."""
+    frequency = np.fft.rfftfreq(tile, d=spacing_m)
+    block = max(1, _FACTOR_BLOCK_ELEMENTS // lines_y_m.size**2)
+    for start in range(0, frequency.size, block):
+        part = slice(start, start + block)
+        yield part, _coherence_factor(frequency[part], lines_y_m)
+
+
+@lru_cache(maxsize=4)
+def _kept_factor_blocks(lines_y_m: tuple[float, ...], tile: int, spacing_m: float, block_elements: int) -> tuple:
+    """:func:`_factor_blocks` kept, keyed also by ``block_elements``, the :data:`_FACTOR_BLOCK_ELEMENTS` they were
+    made with."""
+    return tuple(_factor_blocks(np.array(lines_y_m), tile, spacing_m))
+
+
+def _tile_factor_blocks(lines_y_m: np.ndarray, tile: int, spacing_m: float):
+    """The factor blocks of :func:`_factor_blocks`, kept between calls up to :data:`_FACTOR_CACHE_ELEMENTS`."""
+    if lines_y_m.size**2 * (tile // 2 + 1) <= _FACTOR_CACHE_ELEMENTS:
+        return _kept_factor_blocks(tuple(lines_y_m.tolist()), tile, spacing_m, _FACTOR_BLOCK_ELEMENTS)
+    return _factor_blocks(lines_y_m, tile, spacing_m)
+
+
+def _tile_key(tile: int) -> int:
+    """A tile index as the non-negative integer of its SeedSequence: 0, 1, 2, ... to 0, 2, 4, ... and -1, -2,
+    ... to 1, 3, ..."""
+    return 2 * tile if tile >= 0 else -2 * tile - 1
+
+
+def _tile_elevation(seed: int, tile: int, lines_y_m: np.ndarray, amplitude: np.ndarray, spacing_m: float) -> np.ndarray:
+    """One tile's spectral representation (lines × n): line k's spectrum is the PSD's amplitude times
+    sum_j L_kj exp(i phase_j), one uniform phase per line and frequency drawn line by line from the largest y
+    down from ``SeedSequence([seed, tile])``."""
+    samples = 2 * (amplitude.size - 1)
+    generator = np.random.default_rng(np.random.SeedSequence([seed, _tile_key(tile)]))
+    phasors = np.array([np.exp(1j * generator.uniform(0.0, 2.0 * np.pi, amplitude.size)) for _ in lines_y_m])
+    spectrum = np.empty_like(phasors)
+    for part, factor in _tile_factor_blocks(lines_y_m, samples, spacing_m):
+        combined = factor[:, 0] * phasors[0, part]
+        for other in range(1, lines_y_m.size):
+            combined[other:] += factor[other:, other] * phasors[other, part]
+        spectrum[:, part] = amplitude[part] * combined
+    return np.array([np.fft.irfft(line_spectrum, n=samples) for line_spectrum in spectrum])
+
+
 def generate_surface(
     road: Road, length_m: float, lines_y_m, seed: int | None = None, start_m: float = 0.0
 ) -> RoadSurface:
-    """One seeded Gaussian surface (eqs 16, 18–19) read along wheel lines at lateral positions ``lines_y_m`` (m),
-    stations every ``sample_spacing_m``: line k's spectrum is the PSD's amplitude times sum_j L_kj exp(i phase_j),
-    L the Cholesky factor of the lines' coherence matrix (:func:`_coherence_factor`), one uniform phase per line
-    and frequency drawn line by line from the largest y down."""
+    """The seed's Gaussian surface (eqs 16, 18–19) read along wheel lines at lateral positions ``lines_y_m`` (m),
+    at the stations x = j ``sample_spacing_m`` covering [start, start + length]: the sum over tiles of the module
+    docstring, each tile (:func:`_tile_elevation`) weighted by sin(pi u / n) at its station u. The same seed, road
+    and lines give the same elevation at a station whatever the stretch asked for."""
     _check_length(length_m)
     spacing = road.sample_spacing_m
-    count = station_count(length_m, spacing)
-    lines = _wheel_lines(lines_y_m, count)
-    samples = 1 << int(np.ceil(np.log2(max(count, 2))))
-    generator = np.random.default_rng(road.seed if seed is None else seed)
-    frequency = np.fft.rfftfreq(samples, d=spacing)
-    resolution = frequency[1]
+    stations = grid_stations(start_m, length_m, spacing)
+    lines = _wheel_lines(lines_y_m, stations.size)
+    tile = tile_stations(road)
+    stride = tile // 2
+    origin = -(stride // 2)  # tile t covers stations t stride + origin onwards
+    frequency = np.fft.rfftfreq(tile, d=spacing)
     psd = roughness_psd(frequency, roughness_coefficient(road), road.cutoff_low_cycles_m, road.cutoff_high_cycles_m)
-    amplitude = np.sqrt(2.0 * psd * resolution)
-    phasors = np.array([np.exp(1j * generator.uniform(0.0, 2.0 * np.pi, frequency.size)) for _ in lines])
-    spectrum = np.empty_like(phasors)
-    block = max(1, _FACTOR_BLOCK_ELEMENTS // lines.size**2)
-    for start in range(0, frequency.size, block):
-        part = slice(start, start + block)
-        factor = _coherence_factor(frequency[part], lines)
-        combined = factor[:, 0] * phasors[0, part]
-        for other in range(1, lines.size):
-            combined[other:] += factor[other:, other] * phasors[other, part]
-        spectrum[:, part] = amplitude[part] * combined
-    scale = samples / 2.0
-    elevation = np.array([np.fft.irfft(line_spectrum * scale, n=samples)[:count] for line_spectrum in spectrum])
-    x = start_m + spacing * np.arange(count)
-    return RoadSurface(x, lines, elevation)
+    amplitude = np.sqrt(2.0 * psd * frequency[1]) * (tile / 2.0)
+    weight = np.sin(np.pi * np.arange(tile) / tile)
+    seed = road.seed if seed is None else seed
+    first, last = int(stations[0]), int(stations[-1])
+    elevation = np.zeros((lines.size, stations.size))
+    for index in range((first - origin) // stride - 1, (last - origin) // stride + 1):
+        begin = index * stride + origin
+        low, high = max(first, begin + 1), min(last + 1, begin + tile)  # its weight is 0 at its first station
+        if low >= high:
+            continue
+        values = _tile_elevation(seed, index, lines, amplitude, spacing)[:, low - begin : high - begin]
+        elevation[:, low - first : high - first] += weight[low - begin : high - begin] * values
+    return RoadSurface(stations * spacing, lines, elevation)
 
 
 def smooth_surface(start_m: float, length_m: float, spacing_m: float, lines_y_m) -> RoadSurface:
