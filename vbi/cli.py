@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing
 import os
 import signal
 import sys
@@ -16,6 +17,11 @@ from pathlib import Path
 from vbi_common.errors import InputError, VbiError
 from vbi_common.node_parameters import MAX_SEED, NODE_PARAMETERS
 from vbi_common.scenario import SINGLE_VEHICLE_NAME, Scenario, load_scenario, with_overrides
+
+if multiprocessing.current_process().name != "MainProcess":
+    # a process this command spawned (a local Dask cluster's worker runs the command's main module first, named by
+    # multiprocessing): a Ctrl-C at the terminal reaches the whole process group, and it is the command's to handle
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _terms(text: str) -> tuple[int, int]:
@@ -496,13 +502,16 @@ def command_dataset(args: argparse.Namespace) -> int:
     if result.failed > 5:
         print(f"vbi: warning: {result.failed - 5} more crossings failed (the store's `error` names why)",
               file=sys.stderr)
+    if result.interrupted:
+        if not (result.path / "zarr.json").exists():
+            print(f"vbi: interrupted before {result.path} was created; nothing written", file=sys.stderr)
+        else:
+            print(f"vbi: interrupted: {result.completed} of {result.crossings} crossings are in {result.path}; run "
+                  "again with --resume to finish it", file=sys.stderr)
+        return 130
     print(f"{result.path}: {result.completed} of {result.crossings} crossings done, {result.failed} failed"
           f"{f', {result.skipped_blocks} block(s) already complete' if result.skipped_blocks else ''}; "
           f"{result.solved} solved in {result.wall_s:.1f} s wall time ({result.crossings_per_s:.1f} crossings/s)")
-    if result.interrupted:
-        print(f"vbi: interrupted: {result.completed} of {result.crossings} crossings are in {result.path}; run again "
-              "with --resume to finish it", file=sys.stderr)
-        return 130
     if result.missing:
         print(f"vbi: error: {result.missing} crossings of the blocks run were not written to {result.path} (neither "
               "completed nor failed); run again with --resume", file=sys.stderr)
@@ -604,12 +613,29 @@ def command_bag_repair(args: argparse.Namespace) -> int:
 
 def _add_execution_options(parser: argparse.ArgumentParser, scheduler_help: str, workers_default: str) -> None:
     """--scheduler, --scheduler-timeout-s and --workers of the commands on the execution layer (vbi.execution)."""
+    from vbi.execution import MAX_WORKERS_PER_CPU
+
     parser.add_argument("--scheduler", metavar="tcp://HOST:PORT",
                         help=f"run on this Dask scheduler's workers {scheduler_help}")
     parser.add_argument("--scheduler-timeout-s", type=_positive("timeout", (0.1, 600.0), " s"), default=10.0,
-                        help="how long to wait for --scheduler to answer (default %(default)g s)")
-    parser.add_argument("--workers", type=_positive_int, metavar="N",
-                        help=f"local worker processes (default: {workers_default}; ignored with --scheduler)")
+                        help="how long to wait for --scheduler to answer and have a worker (default %(default)g s)")
+    parser.add_argument("--workers", type=_workers, metavar="N",
+                        help=f"local worker processes, at most {MAX_WORKERS_PER_CPU} per CPU (default: "
+                             f"{workers_default}; ignored with --scheduler)")
+
+
+def _workers(text: str) -> int:
+    """--workers: 1 to vbi.execution.max_local_workers() (0, -1 and too many get the same message)."""
+    from vbi.execution import check_workers
+
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
+    try:
+        return check_workers(value)
+    except InputError as error:
+        raise argparse.ArgumentTypeError(str(error).split(": ", 1)[1]) from None
 
 
 def build_parser() -> argparse.ArgumentParser:
