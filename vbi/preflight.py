@@ -15,7 +15,7 @@ import numpy as np
 
 from vbi_common.crossing import crossing_step_count
 from vbi_common.errors import InputError, ScenarioError
-from vbi_common.scenario import Scenario, with_overrides
+from vbi_common.scenario import Scenario, Temperature, with_overrides
 
 #: Memory of a coupled crossing per solver step: a fixed part, per mode, per point (tracemalloc's peaks times 1.5
 #: for what it does not see; bench/README.md, "Memory of a crossing").
@@ -245,7 +245,7 @@ def check_linear_validity(scenario: Scenario, modal_model, source: str, bridge_m
             f"deck_c = {temperature.deck_c:g} (E times {factor:.3g}): {where}; at this temperature it must be "
             f"{'at least' if change > 0 else 'at most'} {bound:.4g} (E times at least {needed:.3g})")
     if bridge.damage:
-        undamaged = bridge.model_copy(update={"damage": [], "temperature": type(temperature)()})
+        undamaged = bridge.model_copy(update={"damage": [], "temperature": Temperature()})
         healthy = static_deflection(bridge_modal_model(undamaged, bridge_model), undamaged, vehicles, tyre_y_m)
         if healthy.deflection_m <= healthy.span_m / MIN_SPAN_OVER_DEFLECTION:
             index = _softest_region(bridge, found.x_m, found.y_m)
