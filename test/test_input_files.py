@@ -296,13 +296,14 @@ def rough_scenario(tmp_path, road_class):
 
 
 def test_contact_loss_is_the_first_upward_tyre_load(paper_scenario):
-    """ISO class H at 20 m/s: a front tyre's load turns upward within 0.1 s; class A keeps every load downward."""
+    """ISO class H at 20 m/s: a tyre's load turns upward within 0.1 s (the road's rms above 0.5 cycles/m, 10 Hz at
+    20 m/s, is 71 mm, above every tyre's static deflection of 39 mm); class A keeps every load downward."""
     heavy = with_overrides(paper_scenario, road={"surface": "rough", "roughness_class": "H"})
     (result,) = solve_crossings(build_crossing_model(heavy), [20.0])
     tyre, time_s = result.contact_loss
     sample = int(np.flatnonzero(result.times_s == time_s)[0])
     column = [t.name for t in result.model.vehicle.tyres].index(tyre)
-    assert tyre.startswith("front_") and 0.0 < time_s < 0.1
+    assert 0.0 < time_s < 0.1
     assert result.tyre_loads_n[sample, column] > 0.0 and np.all(result.tyre_loads_n[:sample] <= 0.0)
     light = with_overrides(paper_scenario, road={"surface": "rough", "roughness_class": "A"})
     (result,) = solve_crossings(build_crossing_model(light), [20.0])

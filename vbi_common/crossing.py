@@ -6,7 +6,8 @@ end of the deck (x = 0 driving +x, x = L driving -x) at its entry time t_e. The 
 tyre l is s_l(t) = V (t - t_e) - x_front + x_offset_l, so x_l = s_l driving +x and x_l = L - s_l driving -x. The
 solution window runs from the first entry to the last exit (the rear axle leaving) plus the free-vibration tail,
 in steps of the solver's dt. With an approach length a vehicle starts that far before its entry end (or earlier,
-at the start of the window), at static equilibrium, on the same road. One vehicle entering at t = 0 in +x is the
+at the start of the window), on the same road; it starts, there or at the window's start, in static equilibrium on
+the road under its tyres (:func:`vehicle_sim.crossing.approach_state`). One vehicle entering at t = 0 in +x is the
 paper's crossing.
 """
 
@@ -58,8 +59,8 @@ class VehicleMotion:
         return distance if self.direction > 0 else self.deck_length_m - distance
 
     def approach_steps(self, start_time_s: float, time_step_s: float) -> int:
-        """Steps driven on the road before the window's first sample, from static equilibrium: the approach
-        length before the entry end, counted from the window's start (at least 0)."""
+        """Steps driven on the road before the window's first sample, from static equilibrium on the road there:
+        the approach length before the entry end, counted from the window's start (at least 0)."""
         steps = np.ceil(self.approach_length_m / (self.speed_m_s * time_step_s)
                         - (self.entry_time_s - start_time_s) / time_step_s)
         return max(int(steps), 0)

@@ -108,7 +108,7 @@ class VehicleHalf:
     def on_surfaces(cls, integrator: VehicleIntegrator, plans: list[TrafficPlan], vehicle: int,
                     surfaces: list[RoadSurface]) -> "VehicleHalf":
         """Vehicle ``vehicle`` of a batch of events (one plan and surface each, equal sample counts), each
-        starting in the dynamic state reached over its approach from static equilibrium."""
+        starting in the state of :func:`approach_state`."""
         elevations, rates, states = [], [], []
         for plan, surface in zip(plans, surfaces):
             motion = plan.vehicles[vehicle]
@@ -145,13 +145,17 @@ class VehicleHalf:
 
 def approach_state(integrator: VehicleIntegrator, surface: RoadSurface, motion: VehicleMotion,
                    plan: TrafficPlan) -> np.ndarray:
-    """State at the window's first sample after driving from static equilibrium over the approach (1, 2n)."""
-    start = integrator.initial_state(1)
+    """State at the window's first sample (1, 2n): the vehicle starts at its approach's first sample in static
+    equilibrium on the road under its tyres there (:meth:`VehicleIntegrator.equilibrium_state`, the deck at rest)
+    and drives over the approach; with no approach it starts so at the window's first sample."""
     steps = motion.approach_steps(plan.start_time_s, plan.time_step_s)
-    if steps == 0 or integrator.vehicle.state_size == 0:
-        return start
+    if integrator.vehicle.state_size == 0:
+        return integrator.initial_state(1)
     times = plan.start_time_s + plan.time_step_s * np.arange(-steps, 1)
     elevation, rate = road_input(surface, motion, times)
+    start = integrator.equilibrium_state(elevation[:1], rate[:1])
+    if steps == 0:
+        return start
     return integrator.simulate(elevation, rate, initial_state=start).final_state
 
 

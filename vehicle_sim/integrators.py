@@ -106,6 +106,12 @@ class VehicleIntegrator:
         """Static equilibrium on a level road: zero state (q is measured from it)."""
         return np.zeros((batch, self.vehicle.state_size))
 
+    def equilibrium_state(self, contact_displacement_m, contact_velocity_m_s) -> np.ndarray:
+        """The state (batch, 2n) with x' = A x + B w = 0 under the contact input w = [u, u'] (batch, tyres each):
+        q from :meth:`LinearVehicle.static_dofs`, q' = 0; the zero state of :meth:`initial_state` where w = 0."""
+        dofs = self.vehicle.static_dofs(contact_displacement_m, contact_velocity_m_s)
+        return np.concatenate([dofs, np.zeros_like(dofs)], axis=1)
+
     def simulate(self, contact_displacement_m, contact_velocity_m_s, initial_state=None) -> VehicleResponse:
         """Integrate from ``initial_state`` (batch, 2n) at the first sample over all samples of the input."""
         displacement = _as_batch(contact_displacement_m)

@@ -136,6 +136,19 @@ class LinearVehicle:
         feedthrough = np.hstack([np.diag(stiffness), np.diag(damping)])
         return output, feedthrough
 
+    def static_dofs(self, contact_m: np.ndarray, contact_rate_m_s: np.ndarray) -> np.ndarray:
+        """q (batch, n) at rest under the contact input u, u' held (batch, tyres each): the equilibrium of the
+        state equations, K q = G^T (k u + c u') with K the suspension and tyre stiffness; exactly 0 where u and u'
+        are 0."""
+        contact = np.asarray(contact_m, dtype=float)
+        rate = np.asarray(contact_rate_m_s, dtype=float)
+        dofs = np.zeros((contact.shape[0], self.dof_count))
+        loaded = np.any(contact != 0, axis=1) | np.any(rate != 0, axis=1)
+        if self.dof_count and np.any(loaded):
+            forces = contact[loaded] * self.tyre_stiffness_n_m + rate[loaded] * self.tyre_damping_n_s_m
+            dofs[loaded] = np.linalg.solve(self.total_stiffness(), (forces @ self.coupling_matrix).T).T
+        return dofs
+
     def modal_analysis(self) -> list[VehicleMode]:
         """Complex modes on a rigid road (u = 0), named by the DOF holding most kinetic energy (Table 2)."""
         if self.dof_count == 0:
