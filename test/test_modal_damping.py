@@ -84,7 +84,8 @@ def test_modal_damping_is_checked_at_load(paper_scenario):
     for damping, field in (({"kind": "modal"}, "bridge.damping: give ratio"),
                            ({"kind": "modal", "ratio": 1.0}, "bridge.damping.ratio"),
                            ({"kind": "modal", "ratio": -0.01}, "bridge.damping.ratio"),
-                           ({"kind": "modal", "ratios": [0.02, float("nan")], "ratio": 0.02}, "bridge.damping.ratios[1]"),
+                           ({"kind": "modal", "ratios": [0.02, float("nan")], "ratio": 0.02},
+                            "bridge.damping.ratios[1]"),
                            ({"kind": "modal", "ratios": [0.02] * 12}, "at least modal_basis.modes = 13"),
                            ({"kind": "modal", "ratio": 0.02, "mode_a": 1}, "bridge.damping.mode_a")):
         with pytest.raises(ScenarioError, match=field.replace("[", r"\[").replace("]", r"\]")):

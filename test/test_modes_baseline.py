@@ -34,7 +34,8 @@ def points_xy(scenario):
 
 
 @pytest.mark.parametrize("change, expected", [
-    (lambda d: d["bridge"].update(span_lengths_m=[30.0, 30.0]), "bridge.span_lengths_m [30, 30] against [26.4, 26.4, 26.4]"),
+    (lambda d: d["bridge"].update(span_lengths_m=[30.0, 30.0]),
+     "bridge.span_lengths_m [30, 30] against [26.4, 26.4, 26.4]"),
     (lambda d: d["bridge"].update(width_m=9.0), "bridge.width_m 9 against 10.7"),
     (lambda d: d["sensors"].update(points=[{"id": 1, "x_m": 13.2, "y_m": 0.0}]), "1 sensor points against 9"),
     (lambda d: d["sensors"].update(points=[{"id": p, "x_m": 13.2 + 26.4 * ((p - 1) // 3), "y_m": 5.35 * ((p - 1) % 3)}

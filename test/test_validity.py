@@ -119,7 +119,8 @@ def test_a_vehicle_too_heavy_for_the_deck_names_its_weight():
 @pytest.mark.parametrize("damage, field", [
     ([{"x_m": [33.0, 46.2], "y_m": [0.0, 10.7], "stiffness_factor": 0.099}],
      "bridge.damage[0].stiffness_factor = 0.099: 0.099 times the stiffness of the deck's stiffest part"),
-    ([{"x_m": [33.0, 46.2], "y_m": [0.0, 10.7], "stiffness_factor": 1e-300}], "bridge.damage[0].stiffness_factor = 1e-300"),
+    ([{"x_m": [33.0, 46.2], "y_m": [0.0, 10.7], "stiffness_factor": 1e-300}],
+     "bridge.damage[0].stiffness_factor = 1e-300"),
     ([{"x_m": [33.0, 46.2], "y_m": [0.0, 10.7], "stiffness_factor": 0.5}] * 4,
      "bridge.damage[0, 1, 2, 3].stiffness_factor: 4 regions overlap on x [33, 46.2] m, y [0, 10.7] m and their "
      "factors multiply to 0.0625"),
@@ -186,7 +187,8 @@ def test_the_commands_exit_2_with_one_line_and_write_nothing(tmp_path, capsys):
     study = tmp_path / "study.yaml"
     study.write_text(yaml.safe_dump({
         "scenario": str(PAPER_SCENARIO), "seed": 1, "crossings": "full_factorial",
-        "factors": {"state": {"healthy": {"temperature": {"modulus_coefficient_per_c": -0.003}}, "warm": {"temperature": {"modulus_coefficient_per_c": -0.0124999}}},
+        "factors": {"state": {"healthy": {"temperature": {"modulus_coefficient_per_c": -0.003}},
+                              "warm": {"temperature": {"modulus_coefficient_per_c": -0.0124999}}},
                     "temperature_c": [20.0, 100.0], "speed_m_s": [20.0], "road_profiles": 1}}))
     code, _, stderr = run_cli(["dataset", study, "--out", tmp_path / "out.zarr"], capsys)
     assert code == 2 and stderr.count("\n") == 1, stderr
