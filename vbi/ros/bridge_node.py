@@ -42,23 +42,15 @@ from vbi.ros.common import (
     run_node,
     write_summary,
 )
-from vbi.ros.lockstep import (
-    MessageClock,
-    decode_hello,
-    decode_message,
-    decode_status,
-    encode_message,
-    encode_road,
-    status_message,
-)
+from vbi.ros.handshake import hello_road, hello_speed_m_s, run_road, traffic_records
+from vbi.ros.lockstep import MessageClock, decode_hello, decode_message, decode_status, encode_message, status_message
 from vbi.ros.parameters import declare_from_table
 from vbi_common.conventions import GRAVITY_M_S2, SENSOR_QUANTITIES, load_conventions
 from vbi_common.crossing import plan_traffic
 from vbi_common.errors import VbiError
-from vbi_common.node_parameters import MAX_SPEED_M_S, MIN_SPEED_M_S, check_suite_points
+from vbi_common.node_parameters import check_suite_points
 from vbi_common.scenario import Road, load_scenario, with_overrides
 from vbi_common.sensor_noise import sensor_noise
-from vehicle_sim.crossing import traffic_surface
 
 
 #: Message type and varying field of each sensor quantity (vertical, z up).
@@ -134,7 +126,7 @@ class BridgeNode(VbiNode):
         self.session: BridgeSession | None = None
         self.active: dict | None = None
         self.hellos: dict = {}
-        self.road: dict | None = None  # the run's road (Road as JSON), fixed by the first valid hello
+        self.road: dict | None = None  # the run's road record (handshake.run_road), fixed by the first valid hello
         self.rejected: dict[str, str] = {}  # vehicle -> the reason its last hello was rejected
         self.state = "waiting"
         self.done = False
@@ -155,21 +147,13 @@ class BridgeNode(VbiNode):
             plan = self.active["plan"]
             planned = {"time_step_s": self.scenario.solver.time_step_s, "start_time_s": plan.start_time_s,
                        "step_count": plan.step_count, "deck_length_m": self.scenario.bridge.length_m,
-                       "traffic": self._traffic_records()}
+                       "traffic": traffic_records(plan)}
         if self.road is not None:
             planned["road"] = self.road
         self.status_pub.publish(status_message(
             node="bridge", state=state or self.state, run_id=self.run_id, scenario_hash=self.scenario_hash,
             vehicles=self.vehicle_names, joined=joined, step_timeout_s=self.step_timeout_s,
             startup_timeout_s=self.startup_timeout_s, **planned, **extra))
-
-    def _traffic_records(self) -> list[dict]:
-        """Each vehicle's kinematics as planned: speed, direction, entry time, deck y of its tyres, and the
-        steps it drives from static equilibrium before sample 0 (its approach)."""
-        plan = self.active["plan"]
-        return [{"name": m.name, "speed_m_s": m.speed_m_s, "direction": "+x" if m.direction > 0 else "-x",
-                 "entry_time_s": m.entry_time_s, "tyre_y_m": m.tyre_y_m.tolist(),
-                 "approach_steps": m.approach_steps(plan.start_time_s, plan.time_step_s)} for m in plan.vehicles]
 
     def on_status(self, message: String) -> None:
         status = decode_status(message)
@@ -203,7 +187,7 @@ class BridgeNode(VbiNode):
             return None
         try:
             check_hello(hello, self.scenario_hash, tuple(self.tyre_names[hello.vehicle]))
-            road = self._hello_road(hello.vehicle, status.get("road"))
+            road = hello_road(hello.vehicle, status.get("road"), self.scenario.road, self.road)
             if self.session is None:
                 self._plan(status)
             elif self.scenario.traffic is None and status.get("speed_m_s") != self.active["speed_m_s"]:
@@ -226,39 +210,18 @@ class BridgeNode(VbiNode):
             self.state = "preparing"
             self.awaited = None  # decided in the main loop (_decide_wait)
 
-    def _hello_road(self, vehicle: str, record) -> Road:
-        """The road a hello runs on: its ``road`` record (a project vehicle node's) or the scenario's; ProtocolError
-        if it is not a road or not the run's."""
-        if record is None:
-            return self.scenario.road
-        try:
-            road = Road.model_validate(record)
-        except ValueError as error:
-            raise ProtocolError(f"vehicle {vehicle!r} sent a road that is not one: "
-                                f"{str(error).splitlines()[0]}") from None
-        if self.road is not None and road.model_dump(mode="json") != self.road["road"]:
-            raise ProtocolError(f"vehicle {vehicle!r} runs another road than the run's (surface {road.surface}, seed "
-                                f"{road.seed}; the run's: {self.road['road']['surface']}, seed "
-                                f"{self.road['road']['seed']}): give every vehicle the same road and seed")
-        return road
-
     def _publish_road(self, road: Road) -> None:
-        """Fix the run's road and publish, per vehicle on its latched road topic, the surface as run under each of
-        its tyres (:func:`vbi.ros.lockstep.encode_road`)."""
-        plan = self.active["plan"]
+        """Fix the run's road and publish each vehicle's road message on its latched road topic
+        (:func:`vbi.ros.handshake.run_road`)."""
         try:
-            surface = traffic_surface(road, plan, road.seed)
+            messages, self.road = run_road(self.run_id, road, self.active["plan"], self.tyre_names,
+                                           self.conventions.lockstep.road.topic)
         except VbiError as error:
             raise NodeFailure(f"the run's road: {error}") from None
-        for motion in plan.vehicles:
-            lines = [surface.line_index(y) for y in motion.tyre_y_m]
-            self.road_pubs[motion.name].publish(encode_road(
-                self.run_id, self.tyre_names[motion.name], surface.x_m, surface.elevation_m[lines].T,
-                np.stack([surface.slope(surface.x_m, line) for line in lines], axis=1)))
-        self.road = {"road": road.model_dump(mode="json"), "topic": self.conventions.lockstep.road.topic,
-                     "station_count": int(surface.x_m.size), "x_m": [float(surface.x_m[0]), float(surface.x_m[-1])]}
-        self.get_logger().info(f"road: {road.surface}, seed {road.seed}, {surface.x_m.size} stations from x = "
-                               f"{surface.x_m[0]:g} to {surface.x_m[-1]:g} m")
+        for name, message in messages.items():
+            self.road_pubs[name].publish(message)
+        self.get_logger().info(f"road: {road.surface}, seed {road.seed}, {self.road['station_count']} stations from "
+                               f"x = {self.road['x_m'][0]:g} to {self.road['x_m'][1]:g} m")
 
     def _reject(self, vehicle: str, reason: str, instance) -> None:
         """Refuse a vehicle's hello in a status naming it and echoing the hello's ``instance`` (a rejection stays
@@ -276,12 +239,7 @@ class BridgeNode(VbiNode):
         scenario = self.scenario
         speed = None
         if scenario.traffic is None:
-            speed = hello.get("speed_m_s")
-            if not (isinstance(speed, (int, float)) and MIN_SPEED_M_S <= speed <= MAX_SPEED_M_S):
-                raise ProtocolError(f"vehicle {hello.get('vehicle')!r}: the hello's speed_m_s must be "
-                                    f"{MIN_SPEED_M_S:g} to {MAX_SPEED_M_S:g} m/s (a scenario with one vehicle), "
-                                    f"got {speed!r}")
-            speed = float(speed)
+            speed = hello_speed_m_s(hello.get("vehicle"), hello.get("speed_m_s"))
         motions = self.crossing_model.motions(speed)
         plan = plan_traffic(scenario, motions)
         tyre_x = plan.tyre_x_m()[None]
