@@ -62,8 +62,8 @@ def test_other_deck_data_are_noted_in_one_line(tmp_path, capsys):
                                     "--json"], capsys)
     assert code == 0 and json.loads(stdout)["baseline"]["mode"][:3] == [1, 2, 3]
     assert stderr == ("vbi: note: the baseline differs also in (scenario against baseline) bridge.thickness_m 0.9 "
-                      "against 0.95; bridge.modal_basis 17 x 9 terms, 13 modes against 9 x 5, 13: part of each "
-                      "frequency change is theirs\n")
+                      "against 0.95; bridge.modal_basis 17 x 9 terms, 13 modes against 9 x 5, 13 (--terms IxJ solves "
+                      "both in one basis): part of each frequency change is theirs\n")
 
 
 def test_modes_pair_one_to_one_with_the_best_total_mac(paper_scenario):

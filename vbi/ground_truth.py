@@ -91,5 +91,6 @@ def baseline_differences(scenario: Scenario, baseline: Scenario) -> tuple[list[s
     basis, base = deck.modal_basis, other.modal_basis
     if basis != base:
         noted.append(f"bridge.modal_basis {basis.longitudinal_terms} x {basis.transverse_terms} terms, {basis.modes} "
-                     f"modes against {base.longitudinal_terms} x {base.transverse_terms}, {base.modes}")
+                     f"modes against {base.longitudinal_terms} x {base.transverse_terms}, {base.modes} (--terms IxJ "
+                     "solves both in one basis)")
     return refused, noted
