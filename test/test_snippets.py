@@ -11,7 +11,6 @@ import os
 import re
 import shutil
 import subprocess
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -69,6 +68,11 @@ def working_copy(destination: Path) -> Path:
         if source.is_file():
             (destination / name).parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(source, destination / name)
+    stamp = ROOT / ".venv" / ".vbi-installed"
+    stale = [name for name in ("requirements.txt", "setup.py")
+             if not stamp.exists() or (ROOT / name).stat().st_mtime > stamp.stat().st_mtime]
+    if stale:  # the copy's scripts/setup.sh would reinstall the venv, and its editable install, from the copy
+        pytest.fail(f"the venv is older than {', '.join(stale)}: run bash scripts/setup.sh first")
     (destination / ".venv").symlink_to(ROOT / ".venv")
     return destination
 
@@ -120,12 +124,14 @@ def ran(tmp_path_factory):
     return run
 
 
+@pytest.mark.timeout(3 * BLOCK_TIMEOUT_S)
 @pytest.mark.parametrize("document", DOCUMENTS, ids=document_id)
 def test_every_snippet_runs_as_written(document, ran):
     _, runs = ran(document)
     for snippet, completed in runs:
-        assert completed.returncode == 0, (f"{snippet} exited {completed.returncode}\n--- code\n{snippet.code}"
-                                           f"--- stdout\n{completed.stdout[-3000:]}--- stderr\n{completed.stderr[-3000:]}")
+        assert completed.returncode == 0, (
+            f"{snippet} exited {completed.returncode}\n--- code\n{snippet.code}--- stdout\n{completed.stdout[-3000:]}"
+            f"--- stderr\n{completed.stderr[-3000:]}")
     expected = [s for s in snippets(document) if s.language in RUNNERS and s.skip_reason is None]
     assert [s for s, _ in runs] == expected
 
@@ -234,6 +240,7 @@ def test_vbi_run_leases_a_domain_only_when_none_is_set(monkeypatch, tmp_path):
         suite.close(keep_logs=False)
 
 
+@pytest.mark.timeout(3 * BLOCK_TIMEOUT_S)  # runs the README's snippets when selected alone
 def test_the_monitoring_quick_start_outputs_state_their_g_convention(ran):
     """The export of the damaged run and the README's dataset store: each says whether its accelerations
     include g, and its first sample (the deck at rest before the vehicle enters: a = 0) agrees."""
@@ -254,6 +261,7 @@ def test_the_monitoring_quick_start_outputs_state_their_g_convention(ran):
         np.testing.assert_allclose(study.acceleration.isel(sample=0).values, 0.0, atol=1e-9)
 
 
+@pytest.mark.timeout(3 * BLOCK_TIMEOUT_S)  # runs the README's snippets when selected alone
 def test_the_monitoring_quick_start_export_names_its_columns(ran):
     """Tyre-load and DOF arrays have their column names (npz, CSV header with units, metadata.json)."""
     copy, _ = ran(ROOT / "README.md")
