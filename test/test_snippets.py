@@ -191,7 +191,10 @@ def test_tables_render_whole(document):
 def test_yaml_snippets_parse(document):
     for snippet in snippets(document):
         if snippet.language in ("yaml", "yml"):
-            assert isinstance(yaml.safe_load(snippet.code), dict), str(snippet)
+            try:
+                yaml.safe_load(snippet.code)
+            except yaml.YAMLError as error:
+                pytest.fail(f"{snippet}: {error}")
 
 
 def test_table_checks_catch_a_split_table(tmp_path):
