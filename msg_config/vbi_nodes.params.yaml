@@ -38,6 +38,7 @@ recorder_node:
   ros__parameters:
     scenario: paper_three_span.yaml
     output: bags/run.mcap
+    overwrite: false                 # true: a finished run replaces an existing log at output
     topics: [""]                     # empty: every committed stream (sensors, vehicle, /clock)
     chunk_size_bytes: 262144
     finish_timeout_s: 10.0

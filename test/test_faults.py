@@ -73,8 +73,9 @@ def assert_committed_windows_only(bag: Path, published: dict[str, int], in_fligh
 
 
 def read_summary(path: Path) -> dict:
-    deadline = time.monotonic() + 10
-    while not path.exists() and time.monotonic() < deadline:
+    deadline = time.monotonic() + 60
+    while not path.exists():
+        assert time.monotonic() < deadline, f"no summary {path}"
         time.sleep(0.05)
     return json.loads(path.read_text())
 
@@ -94,8 +95,9 @@ def test_killed_peer_is_noticed_and_the_log_holds_every_committed_window(victim,
     try:
         wait_for_line(logs["bridge_node"], "window(s)")
         recording = recording_path(bag, recorder.pid)
-        deadline = time.monotonic() + 60
-        while (not recording.exists() or recording.stat().st_size < 30_000) and time.monotonic() < deadline:
+        deadline = time.monotonic() + 90
+        while not recording.exists() or recording.stat().st_size < 30_000:  # the run under way: kill mid-run
+            assert time.monotonic() < deadline, "the recorder wrote too little before the kill"
             time.sleep(0.1)
         ended = {n: p.poll() for n, p in processes.items() if p.poll() is not None}
         assert not ended, (ended, {n: log.read_text()[-800:] for n, log in logs.items()})
@@ -221,9 +223,9 @@ def test_killed_recorder_log_can_be_repaired(ros_environment, tmp_path):
     try:
         recording = recording_path(bag, recorder.pid)
         deadline = time.monotonic() + 90
-        while (not recording.exists() or recording.stat().st_size < 40_000) and time.monotonic() < deadline:
+        while not recording.exists() or recording.stat().st_size < 40_000:
+            assert time.monotonic() < deadline, "the recorder wrote too little before the kill"
             time.sleep(0.1)
-        assert recording.stat().st_size >= 40_000, "the recorder wrote too little before the kill"
         recorder.send_signal(signal.SIGKILL)
         recorder.wait(timeout=10)
     finally:

@@ -55,3 +55,44 @@ def test_bridge_signalled_during_start_up_exits_cleanly(number, ros_environment,
     assert "KeyboardInterrupt" not in output, output
     assert f"stopping on signal {number}" in output, output
     assert json.loads(summary.read_text())["state"] == "interrupted", output
+
+
+CONSTRUCTION_FAILS = """
+import json, sys
+import rclpy
+from vbi.ros import common
+from vbi_common.errors import InputError
+
+seen = {}
+
+class Refused(common.VbiNode):
+    def __init__(self):
+        super().__init__("refused_node")
+        self.create_subscription(common.message_class("std_msgs/msg/String"), "/refused", lambda message: None, 1)
+        seen["node"] = self
+        raise InputError("parameter output: refused")
+
+real_shutdown = rclpy.try_shutdown
+
+def shutdown(*args, **kwargs):
+    try:
+        seen["node"].get_name()
+        seen["destroyed_first"] = False
+    except Exception:  # rclpy's InvalidHandle: destruction was requested
+        seen["destroyed_first"] = True
+    return real_shutdown(*args, **kwargs)
+
+rclpy.try_shutdown = shutdown
+code = common.run_node(Refused, label="refused_node")
+print(json.dumps({"code": code, "destroyed_first": seen.get("destroyed_first")}))
+"""
+
+
+def test_a_node_whose_construction_fails_is_destroyed_before_rclpy_shuts_down(ros_environment):
+    """Issue 22, item 28: a refused start (the factory raised) leaves no half-built node for the garbage collector
+    to finalise after rclpy's shutdown (a SIGSEGV was seen once): run_node destroys it first, and exits 2."""
+    result = subprocess.run([sys.executable, "-c", CONSTRUCTION_FAILS], env=ros_environment, capture_output=True,
+                            text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    assert json.loads(result.stdout.strip().splitlines()[-1]) == {"code": 2, "destroyed_first": True}, result.stderr
+    assert result.stderr.strip().splitlines() == ["refused_node: error: parameter output: refused"]

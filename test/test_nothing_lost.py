@@ -166,12 +166,14 @@ def test_paths_that_are_not_utf8(ros_environment, tmp_path):
 
 
 def test_recorder_by_hand_names_its_files(ros_environment, tmp_path):
-    """Started alone and stopped, the recorder renames what it wrote to the incomplete path, not the output."""
+    """Started alone and stopped, the recorder renames what it wrote to the incomplete path, not the output; its
+    start line names that path with its folder."""
     bag = tmp_path / "alone.mcap"
     log = tmp_path / "recorder.log"
     recorder = start_node("recorder_node", ros_environment, log, output=str(bag))
     try:
         wait_for_line(log, "recording 33 topics")
+        assert f"to {incomplete_path(bag)} if the run does not finish" in log.read_text()
         assert recording_path(bag, recorder.pid).exists() and lock_path(bag).exists()
         recorder.send_signal(signal.SIGINT)
         assert recorder.wait(timeout=30) == 130
@@ -192,3 +194,37 @@ def test_vbi_run_says_when_a_tyre_leaves_the_road(ros_environment, tmp_path):
     simulated = vbi(ros_environment, "simulate", str(scenario), "--speed-m-s", "20", "--road", "rough")
     warning = [line for line in simulated.stderr.splitlines() if "leaves the road" in line]
     assert len(warning) == 1 and warning[0] in result.stderr.splitlines()
+
+
+def test_recorder_by_hand_refuses_an_existing_log(ros_environment, tmp_path):
+    """Issue 22, item 19: a recorder started by hand on an existing log is refused in one line, exit 2, before it
+    writes anything (as vbi run refuses a bag another run holds); nothing beside the log is left."""
+    bag = tmp_path / "kept.mcap"
+    shutil.copy(SAMPLE_LOG, bag)
+    before = digest(bag)
+    result = subprocess.run([sys.executable, "-m", "vbi.ros.recorder_node", "--ros-args", "-p", f"output:={bag}"],
+                            env=ros_environment, capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2, result.stderr
+    assert result.stderr.strip().splitlines() == [
+        f"recorder_node: error: parameter output: {bag} already holds a log; choose another path, or set "
+        "overwrite:=true to replace it with this run's log once the run finishes"]
+    assert digest(bag) == before and list(tmp_path.iterdir()) == [bag]
+
+
+def test_recorder_by_hand_replaces_a_log_when_told(ros_environment, tmp_path):
+    """With overwrite:=true the existing log is replaced, by the complete log of a run that finished."""
+    bag = tmp_path / "replaced.mcap"
+    shutil.copy(SAMPLE_LOG, bag)
+    before = digest(bag)
+    logs = {node: tmp_path / f"{node}.log" for node in ("recorder_node", "bridge_node", "vehicle_node")}
+    processes = [start_node("recorder_node", ros_environment, logs["recorder_node"], output=str(bag), overwrite=True)]
+    try:
+        wait_for_line(logs["recorder_node"], "recording 33 topics")
+        processes += [start_node(node, ros_environment, logs[node], wait_for_subscribers=1, low_latency=False,
+                                 **({"speed_m_s": 40.0} if node == "vehicle_node" else {}))
+                      for node in ("bridge_node", "vehicle_node")]
+        codes = [process.wait(timeout=240) for process in processes]
+    finally:
+        stop(*processes)
+    assert codes == [0, 0, 0], {node: log.read_text()[-2000:] for node, log in logs.items()}
+    assert digest(bag) != before and message_count(bag) > 0 and not incomplete_path(bag).exists()

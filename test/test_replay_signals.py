@@ -101,3 +101,26 @@ def test_a_bad_domain_id_is_refused_at_once(domain, ros_environment):
     assert result.stderr.splitlines() == [
         f"replay_node: error: ROS_DOMAIN_ID: must be an integer in 0..232 (0..101 recommended on Linux), got {domain!r}"
     ]
+
+
+def test_the_replay_follows_simulation_time():
+    """Issue 22, item 18: the replay orders and paces by the header stamps (simulation time, read here with
+    mcap-ros2-support), not by the log times, which are the recorder's receive times (wall clock)."""
+    from mcap_ros2.decoder import DecoderFactory
+
+    from vbi.ros.replay_node import replay_schedule
+
+    stamps, log_times = [], []
+    with open(SAMPLE, "rb") as stream:
+        reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+        for _, channel, record, message in reader.iter_decoded_messages(log_time_order=True):
+            stamp = message.clock if channel.topic == "/clock" else message.header.stamp
+            stamps.append((stamp.sec * 1_000_000_000 + stamp.nanosec, channel.topic))
+            log_times.append(record.log_time)
+    schedule = replay_schedule(SAMPLE, sorted({topic for _, topic in stamps}))
+    times = [moment for moment, _, _ in schedule]
+    assert times == sorted(times) and sorted((moment, topic) for moment, topic, _ in schedule) == sorted(stamps)
+    simulated_s = (max(stamps)[0] - min(stamps)[0]) / 1e9
+    assert (times[-1] - times[0]) / 1e9 == pytest.approx(simulated_s, abs=1e-9)
+    # the log times of this log span the wall time of its recording, shorter than the crossing it holds
+    assert (max(log_times) - min(log_times)) / 1e9 < simulated_s - 1.0

@@ -101,6 +101,8 @@ NODE_PARAMETERS: dict[str, dict[str, NodeParameter]] = {
         NodeParameter("output", "bags/run.mcap", "MCAP file to write (only a complete log gets this name; an "
                       "incomplete one is NAME.incomplete.mcap)"),
         NodeParameter("topics", [""], "topics to record (empty: every committed stream of the suite)"),
+        NodeParameter("overwrite", False, "replace an existing log at output once the run finishes (false: an "
+                      "existing output is refused at start, exit 2)"),
         NodeParameter("chunk_size_bytes", 262144, "MCAP chunk size: at most this much is lost if killed",
                       4096, 64 * 2**20),
         NodeParameter("finish_timeout_s", 10.0, "after both nodes finished, longest silence before missing "

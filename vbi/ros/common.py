@@ -141,6 +141,10 @@ def stop_requested() -> int | None:
     return _SIGNAL[0] if _SIGNAL else None
 
 
+#: The nodes this process created, destroyed by :func:`run_node` before rclpy shuts down.
+_CREATED: list["VbiNode"] = []
+
+
 def run_node(factory, args=None, label: str = "vbi node") -> int:
     """Create the node and spin it until it is done; every failure is one clear line and a non-zero status.
 
@@ -176,8 +180,12 @@ def run_node(factory, args=None, label: str = "vbi node") -> int:
     finally:
         if node is not None:
             node.close()
-            node.spin_executor.shutdown()
-            node.destroy_node()
+        # every node this process created, a half-constructed one too (its factory raised), is destroyed before
+        # the context is shut down: left to the garbage collector, it was once finalised after rclpy and crashed
+        while _CREATED:
+            created = _CREATED.pop()
+            created.spin_executor.shutdown()
+            created.destroy_node()
         rclpy.try_shutdown()
     return code
 
@@ -202,8 +210,11 @@ class VbiNode(Node):
         super().__init__(name)
         self.spin_executor = make_executor()
         self.spin_executor.add_node(self)
+        _CREATED.append(self)
         self.dropped: dict[str, int] = {}
         self.latency_request: CpuLatencyRequest | None = None
+        self.recorder_topics: set[str] | None = None  # what a running recorder announced it records
+        self.recorder_ended: set[str] = set()  # the producers it reports it has the end status of
 
     def hold_low_latency(self, enabled: bool) -> None:
         """The ``low_latency`` parameter: hold a 0 us CPU wake-up latency request for the node's lifetime
@@ -276,6 +287,18 @@ class VbiNode(Node):
             return BUSY if idle is not None and idle() else None
 
         self.spin_loop(step)
+
+    def wait_until_recorded(self, producer: str, timeout_s: float) -> None:
+        """With a recorder running (``self.recorder_topics`` set from its status), spin until its status lists
+        ``producer`` (``bridge``, ``vehicle/NAME``) in ``ended``: a producer that exits before the recorder has
+        discovered it takes its end status with it, and the recorder would wait in vain. A log line, not a
+        failure, after timeout_s (the recorder then reports the run incomplete itself)."""
+        if self.recorder_topics is None:
+            return
+        try:
+            self.spin_until(lambda: producer in self.recorder_ended, timeout_s, "the recorder to record the end status")
+        except NodeFailure as failure:
+            self.get_logger().warning(str(failure))
 
     def flush_budget_s(self, base_s: float) -> float:
         """How long to wait for acknowledgements: ``base_s`` plus 0.1 ms per message published (several times what

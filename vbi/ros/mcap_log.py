@@ -10,6 +10,7 @@
 from __future__ import annotations
 
 import os
+import struct
 from pathlib import Path
 
 from mcap.reader import make_reader
@@ -140,6 +141,38 @@ def read_messages(path: str | Path, topics: list[str] | None = None):
         reader = make_reader(stream)
         for schema, channel, message in reader.iter_messages(topics=topics, log_time_order=True):
             yield channel.topic, schema.name if schema else "", message.log_time, message.data
+
+
+#: The first field types of a message that starts with its time stamp (a header, or a time as /clock's).
+_STAMP_FIELDS = {"Header", "std_msgs/Header", "std_msgs/msg/Header", "builtin_interfaces/Time",
+                 "builtin_interfaces/msg/Time"}
+
+
+def _first_field_type(definition: str) -> str:
+    for line in definition.splitlines():
+        line = line.split("#", 1)[0].strip()
+        if line:
+            return line.split()[0]
+    return ""
+
+
+def stamped_topics(path: str | Path) -> set[str]:
+    """The topics of a log whose ros2msg schema starts with a std_msgs/Header or a builtin_interfaces/Time
+    (every stream of the suite, and /clock): their messages carry their simulation time (:func:`stamp_ns`)."""
+    with open(path, "rb") as stream:
+        summary = make_reader(stream).get_summary()
+    if summary is None:
+        return set()
+    return {channel.topic for channel in summary.channels.values()
+            if channel.schema_id in summary.schemas and summary.schemas[channel.schema_id].encoding == "ros2msg"
+            and _first_field_type(summary.schemas[channel.schema_id].data.decode(errors="replace")) in _STAMP_FIELDS}
+
+
+def stamp_ns(data: bytes) -> int:
+    """The time stamp that starts a serialised message of a stamped topic (:func:`stamped_topics`): after the
+    4-byte CDR encapsulation header (its second byte odd: little endian), int32 sec and uint32 nanosec."""
+    seconds, nanoseconds = struct.unpack_from("<iI" if data[1] & 1 else ">iI", data, 4)
+    return seconds * 1_000_000_000 + nanoseconds
 
 
 def read_metadata(path: str | Path) -> dict[str, dict[str, str]]:

@@ -43,6 +43,9 @@ from vbi_common.files import OutputLock, check_output_file, incomplete_path, rec
 from vbi_common.node_parameters import check_suite_points
 from vbi_common.scenario import load_scenario
 
+#: Longest wait at exit for the producers to acknowledge the recorder's last status (they are waiting for it).
+_ACK_FLUSH_S = 2.0
+
 
 class RecorderNode(VbiNode):
     label = "recorder_node"
@@ -56,6 +59,7 @@ class RecorderNode(VbiNode):
         self.finish_timeout_s = declare_from_table(self, "recorder_node", "finish_timeout_s")
         self.idle_timeout_s = declare_from_table(self, "recorder_node", "idle_timeout_s")
         self.summary_path = declare_from_table(self, "recorder_node", "summary_path")
+        overwrite = declare_from_table(self, "recorder_node", "overwrite")
         output = Path(self.output)
         check_output_file(output, ".mcap", "parameter output")
         conventions = load_conventions()
@@ -77,6 +81,10 @@ class RecorderNode(VbiNode):
         self.specs: list[TopicSpec] = [known[t] for t in wanted] if wanted else default_topics
         self.output_path = output
         self.output_lock = OutputLock(output, "parameter output")
+        if output.exists() and not overwrite:
+            self.output_lock.release()
+            raise InputError(f"parameter output: {output} already holds a log; choose another path, or set "
+                             "overwrite:=true to replace it with this run's log once the run finishes")
         self.log = McapLog(recording_path(output), chunk_size_bytes=chunk_size)
         self.log.add_metadata(SCENARIO, scenario_record(scenario))
         self.log.add_metadata(SOFTWARE, software_record())
@@ -89,14 +97,13 @@ class RecorderNode(VbiNode):
         self.create_subscription(String, status.topic, self.on_status, ros_qos(conventions.qos(status)))
         # transient local: producers started later see it too, and wait for these subscriptions
         self.status_pub = self.create_publisher(String, status.topic, ros_qos(conventions.qos(status)))
-        self.status_pub.publish(status_message(node="recorder", state="recording",
-                                               topics=[spec.topic for spec in self.specs]))
         self.finished: dict[str, dict] = {}
+        self._announce()
         self.last_activity = time.monotonic()
         self.state = "recording"
         self.final_path: Path | None = None
         self.get_logger().info(f"recording {len(self.specs)} topics to {self.log.path}; renamed to {output} when "
-                               f"complete, to {incomplete_path(output).name} if the run does not finish")
+                               f"complete, to {incomplete_path(output)} if the run does not finish")
 
     def _writer(self, topic: str):
         def write(data: bytes) -> None:
@@ -112,7 +119,16 @@ class RecorderNode(VbiNode):
         self._record_metadata(status)
         if status["state"] in ("finished", "failed", "interrupted"):
             producer = status["node"] if status["node"] != "vehicle" else f"vehicle/{status.get('vehicle')}"
+            known = producer in self.finished
             self.finished[producer] = status
+            if not known:
+                self._announce()
+
+    def _announce(self) -> None:
+        """The recorder's status: the topics it records and, in ``ended``, the producers whose end status it has
+        (``bridge``, ``vehicle/NAME``), so that a producer stays alive until its end status is recorded."""
+        self.status_pub.publish(status_message(node="recorder", state="recording", ended=sorted(self.finished),
+                                               topics=[spec.topic for spec in self.specs]))
 
     def _record_metadata(self, status: dict) -> None:
         """The run's parameters (the vehicle's hello) and the bridge state's modal ground truth (the bridge's
@@ -189,6 +205,7 @@ class RecorderNode(VbiNode):
         write_summary(self.summary_path, {"node": "recorder", "state": self.state, "output": str(self.final_path),
                                           "complete": complete, "messages": total,
                                           "per_topic": self.log.message_counts})
+        self.flush_publishers(_ACK_FLUSH_S)  # the last "ended" reaches the producers that wait for it
 
 
 def main(args=None) -> int:

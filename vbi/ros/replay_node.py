@@ -2,9 +2,13 @@
 
 Every channel of the log gets a publisher of its recorded type and QoS (from ``offered_qos_profiles``); the
 messages go out as recorded (the serialised bytes, so a replayed stream is message-for-message the original),
-in log-time order, paced by the recorded log times divided by ``rate`` (0: as fast as possible). A recorded
-``/clock`` is replayed like any other topic. SIGINT or SIGTERM stops the replay within 50 ms, even during a
-long wait between paced messages: the node flushes, logs how many messages it replayed and exits 128 + signal.
+in simulation time: ordered and paced by their header stamps divided by ``rate`` (0: as fast as possible), not
+by the log times, which are the recorder's receive times (wall clock: a crossing is published faster than real
+time, and each producer publishes its streams in batches). A message without a stamp (a status) goes out after
+the stamped message before it in the log; a log without stamped topics is paced by its log times. The selected
+messages are held in memory to order them. A recorded ``/clock`` is replayed like any other topic. SIGINT or
+SIGTERM stops the replay within 50 ms, even during a long wait between paced messages: the node flushes, logs
+how many messages it replayed and exits 128 + signal.
 """
 
 from __future__ import annotations
@@ -20,7 +24,7 @@ from pathlib import Path
 
 
 from vbi.ros.common import VbiNode, declare, message_class, ros_qos, run_node
-from vbi.ros.mcap_log import channels, read_messages
+from vbi.ros.mcap_log import channels, read_messages, stamp_ns, stamped_topics
 from vbi_common.conventions import QosProfile
 from vbi_common.errors import InputError
 from vbi_common.scenario import read_yaml
@@ -39,6 +43,25 @@ def recorded_qos(metadata: dict) -> QosProfile:
         return QosProfile(**{key: str(value).lower() if key != "depth" else int(value) for key, value in fields.items()})
     except Exception:  # noqa: BLE001 - any unreadable or foreign QoS description falls back to the default
         return _DEFAULT_QOS
+
+
+def replay_schedule(path: str | Path, topics: list[str]) -> list[tuple[int, str, bytes]]:
+    """(time ns, topic, CDR bytes) of every message of ``topics`` in the order of replay: by header stamp
+    (simulation time; equal stamps in log order), a message without a stamp at the stamp of the stamped message
+    before it in the log (the first stamp if none is); by log time if no topic is stamped."""
+    stamped = stamped_topics(path) & set(topics)
+    entries, last = [], None
+    for topic, _, log_time, data in read_messages(path, topics):
+        if not stamped:
+            entries.append((log_time, topic, data))
+            continue
+        if topic in stamped:
+            last = stamp_ns(data)
+        entries.append((last, topic, data))
+    first = next((time for time, _, _ in entries if time is not None), 0)
+    entries = [(first if time is None else time, topic, data) for time, topic, data in entries]
+    entries.sort(key=lambda entry: entry[0])  # stable: equal times keep their log order
+    return entries
 
 
 class ReplayNode(VbiNode):
@@ -91,13 +114,12 @@ class ReplayNode(VbiNode):
             )
         topics = len(self.publishers_by_topic)
         self.get_logger().info(f"replaying {topics} topics from {self.path} at rate {self.rate:g}")
-        first_log = None
-        start = time.monotonic()
-        for topic, _, log_time, data in read_messages(self.path, list(self.publishers_by_topic)):
+        schedule = replay_schedule(self.path, list(self.publishers_by_topic))
+        start, first = time.monotonic(), schedule[0][0] if schedule else 0
+        for moment, topic, data in schedule:
             self.check_stop()
             if self.rate > 0:
-                first_log = log_time if first_log is None else first_log
-                self._wait_until(start + (log_time - first_log) / 1e9 / self.rate)
+                self._wait_until(start + (moment - first) / 1e9 / self.rate)
             self.publishers_by_topic[topic].publish(data)
             self.published += 1
         self._finish(self.startup_timeout_s, "")

@@ -147,6 +147,7 @@ class VehicleNode(VbiNode):
             return
         if status.get("node") == "recorder" and status.get("state") == "recording":
             self.recorder_topics = set(status.get("topics", []))
+            self.recorder_ended = set(status.get("ended", []))
         if status.get("node") != "bridge" or status.get("scenario_hash") not in (None, self.scenario_hash):
             if status.get("node") == "bridge" and self.client is None:
                 raise NodeFailure("the bridge node loaded a different scenario (hash mismatch)")
@@ -278,6 +279,7 @@ class VehicleNode(VbiNode):
                                                dropped=self._dropped()))
         if not self.flush_publishers(self.flush_budget_s(self.step_timeout_s), skip=(self.loads_pub,)):
             self.get_logger().warning("some subscribers did not acknowledge every sample before the timeout")
+        self.wait_until_recorded(f"vehicle/{self.name}", self.step_timeout_s)
         summary = self.summary()
         write_summary(self.summary_path, {**summary, "solve_wall_s": solve_wall_s})
         self.get_logger().info(
