@@ -45,14 +45,16 @@ def _parser() -> MarkdownIt:
 
 
 def snippets(document: Path) -> list[Snippet]:
-    """The fenced blocks of a document, in order, each with the reason of a skip marker right before it."""
-    tokens = [t for t in _parser().parse(document.read_text()) if t.level == 0 or t.type == "fence"]
+    """The fenced blocks of a document, in order (in list items too), each with the reason of a skip marker on
+    the last non-blank line before it."""
+    text = document.read_text()
+    lines = text.splitlines()
     found = []
-    for index, token in enumerate(tokens):
+    for token in _parser().parse(text):
         if token.type != "fence":
             continue
-        before = tokens[index - 1] if index else None
-        marker = SKIP.search(before.content) if before is not None and before.type == "html_block" else None
+        above = [line.strip() for line in lines[: token.map[0]] if line.strip()]
+        marker = SKIP.fullmatch(above[-1]) if above else None
         found.append(Snippet(document, token.map[0] + 1, token.info.strip().split(" ")[0].lower(), token.content,
                              marker.group("reason").strip() if marker else None))
     return found
@@ -151,11 +153,12 @@ def test_the_snippet_parser_sees_markers_languages_and_lines(tmp_path):
     """The parser itself, on a document written here: a test that cannot tell the blocks apart would pass."""
     document = tmp_path / "doc.md"
     document.write_text("# t\n\n```bash\necho one\n```\n\n<!-- snippet: skip (needs a cluster of ours) -->\n"
-                        "```python\nprint(2)\n```\n\n- item\n\n  ```sh\n  echo three\n  ```\n\n```\nplain\n```\n")
+                        "```python\nprint(2)\n```\n\n- item\n\n  ```sh\n  echo three\n  ```\n\n```\nplain\n```\n"
+                        "- item\n\n  <!-- snippet: skip (a fragment in a list) -->\n  ```python\n  f()\n  ```\n")
     found = snippets(document)
     assert [(s.line, s.language, s.code, s.skip_reason) for s in found] == [
         (3, "bash", "echo one\n", None), (8, "python", "print(2)\n", "needs a cluster of ours"),
-        (14, "sh", "echo three\n", None), (18, "", "plain\n", None)]
+        (14, "sh", "echo three\n", None), (18, "", "plain\n", None), (24, "python", "f()\n", "a fragment in a list")]
 
 
 def _cells(line: str) -> int:
