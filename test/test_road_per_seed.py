@@ -11,6 +11,7 @@ from test.conftest import PAPER_SCENARIO
 from vbi_common.crossing import plan_traffic, vehicle_motion
 from vbi_common.scenario import with_overrides
 from vehicle_sim.crossing import traffic_surface
+from vehicle_sim import road as road_module
 from vehicle_sim.models import vehicle_from_config
 from vehicle_sim.road import generate_profile, generate_surface, roughness_coefficient, roughness_psd, tile_stations
 
@@ -41,6 +42,7 @@ def common_part(first, second):
 def test_a_seed_is_one_surface_on_any_stretch(rough_road, short, long):
     """Equal where two stretches overlap (acceptance: 1e-12; it is bit for bit), and another seed differs."""
     whole = generate_surface(rough_road, long[1], LINES_Y_M, seed=5, start_m=long[0])
+    road_module._kept_tile_elevation.cache_clear()  # the tiles made again, not the ones kept
     part = generate_surface(rough_road, short[1], LINES_Y_M, seed=5, start_m=short[0])
     expected, got = common_part(whole, part)
     np.testing.assert_allclose(got, expected, rtol=0, atol=1e-12)
@@ -71,8 +73,10 @@ def test_a_crossing_runs_on_the_seed_s_road_at_every_speed(paper_scenario, appro
     """The road under the tyres of crossings at 10, 27.5 and 45 m/s (stretches of different lengths, and with
     an approach) is one surface, and the `vbi road` profile of the seed."""
     scenario = with_overrides(paper_scenario, road={"surface": "rough"}, crossing={"approach_length_m": approach_m})
-    surfaces = [traffic_surface(scenario.road, single_vehicle_plan(scenario, speed), seed=4)
-                for speed in (10.0, 27.5, 45.0)]
+    surfaces = []
+    for speed in (10.0, 27.5, 45.0):
+        road_module._kept_tile_elevation.cache_clear()  # each crossing makes its tiles
+        surfaces.append(traffic_surface(scenario.road, single_vehicle_plan(scenario, speed), seed=4))
     assert surfaces[0].x_m[-1] < surfaces[1].x_m[-1] < surfaces[2].x_m[-1]
     for surface in surfaces[1:]:
         expected, got = common_part(surface, surfaces[0])

@@ -58,8 +58,10 @@ def two_track_formula(road, length_m, track_width_m, seed, start_m=0.0):
         generator = np.random.default_rng(np.random.SeedSequence([seed, 2 * tile if tile >= 0 else -2 * tile - 1]))
         phase_left = generator.uniform(0.0, 2.0 * np.pi, frequency.size)
         phase_own = generator.uniform(0.0, 2.0 * np.pi, frequency.size)
-        left_lines = amplitude * np.exp(1j * phase_left)
-        right_lines = amplitude * (coherence * np.exp(1j * phase_left) + np.sqrt(1.0 - coherence**2) * np.exp(1j * phase_own))
+        left_phasor = np.cos(phase_left) + 1j * np.sin(phase_left)
+        own_phasor = np.cos(phase_own) + 1j * np.sin(phase_own)
+        left_lines = amplitude * left_phasor
+        right_lines = amplitude * (coherence * left_phasor + np.sqrt(1.0 - coherence**2) * own_phasor)
         u = stations[inside] - begin
         weight = np.sin(np.pi * np.arange(n) / n)[u]
         left[inside] += weight * np.fft.irfft(left_lines, n=n)[u]
@@ -90,6 +92,7 @@ def test_two_lines_anywhere_on_the_deck_and_in_frequency_blocks(rough_road, monk
     monkeypatch.setattr(road_module, "_FACTOR_BLOCK_ELEMENTS", 4 * 777)
     for kept in (road_module._FACTOR_CACHE_ELEMENTS, 0):  # factors kept between calls, or made per tile
         monkeypatch.setattr(road_module, "_FACTOR_CACHE_ELEMENTS", kept)
+        road_module._kept_tile_elevation.cache_clear()
         surface = generate_surface(rough_road, 80.0, [right_y, left_y], seed=9)
         assert surface.lines_y_m.tolist() == [left_y, right_y]
         np.testing.assert_array_equal(surface.elevation_m[surface.line_index(left_y)], left)

@@ -71,6 +71,9 @@ TILE_STATIONS_RANGE = (2**10, 2**20)
 _FACTOR_BLOCK_ELEMENTS = 2**21
 #: Most elements of a tile's coherence factors kept between calls (those of more lines are factored per tile).
 _FACTOR_CACHE_ELEMENTS = 2**22
+#: Tiles kept between calls, and their most elevations (lines × stations) each.
+_TILE_CACHE_TILES = 16
+_TILE_CACHE_ELEMENTS = 2**18
 
 
 def roughness_coefficient(road: Road) -> float:
@@ -430,20 +433,42 @@ def _tile_key(tile: int) -> int:
     return 2 * tile if tile >= 0 else -2 * tile - 1
 
 
-def _tile_elevation(seed: int, tile: int, lines_y_m: np.ndarray, amplitude: np.ndarray, spacing_m: float) -> np.ndarray:
-    """One tile's spectral representation (lines × n): line k's spectrum is the PSD's amplitude times
-    sum_j L_kj exp(i phase_j), one uniform phase per line and frequency drawn line by line from the largest y
-    down from ``SeedSequence([seed, tile])``."""
-    samples = 2 * (amplitude.size - 1)
+def _tile_elevation(spectrum: tuple, seed: int, tile: int, lines_y_m: tuple[float, ...]) -> np.ndarray:
+    """One tile's spectral representation (lines × n, read-only) for ``spectrum`` = (n, dx, a, gamma_0, gamma_J):
+    line k's spectrum is the PSD's amplitude times sum_j L_kj exp(i phase_j), one uniform phase per line and
+    frequency drawn line by line from the largest y down from ``SeedSequence([seed, tile])``."""
+    samples, spacing, coefficient, cutoff_low, cutoff_high = spectrum
+    frequency = np.fft.rfftfreq(samples, d=spacing)
+    psd = roughness_psd(frequency, coefficient, cutoff_low, cutoff_high)
+    amplitude = np.sqrt(2.0 * psd * frequency[1]) * (samples / 2.0)
+    lines = np.array(lines_y_m)
     generator = np.random.default_rng(np.random.SeedSequence([seed, _tile_key(tile)]))
-    phasors = np.array([np.exp(1j * generator.uniform(0.0, 2.0 * np.pi, amplitude.size)) for _ in lines_y_m])
-    spectrum = np.empty_like(phasors)
-    for part, factor in _tile_factor_blocks(lines_y_m, samples, spacing_m):
+    phasors = np.empty((lines.size, frequency.size), dtype=complex)
+    for line in phasors:
+        phase = generator.uniform(0.0, 2.0 * np.pi, frequency.size)
+        np.cos(phase, out=line.real)
+        np.sin(phase, out=line.imag)
+    spectrum_lines = np.empty_like(phasors)
+    for part, factor in _tile_factor_blocks(lines, samples, spacing):
         combined = factor[:, 0] * phasors[0, part]
-        for other in range(1, lines_y_m.size):
+        for other in range(1, lines.size):
             combined[other:] += factor[other:, other] * phasors[other, part]
-        spectrum[:, part] = amplitude[part] * combined
-    return np.array([np.fft.irfft(line_spectrum, n=samples) for line_spectrum in spectrum])
+        spectrum_lines[:, part] = amplitude[part] * combined
+    elevation = np.array([np.fft.irfft(line_spectrum, n=samples) for line_spectrum in spectrum_lines])
+    elevation.flags.writeable = False
+    return elevation
+
+
+_kept_tile_elevation = lru_cache(maxsize=_TILE_CACHE_TILES)(_tile_elevation)
+
+
+def _tile(spectrum: tuple, seed: int, tile: int, lines_y_m: np.ndarray) -> np.ndarray:
+    """:func:`_tile_elevation`, kept between calls up to :data:`_TILE_CACHE_ELEMENTS` (a campaign's speeds run on
+    a profile's tiles)."""
+    lines = tuple(lines_y_m.tolist())
+    if lines_y_m.size * spectrum[0] <= _TILE_CACHE_ELEMENTS:
+        return _kept_tile_elevation(spectrum, seed, tile, lines)
+    return _tile_elevation(spectrum, seed, tile, lines)
 
 
 def generate_surface(
@@ -460,9 +485,7 @@ def generate_surface(
     tile = tile_stations(road)
     stride = tile // 2
     origin = -(stride // 2)  # tile t covers stations t stride + origin onwards
-    frequency = np.fft.rfftfreq(tile, d=spacing)
-    psd = roughness_psd(frequency, roughness_coefficient(road), road.cutoff_low_cycles_m, road.cutoff_high_cycles_m)
-    amplitude = np.sqrt(2.0 * psd * frequency[1]) * (tile / 2.0)
+    spectrum = (tile, spacing, roughness_coefficient(road), road.cutoff_low_cycles_m, road.cutoff_high_cycles_m)
     weight = np.sin(np.pi * np.arange(tile) / tile)
     seed = road.seed if seed is None else seed
     first, last = int(stations[0]), int(stations[-1])
@@ -472,7 +495,7 @@ def generate_surface(
         low, high = max(first, begin + 1), min(last + 1, begin + tile)  # its weight is 0 at its first station
         if low >= high:
             continue
-        values = _tile_elevation(seed, index, lines, amplitude, spacing)[:, low - begin : high - begin]
+        values = _tile(spectrum, seed, index, lines)[:, low - begin : high - begin]
         elevation[:, low - first : high - first] += weight[low - begin : high - begin] * values
     return RoadSurface(stations * spacing, lines, elevation)
 
