@@ -11,6 +11,7 @@ import scipy.linalg
 from bridge_sim.modal import bridge_modal_model
 from bridge_sim.response import ModalOscillators, modal_state_matrices
 from vbi.coupling import build_crossing_model, solve_crossings
+from vbi.preflight import checked_crossing_model
 from vbi_common.errors import ScenarioError
 from vbi_common.scenario import parse_scenario
 
@@ -66,6 +67,9 @@ def test_one_ratio_on_every_mode_of_the_converged_basis_with_120_modes(paper_sce
     for mode in (0, 1, 59, 119):
         measured = _logarithmic_decrement_ratio(model.angular_frequencies_rad_s[mode], model.damping_ratios[mode])
         assert abs(measured / 0.02 - 1) < 1e-4, (mode + 1, measured)
+    # and every command's preflight takes it (the time step resolves mode 120, the deck is within its bounds)
+    crossing = checked_crossing_model(scenario, "converged.yaml", [20.0])
+    assert crossing.modal_model.mode_count == 120
 
 
 def test_per_mode_ratios_and_the_ratio_beyond_them(paper_scenario):
