@@ -68,7 +68,7 @@ class ExternalVehicle(Node):
         if not len(self.tyres) == args.loads_n.size == args.x_offsets_m.size or not one_tyre:
             raise SystemExit("--tyres, --loads-n, --x-offsets-m: one value per tyre (a sprung mass has one tyre)")
         self.run_id, self.status, self.road, self.ready, self.joined, self.result = None, None, None, False, False, None
-        self.published, self.dropped, self.seen = Counter(), Counter(), set()
+        self.published, self.dropped, self.seen, self.early_road = Counter(), Counter(), set(), None
         self.recorder = self.recorded = False  # a recorder runs (the bridge says so); it has this vehicle's end
         base, self.loads_topic = f"/vbi/lockstep/{self.name}", f"/vbi/lockstep/{self.name}/loads"
         self.status_pub = self.create_publisher(String, STATUS, STATUS_QOS)
@@ -106,6 +106,8 @@ class ExternalVehicle(Node):
             if node == "bridge" and self.run_id is None and state == "waiting" and self.args.run_id in ("", run_id) \
                     and self.name in status["vehicles"]:  # the bridge's run
                 self.run_id = run_id
+                if self.early_road is not None:
+                    self.on_road(self.early_road)
                 self.on_timer()  # the first hello: a plan request
         except (ValueError, KeyError, TypeError, AttributeError):
             self.dropped["malformed"] += 1
@@ -125,7 +127,9 @@ class ExternalVehicle(Node):
                 self.prepare()
 
     def on_road(self, message):
-        if self.road is None and message.header.frame_id == self.run_id and list(message.name) == self.tyres:
+        if self.run_id is None:  # the latched road can come before the bridge's status that names the run
+            self.early_road = message
+        elif self.road is None and message.header.frame_id == self.run_id and list(message.name) == self.tyres:
             count = len(self.tyres)
             self.road = [np.asarray(a, dtype=float).reshape(-1, count) for a in (message.effort, message.position,
                                                                                  message.velocity)]

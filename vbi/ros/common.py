@@ -45,8 +45,9 @@ MAX_DOMAIN_ID = 232
 
 #: What a main-loop step returns when more work is pending (:meth:`VbiNode.spin_loop`).
 BUSY = object()
-#: With wait_for_subscribers -1, how long after its start a node looks for a recorder's status before it
-#: concludes there is none (discovery on this machine takes up to ~2 s).
+#: With wait_for_subscribers -1, how long after its start the bridge node looks for a recorder's status before it
+#: concludes there is none (discovery on this machine takes up to ~2 s); the vehicle nodes, which join meanwhile,
+#: take its word from its accepted status instead of waiting as long again.
 RECORDER_DISCOVERY_S = 3.0
 
 

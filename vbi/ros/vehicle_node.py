@@ -26,7 +26,7 @@ from std_msgs.msg import String
 
 from vbi.protocol import VehicleClient
 from vbi.ros.batch_serializer import PUBLISH_SLICE_STEPS, BatchSerializer, CommittedBatch, publish_samples
-from vbi.ros.common import RECORDER_DISCOVERY_S, NodeFailure, VbiNode, resolve_config_path, ros_qos, run_node
+from vbi.ros.common import NodeFailure, VbiNode, resolve_config_path, ros_qos, run_node
 from vbi.ros.common import write_summary
 from vbi.ros.lockstep import MessageClock, decode_message, decode_status, encode_message, hello_status, status_message
 from vbi.ros.parameters import declare_from_table
@@ -108,6 +108,8 @@ class VehicleNode(VbiNode):
         self.pending: deque = deque()  # (stamps, values per stream) not yet published
         self.bridge_state: dict | None = None
         self.recorder_topics: set[str] | None = None  # what a running recorder announced it records
+        self.bridge_saw_recorder: bool | None = None  # the bridge's word on a recorder, in its accepted status
+        self.streams_ready = False  # the streams have the subscribers they wait for: committed samples may go out
         self.published: dict[str, int] = {}
         self.stream_publish_s = 0.0
         self.contact_loss: dict | None = None
@@ -161,6 +163,7 @@ class VehicleNode(VbiNode):
                 raise NodeFailure(f"the bridge node rejected this vehicle: {status.get('reason', 'no reason given')}")
             return
         self.bridge_state = status
+        self.bridge_saw_recorder = status.get("recorder", self.bridge_saw_recorder)
         self.last_message = time.monotonic()
         if status.get("state") in ("failed", "interrupted"):
             raise NodeFailure(f"the bridge node {status['state']}: {status.get('reason', 'no reason given')}")
@@ -199,7 +202,9 @@ class VehicleNode(VbiNode):
     def _publish_committed(self, force: bool = False) -> bool:
         """Publish committed samples once the batch is due (or ``force``d), at most :data:`PUBLISH_SLICE_STEPS`
         solver steps per call unless ``force``d, so that the next deflection is answered between slices. Returns
-        whether samples are still pending."""
+        whether samples are still pending. Nothing goes out before the streams have their subscribers (run)."""
+        if not self.streams_ready:
+            return False
         if self.committed.items and (force or self.committed.due()):
             self.pending.append(self._stream_values(self.committed.take()))
         budget = None if force else PUBLISH_SLICE_STEPS // self.scenario.sensor_decimation + 1
@@ -223,7 +228,7 @@ class VehicleNode(VbiNode):
         return self.name in status.get("joined", []) or status.get("state") in ("accepted", "finished")
 
     def _awaited_subscribers(self) -> tuple[list, str]:
-        """The (publisher, subscriber count) pairs to wait for before joining, and a line saying so:
+        """The (publisher, subscriber count) pairs to wait for before publishing, and a line saying so:
         wait_for_subscribers per stream; with -1, one on each stream a running recorder announced, none without
         one."""
         streams = [(publisher, topic) for publisher, topic, _ in self.streams.values()]
@@ -239,14 +244,8 @@ class VehicleNode(VbiNode):
     def run(self) -> int:
         wall_start = time.monotonic()
         self.spin_until(lambda: self.client is not None, self.startup_timeout_s, "the bridge node's status")
-        if self.wait_for_subscribers < 0:  # a recorder started just before this node may not be discovered yet
-            self.spin_until(lambda: self.recorder_topics is not None or
-                            time.monotonic() - wall_start > RECORDER_DISCOVERY_S, RECORDER_DISCOVERY_S + 1.0,
-                            "a recorder's status")
-        awaited, waiting = self._awaited_subscribers()
-        self.get_logger().info(waiting)
-        self.spin_until(lambda: all(p.get_subscription_count() >= count for p, count in awaited),
-                        self.startup_timeout_s, "the stream subscribers")
+        if self.wait_for_subscribers >= 0:
+            self._wait_for_stream_subscribers()
         last_hello = 0.0
 
         def joined() -> bool:
@@ -258,6 +257,14 @@ class VehicleNode(VbiNode):
 
         self.spin_until(joined, self.startup_timeout_s, "the bridge node to accept this vehicle",
                         progress=self.bridge_progress)
+        if self.wait_for_subscribers < 0:
+            # whether a recorder runs is the bridge's word (it looks for one for RECORDER_DISCOVERY_S from its own
+            # start, while the vehicles join), in its accepted status; the answers go out meanwhile, the streams wait
+            self.spin_until(lambda: self.bridge_saw_recorder is not None, self.startup_timeout_s,
+                            "the bridge node to start the run", progress=self.bridge_progress)
+            if self.bridge_saw_recorder:
+                self.spin_until(lambda: self.recorder_topics is not None, self.startup_timeout_s, "the recorder's status")
+            self._wait_for_stream_subscribers()
         self.state = "running"
         started = time.monotonic()
         remaining = self.plan.step_count * self.plan.time_step_s / self.real_time_factor if self.real_time_factor else 0.0
@@ -287,6 +294,13 @@ class VehicleNode(VbiNode):
             f"{sum(self.published.values())} messages on {len(self.published)} topics, wall time "
             f"{time.monotonic() - wall_start:.1f} s (lockstep {solve_wall_s:.2f} s)")
         return 0
+
+    def _wait_for_stream_subscribers(self) -> None:
+        awaited, waiting = self._awaited_subscribers()
+        self.get_logger().info(waiting)
+        self.spin_until(lambda: all(p.get_subscription_count() >= count for p, count in awaited),
+                        self.startup_timeout_s, "the stream subscribers")
+        self.streams_ready = True
 
     def _lockstep_progress(self):
         """Progress that restarts the wait: every lockstep message, and the bridge's heartbeats."""
