@@ -36,6 +36,9 @@ COMPLEX_BYTES = 16
 #: The solver's branches (bridge_sim/response.py, vbi_common/lti.py): windows up to these sample counts take
 #: the direct recurrences instead of the filters.
 DIRECT_STEPS = 64
+#: The first road seed of the cases that take a new seed for every crossing (a study's crossings do; the road
+#: synthesis keeps its tiles between calls, so repeating one seed measures it warm).
+FRESH_SEEDS_FROM = 1000
 
 
 #: The tree's functions whose cumulative time the profile reports: the halves, the protocol and the set-up.
@@ -78,10 +81,14 @@ def _worker(tree: str) -> None:
 
     BridgeHalf.solve, VehicleHalf.solve = bridge, vehicle  # in this process only: the time inside each half
 
+    seeds = iter(range(FRESH_SEEDS_FROM, FRESH_SEEDS_FROM + 10**9))
+
     def crossing(name):
+        """One crossing of a case: the scenario's road seed, or a new seed each time (``fresh_seeds``)."""
         case = cases[name]
         calls.clear()
-        return solve_crossings(models[case["scenario"]], [case["speed"]], road_surface=case["road"])[0]
+        seed = [next(seeds)] if case.get("fresh_seeds") else None
+        return solve_crossings(models[case["scenario"]], [case["speed"]], seeds=seed, road_surface=case["road"])[0]
 
     def setup(request):
         for case in request["cases"]:
@@ -426,6 +433,8 @@ def run(arguments, directory: Path, base_tree: Path, workers: dict) -> None:
     files = scenario_files(directory)
     cases = [{"name": f"{basis}/{road}", "scenario": files[basis], "speed": SPEED_M_S, "road": road}
              for basis in ("paper", "converged") for road in ("smooth", "rough")]
+    cases.insert(2, {"name": "paper/rough, new seeds", "scenario": files["paper"], "speed": SPEED_M_S,
+                     "road": "rough", "fresh_seeds": True})
     workers["current"], workers["baseline"] = Worker(Path(arguments.current)), Worker(base_tree)
     for name, worker in workers.items():
         setup = worker.ask("setup", cases=cases)
@@ -470,14 +479,15 @@ def run(arguments, directory: Path, base_tree: Path, workers: dict) -> None:
     report_pairs(paired, arguments)
 
     print("\nresults, current against baseline (max |difference| / max |baseline|)")
-    for case in cases:
+    for case in (case for case in cases if not case.get("fresh_seeds")):
         paths = [str(directory / f"{who}-{case['name'].replace('/', '-')}.npz") for who in ("current", "baseline")]
         current.ask("results", case=case["name"], path=paths[0])
         baseline.ask("results", case=case["name"], path=paths[1])
         difference = relative_difference(*paths)
         print(f"  {case['name']}: " + ", ".join(f"{key} {value:.1e}" for key, value in difference.items()))
 
-    for name, who in (("paper/rough", "current"), ("paper/rough", "baseline"), ("converged/rough", "current")):
+    for name, who in (("paper/rough", "current"), ("paper/rough", "baseline"), ("paper/rough, new seeds", "current"),
+                      ("paper/rough, new seeds", "baseline"), ("converged/rough", "current")):
         paper = name.startswith("paper")
         crossings = arguments.profile_crossings if paper else max(3, arguments.profile_crossings // 5)
         report_profile(name, who, workers[who].ask("profile", case=name, crossings=crossings, top=15), crossings)
