@@ -133,14 +133,20 @@ def test_bad_studies_exit_2_via_the_cli_and_write_nothing(tmp_path, capsys, data
 def test_the_full_factorial_order_and_the_sampled_crossings(tmp_path):
     from vbi.datasets import load_study, study_crossings
 
-    study = load_study(write_study(tmp_path, changed("factors.temperature_c", [5.0, 25.0])))
+    data = changed("factors.temperature_c", [5.0, 25.0])
+    data["factors"]["state"]["healthy"] = {"temperature": {"modulus_coefficient_per_c": -0.004}}
+    data["factors"]["state"]["span2_loss"]["temperature"] = {"modulus_coefficient_per_c": -0.004}
+    study = load_study(write_study(tmp_path, data))
     crossings = study_crossings(study)
     expected = list(itertools.product(["healthy", "span2_loss"], [5.0, 25.0], [20.0, 30.0], [3, 4]))
     assert list(zip(crossings.state_name, crossings.temperature_c, crossings.speed_m_s, crossings.seed)) == expected
     sampled = load_study(write_study(tmp_path, changed("crossings", 7), "sampled.yaml"))
     crossings = study_crossings(sampled)
+    # docs/datasets.md: row i % 1024 of one generator per 1024 crossings, each factor's level count in the order
+    # state, temperature, vehicle, speed, road profile, noise level
+    rows = np.random.default_rng([3, 0]).integers(0, [2, 1, 1, 2, 2, 1], (1024, 6))
     for index in range(7):
-        state, _, speed, profile = np.random.default_rng([3, index]).integers(0, [2, 1, 2, 2])
+        state, _, _, speed, profile, _ = rows[index]
         assert crossings.state_name[index] == ["healthy", "span2_loss"][state]
         assert crossings.speed_m_s[index] == [20.0, 30.0][speed] and crossings.seed[index] == 3 + profile
     part = study_crossings(sampled, 3, 6)
@@ -363,18 +369,33 @@ def test_temperature_levels_have_their_own_ground_truth(tmp_path, paper_scenario
     from vbi.datasets import create_store, load_study
     from vbi_common.scenario import with_overrides
 
+    coefficients = {"healthy": -0.004, "span2_loss": -0.002}
     data = changed("factors.temperature_c", [0.0, 40.0])
     data["factors"]["state"]["healthy"] = {"temperature": {"modulus_coefficient_per_c": -0.004}}
+    data["factors"]["state"]["span2_loss"]["temperature"] = {"modulus_coefficient_per_c": -0.002}
     study = load_study(write_study(tmp_path, data))
     group = zarr.open_group(str(create_store(study, tmp_path / "t.zarr")), mode="r")
     assert group["temperature_c"][...].tolist() == [0.0] * 4 + [40.0] * 4 + [0.0] * 4 + [40.0] * 4
-    for level, deck in enumerate((0.0, 40.0)):
-        hot = with_overrides(paper_scenario, **{"bridge.temperature": {"modulus_coefficient_per_c": -0.004,
-                                                                        "deck_c": deck}})
-        np.testing.assert_array_equal(group["state_temperature_frequencies_hz"][0, level],
-                                      bridge_modal_model(hot.bridge, "plate").modal_frequencies_hz)
-    cold, warm = group["state_temperature_frequencies_hz"][0, :, 0]
-    assert warm < group["state_frequencies_hz"][0, 0] < cold  # E falls with the temperature
+    assert group["temperature_index"][...].tolist() == [0] * 4 + [1] * 4 + [0] * 4 + [1] * 4
+    assert group["temperature"][...].tolist() == [0.0, 40.0]
+    points = paper_scenario.sensor_points
+    # the truth is each (state, temperature) bridge the crossings ran on, nothing at the scenario's 20 degC
+    assert group["state_frequencies_hz"].shape == (2, 2, 13) and group["state_mode_shapes"].shape == (2, 2, 13, 9)
+    assert "state_temperature_frequencies_hz" not in group
+    for index, (name, bridge) in enumerate((("healthy", {}), ("span2_loss", DAMAGE))):
+        for level, deck in enumerate((0.0, 40.0)):
+            hot = with_overrides(paper_scenario, bridge={**bridge, "temperature": {
+                "modulus_coefficient_per_c": coefficients[name], "deck_c": deck}})
+            model = bridge_modal_model(hot.bridge, "plate")
+            np.testing.assert_array_equal(group["state_frequencies_hz"][index, level], model.modal_frequencies_hz)
+            np.testing.assert_array_equal(group["state_damping_ratios"][index, level], model.damping_ratios)
+            np.testing.assert_array_equal(group["state_mode_shapes"][index, level],
+                                          model.shapes([p.x_m for p in points], [p.y_m for p in points]).T)
+            assert group["state_mode_kinds"][index, level].tolist() == list(model.kinds)
+        # E (1 + c (T - 20)) scales the stiffness alone: every frequency by the square root of its ratio
+        cold, warm = group["state_frequencies_hz"][index]
+        c = coefficients[name]
+        np.testing.assert_allclose(cold / warm, np.sqrt((1 + c * (0.0 - 20.0)) / (1 + c * (40.0 - 20.0))), rtol=1e-9)
     assert not group["completed"][...].any() and np.isnan(group["displacement"][...]).all()
 
 

@@ -31,6 +31,14 @@ from typing import Annotated, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
+from vbi.study_size import (
+    DEFAULT_CHUNK_CROSSINGS,
+    MAX_BLOCKS,
+    StudySize,
+    check_store_space,
+    check_study_size,
+    study_size,
+)
 from vbi_common.conventions import SENSOR_QUANTITIES
 from vbi_common.errors import InputError, ScenarioError
 from vbi_common.node_parameters import MAX_SEED, MAX_SPEED_M_S, MIN_SPEED_M_S
@@ -43,8 +51,15 @@ from vbi_common.scenario import (
 )
 from vbi_common.sensor_noise import sensor_noise
 
-#: Most crossings of a study (a store of about 2 PB at the paper's scenario; bench/README.md has the sizes).
+#: Most crossings of a study (a store of about 1.7 TB at the paper's scenario at 15-30 m/s; its size is checked
+#: against the free space before the store is made, :func:`check_store_space`).
 MAX_CROSSINGS = 10**7
+#: Sampled crossings: crossing i's levels are row i % SAMPLE_ROWS of one generator's draw (:func:`study_crossings`).
+SAMPLE_ROWS = 1024
+#: The labels (written once, when the store is made) are chunked in whole blocks of about this many crossings.
+LABEL_CHUNK_CROSSINGS = 2**18
+#: Seconds the store's creation runs before it shows its progress bars.
+PROGRESS_DELAY_S = 1.0
 #: Most bridge states, temperature levels, speeds and (state, temperature) bridges of a study: each bridge's
 #: modal model is built once when the store is created.
 MAX_STATES = 1000
@@ -59,8 +74,9 @@ MAX_MODELS = 1000
 #: (``vehicle:``).
 SCENARIO_LEVEL = "scenario"
 MAX_CHUNK_CROSSINGS = 4096
-#: Format version of the store (attribute ``vbi_store``).
-STORE_FORMAT = 1
+#: Format version of the store (attribute ``vbi_store``). 2: sampled labels by SAMPLE_ROWS, labels chunked by
+#: LABEL_CHUNK_CROSSINGS, the ground truth per temperature level.
+STORE_FORMAT = 2
 #: dtype of the time series (crossing, sample, ...): float32 halves the store (7 significant digits, far below
 #: any sensor's noise); times and ground truth are float64.
 SERIES_DTYPE = np.float32
@@ -132,7 +148,7 @@ class StudyFile(_Strict):
     seed: int = Field(0, ge=0, le=MAX_SEED)
     crossings: Literal["full_factorial"] | Annotated[int, Field(ge=1, le=MAX_CROSSINGS)] = "full_factorial"
     factors: Factors
-    chunk_crossings: int = Field(8, ge=1, le=MAX_CHUNK_CROSSINGS)
+    chunk_crossings: int | None = Field(None, ge=1, le=MAX_CHUNK_CROSSINGS)
 
     @field_validator("crossings", mode="before")
     @classmethod
@@ -200,7 +216,15 @@ class Study:
 
     @property
     def chunk_crossings(self) -> int:
-        return self.spec.chunk_crossings
+        """The file's ``chunk_crossings``, else :data:`DEFAULT_CHUNK_CROSSINGS` or the fewest that keep the study
+        within :data:`MAX_BLOCKS` blocks."""
+        if self.spec.chunk_crossings is not None:
+            return self.spec.chunk_crossings
+        return max(DEFAULT_CHUNK_CROSSINGS, -(-self.crossing_count // MAX_BLOCKS))
+
+    @cached_property
+    def size(self) -> StudySize:
+        return study_size(self)
 
     @property
     def block_count(self) -> int:
@@ -322,6 +346,8 @@ def parse_study(data: object, text: str, path: Path) -> Study:
             raise ScenarioError(f"{where}: its sensor points differ from the scenario's (the default points follow "
                                 "the spans); give sensors.points in the scenario")
         states[name] = state
+        if factors.temperature_c is not None:
+            _check_temperature(state, changes, factors.temperature_c, where)
         for level in range(levels):
             if factors.temperature_c is None:
                 bridges[name, level] = state
@@ -329,8 +355,26 @@ def parse_study(data: object, text: str, path: Path) -> Study:
             deck = {"temperature": {"deck_c": factors.temperature_c[level]}}
             bridges[name, level] = parse_scenario({**base, "bridge": _deep_merge(bridge, deck)},
                                                   f"{where} at temperature_c {factors.temperature_c[level]:g}")
+        if levels > 1 and len({bridges[name, level].bridge.temperature.modulus_factor for level in range(levels)}) == 1:
+            raise ScenarioError(f"{where}: bridge.temperature.modulus_coefficient_per_c = 0: its {levels} "
+                                "factors.temperature_c levels give identical bridges (E does not change with the "
+                                "temperature); give it a coefficient (in the state or the scenario's "
+                                "bridge.temperature), or leave out temperature_c")
     temperatures = None if factors.temperature_c is None else tuple(factors.temperature_c)
-    return Study(path, text, spec, scenario, states, temperatures, bridges, noises, vehicles)
+    study = Study(path, text, spec, scenario, states, temperatures, bridges, noises, vehicles)
+    check_study_size(study, source)
+    return study
+
+
+def _check_temperature(state: Scenario, changes: dict, levels: list[float], where: str) -> None:
+    """A state's own ``bridge.temperature.deck_c`` is refused beside a ``temperature_c`` factor unless it is the
+    factor's only level: the factor sets every state's deck temperature (and replaces the scenario's)."""
+    deck_c = state.bridge.temperature.deck_c
+    if "deck_c" in changes.get("temperature", {}) and set(levels) != {deck_c}:
+        shown = ", ".join(f"{level:g}" for level in levels[:5]) + (", ..." if len(levels) > 5 else "")
+        raise ScenarioError(f"{where}: bridge.temperature.deck_c = {deck_c:g} contradicts factors.temperature_c "
+                            f"[{shown}], which sets every state's deck temperature: leave deck_c out of the state, "
+                            "or leave out temperature_c")
 
 
 def _with_vehicle(scenario: Scenario, vehicle: dict, source: str) -> Scenario:
@@ -394,11 +438,34 @@ def _noise_levels(scenario: Scenario, levels: dict | None, source: str) -> dict[
     return noises
 
 
-def crossing_noise_seed(study_seed: int, noise: SensorNoise | None, crossing: int) -> int:
-    """The seed of crossing ``crossing``'s noise realisation (its ``sensors.noise.seed``):
-    ``numpy.random.SeedSequence([study seed, noise level's seed (0 for none), crossing]).generate_state(1)[0]``."""
-    level = 0 if noise is None else noise.seed
-    return int(np.random.SeedSequence([study_seed, level, crossing]).generate_state(1)[0])
+def crossing_noise_seeds(study_seed: int, level_seeds, crossings) -> np.ndarray:
+    """The seeds of the crossings' noise realisations (each its ``sensors.noise.seed``): for crossing i of a level
+    of seed s (0 for none) ``numpy.random.SeedSequence([study seed, s, i]).generate_state(1)[0]``, for every
+    crossing at once (NumPy's mixing of three 32-bit words into a pool of four, then its first output word)."""
+    words = [np.full(np.shape(crossings), study_seed, dtype=np.uint32), np.asarray(level_seeds, dtype=np.uint32),
+             np.asarray(crossings, dtype=np.uint32)]
+    constant = _SEED_INIT_A
+
+    def hashmix(value):
+        nonlocal constant
+        value = value ^ np.uint32(constant)
+        constant = constant * _SEED_MULT_A & 0xFFFFFFFF
+        value = value * np.uint32(constant)
+        return value ^ (value >> np.uint32(16))
+
+    pool = [hashmix(word) for word in words] + [hashmix(np.zeros_like(words[0]))]
+    for source in range(4):
+        for target in range(4):
+            if source != target:
+                mixed = np.uint32(_SEED_MIX_L) * pool[target] - np.uint32(_SEED_MIX_R) * hashmix(pool[source])
+                pool[target] = mixed ^ (mixed >> np.uint32(16))
+    value = (pool[0] ^ np.uint32(_SEED_INIT_B)) * np.uint32(_SEED_INIT_B * _SEED_MULT_B & 0xFFFFFFFF)
+    return (value ^ (value >> np.uint32(16))).astype(np.int64)
+
+
+#: NumPy's SeedSequence constants (numpy/random/bit_generator.pyx).
+_SEED_INIT_A, _SEED_MULT_A, _SEED_INIT_B, _SEED_MULT_B = 0x43B0D7E5, 0x931E8875, 0x8B51F9DD, 0x58F38DED
+_SEED_MIX_L, _SEED_MIX_R = 0xCA01F9DD, 0x4973F715
 
 
 def load_study(path: str | Path) -> Study:
@@ -426,16 +493,16 @@ class Crossings:
     vehicle_names: list[str]
 
     @property
-    def state_name(self) -> list[str]:
-        return [self.state_names[i] for i in self.state_index]
+    def state_name(self) -> np.ndarray:
+        return np.asarray(self.state_names, dtype=str)[self.state_index]
 
     @property
-    def noise_name(self) -> list[str]:
-        return [self.noise_names[i] for i in self.noise_index]
+    def noise_name(self) -> np.ndarray:
+        return np.asarray(self.noise_names, dtype=str)[self.noise_index]
 
     @property
-    def vehicle_name(self) -> list[str]:
-        return [self.vehicle_names[i] for i in self.vehicle_index]
+    def vehicle_name(self) -> np.ndarray:
+        return np.asarray(self.vehicle_names, dtype=str)[self.vehicle_index]
 
     def __len__(self) -> int:
         return self.index.size
@@ -443,8 +510,9 @@ class Crossings:
 
 def study_crossings(study: Study, start: int = 0, stop: int | None = None) -> Crossings:
     """Crossings ``start``..``stop`` of the study: the full factorial in the order state (slowest), temperature,
-    vehicle, speed, road profile, noise level (fastest); or crossing i's levels drawn (uniformly) by
-    ``default_rng([seed, i])``. Each crossing's noise seed is :func:`crossing_noise_seed`."""
+    vehicle, speed, road profile, noise level (fastest); or crossing i's levels drawn (uniformly): row
+    i % :data:`SAMPLE_ROWS` of ``default_rng([seed, i // SAMPLE_ROWS]).integers(0, levels, (SAMPLE_ROWS, 6))``
+    (levels: each factor's count in that order). Each crossing's noise seed is :func:`crossing_noise_seeds`."""
     factors = study.spec.factors
     stop = study.crossing_count if stop is None else stop
     index = np.arange(start, stop, dtype=np.int64)
@@ -453,12 +521,13 @@ def study_crossings(study: Study, start: int = 0, stop: int | None = None) -> Cr
     if study.spec.crossings == "full_factorial":
         levels = np.stack(np.unravel_index(index, tuple(sizes)), axis=1) if index.size else np.zeros((0, 6), int)
     else:
-        levels = np.array([np.random.default_rng([study.spec.seed, int(i)]).integers(0, sizes) for i in index],
-                          dtype=np.int64).reshape(-1, 6)
+        rows = [np.random.default_rng([study.spec.seed, group]).integers(0, sizes, (SAMPLE_ROWS, sizes.size))
+                for group in range(start // SAMPLE_ROWS, -(-stop // SAMPLE_ROWS))]
+        first = start // SAMPLE_ROWS * SAMPLE_ROWS
+        levels = np.concatenate(rows)[start - first:stop - first] if rows else np.zeros((0, 6), np.int64)
     state, temperature, vehicle, speed, profile, noise = levels.T
-    noise_levels = list(study.noises.values())
-    noise_seeds = np.array([crossing_noise_seed(study.spec.seed, noise_levels[level], int(i))
-                            for level, i in zip(noise, index)], dtype=np.int64)
+    level_seeds = np.array([0 if level is None else level.seed for level in study.noises.values()], dtype=np.int64)
+    noise_seeds = crossing_noise_seeds(study.spec.seed, level_seeds[noise], index)
     names = study.state_names
     if study.temperatures_c is None:
         temperatures = np.array([study.states[n].bridge.temperature.deck_c for n in names])[state]
@@ -652,50 +721,51 @@ def dataset_block(study: Study, store: str, block: int, run_id: str | None = Non
     return outcomes
 
 
-# --- the store -------------------------------------------------------------------------------------------
-
 def _write_error(error: BaseException) -> str:
     return (str(error).strip().splitlines() or [type(error).__name__])[0][:200]
 
 
-def _ground_truth(study: Study) -> dict:
-    """Per state: the modes (frequencies, damping, kinds, shapes at the points) at its own temperature, the
-    frequencies at each temperature level; per vehicle level its static tyre loads; the models (every state with
-    every vehicle level), and the longest crossing's sample count and times."""
+# --- the store -------------------------------------------------------------------------------------------
+
+def _ground_truth(study: Study, progress: bool | None = None) -> dict:
+    """Every (state, temperature, vehicle) crossing model built (a bad one fails before anything is written) and,
+    of what the crossings ran with: per state and temperature level (its own temperature without the factor) the
+    bridge's modes (frequencies, damping, kinds, shapes at the points); per vehicle level its static tyre loads;
+    the longest crossing's (at the slowest speed) sample count and times. A bar on stderr (tqdm's ``disable``:
+    None on a terminal only) from :data:`PROGRESS_DELAY_S` on."""
+    from tqdm import tqdm
+
     from vbi.ground_truth import modal_ground_truth
     from vbi.preflight import checked_crossing_model
+    from vbi_common.crossing import plan_traffic
 
     points = study.scenario.sensor_points
-    truths, at_temperature, static_loads = [], [], {}
+    slowest = min(study.speeds_m_s)
+    truths, static_loads = [], {}
     samples, times = 0, None
-    for index, name in enumerate(study.state_names):
-        model = checked_crossing_model(study.states[name], f"{study.path}: factors.state.{name}",
-                                       study.speeds_m_s, speed_option="factors.speed_m_s")
-        truths.append(modal_ground_truth(model.modal_model, points, model.bridge_model_name))
-        for vehicle in study.vehicle_names:
-            where = f"{study.path}: factors.vehicle.{vehicle} (state {name})"
-            own = model if study.spec.factors.vehicle is None else checked_crossing_model(
-                _with_vehicle(study.states[name], study.vehicles[vehicle], where), where, study.speeds_m_s,
-                speed_option="factors.speed_m_s")
-            static_loads.setdefault(vehicle, np.asarray(own.vehicle.static_tyre_loads_n, dtype=float))
-            for speed in study.speeds_m_s:
-                count = _sample_count(study, own, speed)
-                if count > samples:
-                    from vbi_common.crossing import plan_traffic
-
-                    plan = plan_traffic(own.scenario, own.motions(speed))
-                    samples = count
-                    times = plan.times_s[: plan.own_step_count + 1][:: study.scenario.sensor_decimation]
-        if study.temperatures_c is not None:
+    total = len(study.states) * study.temperature_levels * len(study.vehicles)
+    with tqdm(total=total, unit="model", desc="models", delay=PROGRESS_DELAY_S, dynamic_ncols=True,
+              disable=None if progress is None else not progress) as bar:
+        for name in study.state_names:
             row = []
-            for level in range(len(study.temperatures_c)):
-                hot = checked_crossing_model(study.bridges[name, level], f"{study.path}: factors.state.{name}",
-                                             study.speeds_m_s, speed_option="factors.speed_m_s")
-                row.append(np.asarray(hot.modal_model.modal_frequencies_hz, dtype=float))
-            at_temperature.append(row)
-    return {"truths": truths, "at_temperature": at_temperature, "samples": samples, "times": times,
-            "tyres": model.tyre_names(), "dofs": list(model.vehicle.dof_names),
-            "static_loads": [static_loads[v] for v in study.vehicle_names]}
+            for level in range(study.temperature_levels):
+                for vehicle in study.vehicle_names:
+                    where = f"{study.path}: factors.state.{name}" if study.spec.factors.vehicle is None else \
+                        f"{study.path}: factors.vehicle.{vehicle} (state {name})"
+                    model = checked_crossing_model(study.crossing_scenario(name, level, vehicle), where,
+                                                   study.speeds_m_s, speed_option="factors.speed_m_s")
+                    bar.update()
+                    if len(row) == level:
+                        row.append(modal_ground_truth(model.modal_model, points, model.bridge_model_name))
+                    static_loads.setdefault(vehicle, np.asarray(model.vehicle.static_tyre_loads_n, dtype=float))
+                    count = _sample_count(study, model, slowest)
+                    if count > samples:
+                        plan = plan_traffic(model.scenario, model.motions(slowest))
+                        samples = count
+                        times = plan.times_s[: plan.own_step_count + 1][:: study.scenario.sensor_decimation]
+            truths.append(row)
+    return {"truths": truths, "samples": samples, "times": times, "tyres": model.tyre_names(),
+            "dofs": list(model.vehicle.dof_names), "static_loads": [static_loads[v] for v in study.vehicle_names]}
 
 
 def _padded(rows: list, width: int, fill=np.nan) -> np.ndarray:
@@ -728,40 +798,36 @@ def store_attributes(study: Study) -> dict:
             "description": study.spec.description}
 
 
-def create_store(study: Study, path: str | Path) -> Path:
+def create_store(study: Study, path: str | Path, progress: bool | None = None) -> Path:
     """A new store at ``path`` for the study: coordinates, labels, ground truth and attributes, the time series
-    NaN and nothing completed. Every model is built first (a bad state fails before anything is written); the
-    store is made beside ``path`` and renamed into place, so ``path`` only ever holds a whole store."""
+    NaN and nothing completed. Its size is checked against the free space first (:func:`check_store_space`), then
+    every model is built (:func:`_ground_truth`: a bad one fails before anything is written); the store is made
+    beside ``path`` and renamed into place, so ``path`` only ever holds a whole store. ``progress``: bars on
+    stderr for the models and the labels (None: on a terminal), shown from :data:`PROGRESS_DELAY_S` on."""
     import zarr
 
     path = Path(path)
-    truth = _ground_truth(study)
-    crossings = study_crossings(study)
+    check_store_space(study, path)
+    truth = _ground_truth(study, progress)
     count, chunk, samples = study.crossing_count, study.chunk_crossings, truth["samples"]
     points = study.scenario.sensor_points
-    modes = max(len(t["frequencies_hz"]) for t in truth["truths"])
+    rows = truth["truths"]  # per state, per temperature level
+    modes = max(len(t["frequencies_hz"]) for row in rows for t in row)
     temporary = path.with_name(f".{path.name}.creating-{uuid.uuid4().hex[:8]}")
     try:
         group = zarr.open_group(str(temporary), mode="w-", zarr_format=3)
         group.attrs.update(store_attributes(study))
 
-        def array(name, values, dims, units=None, description=None, chunks=None, fill_value=None):
+        def array(name, values, dims, units=None, description=None):
             values = np.asarray(values)
             created = group.create_array(name, shape=values.shape, dtype=values.dtype if values.dtype.kind != "U"
-                                         else str, chunks=chunks or values.shape or (1,), dimension_names=dims,
-                                         fill_value=fill_value)
+                                         else str, chunks=values.shape or (1,), dimension_names=dims)
             if values.size:
                 created[...] = values
-            attributes = {}
-            if units:
-                attributes["units"] = units
-            if description:
-                attributes["description"] = description
-            created.attrs.update(attributes)
+            created.attrs.update({key: text for key, text in (("units", units), ("description", description))
+                                  if text})
             return created
 
-        per_crossing = (chunk,)
-        array("crossing", np.arange(count, dtype=np.int64), ("crossing",), chunks=per_crossing)
         array("sample", np.arange(samples, dtype=np.int64), ("sample",))
         array("point", np.array([p.id for p in points], dtype=np.int64), ("point",))
         array("point_x_m", np.array([p.x_m for p in points]), ("point",), "m")
@@ -772,25 +838,13 @@ def create_store(study: Study, path: str | Path) -> Path:
         array("dof", np.array(truth["dofs"], dtype=str), ("dof",))
         array("time_s", np.asarray(truth["times"], dtype=float), ("sample",), "s", "sample time from the crossing's "
               "start (its first axle on the deck)")
-        array("state_name", np.array(crossings.state_name, dtype=str), ("crossing",), chunks=per_crossing)
-        array("state_index", crossings.state_index, ("crossing",), chunks=per_crossing)
-        array("speed_m_s", crossings.speed_m_s, ("crossing",), "m/s", chunks=per_crossing)
-        array("seed", crossings.seed, ("crossing",), description="road profile seed", chunks=per_crossing)
-        array("temperature_c", crossings.temperature_c, ("crossing",), "degC", "deck temperature",
-              chunks=per_crossing)
         array("state_parameters", np.array([json.dumps(study.spec.factors.state[n]) for n in study.state_names],
                                            dtype=str), ("state",), description="the state's bridge fields (JSON)")
         array("noise", np.array(study.noise_names, dtype=str), ("noise",))
-        array("noise_name", np.array(crossings.noise_name, dtype=str), ("crossing",), chunks=per_crossing)
-        array("noise_index", crossings.noise_index, ("crossing",), chunks=per_crossing)
-        array("noise_seed", crossings.noise_seed, ("crossing",), description="the seed of the crossing's noise "
-              "(its sensors.noise.seed)", chunks=per_crossing)
         array("noise_parameters", np.array([json.dumps(None if n is None else n.model_dump())
                                             for n in study.noises.values()], dtype=str), ("noise",),
               description="the level's sensors.noise, merged over the scenario's (JSON; null: noise-free)")
         array("vehicle", np.array(study.vehicle_names, dtype=str), ("vehicle",))
-        array("vehicle_name", np.array(crossings.vehicle_name, dtype=str), ("crossing",), chunks=per_crossing)
-        array("vehicle_index", crossings.vehicle_index, ("crossing",), chunks=per_crossing)
         array("vehicle_model", np.array([study.vehicles[v]["model"] for v in study.vehicle_names], dtype=str),
               ("vehicle",), description="the vehicle level's model (seven_dof, linear, ...)")
         array("vehicle_parameters", np.array([json.dumps(study.vehicles[v]) for v in study.vehicle_names],
@@ -798,18 +852,28 @@ def create_store(study: Study, path: str | Path) -> Path:
               description="the level's vehicle fields, merged over the scenario's (JSON)")
         array("vehicle_static_tyre_loads", np.stack(truth["static_loads"]), ("vehicle", "tyre"), "N",
               "static tyre load of the vehicle level at rest, down positive (the loads sum to its weight)")
-        array("state_frequencies_hz", _padded([t["frequencies_hz"] for t in truth["truths"]], modes),
-              ("state", "mode"), "Hz", "natural frequencies of the state's bridge at its own temperature")
-        array("state_damping_ratios", _padded([t["damping_ratios"] for t in truth["truths"]], modes),
-              ("state", "mode"), "1")
-        shapes = _padded([np.asarray(t["shapes_at_points"]).T for t in truth["truths"]], modes)
-        array("state_mode_shapes", shapes, ("state", "mode", "point"), "1", "mass-normalised mode shape at the points")
-        kinds = np.array([list(t["kinds"]) + [""] * (modes - len(t["kinds"])) for t in truth["truths"]], dtype=str)
-        array("state_mode_kinds", kinds, ("state", "mode"))
-        if study.temperatures_c is not None:
+        # the ground truth of what ran: per state, and per temperature level with the factor
+        levels = study.temperatures_c is not None
+        bridge = ("state", "temperature") if levels else ("state",)
+        ran = "at each temperature level" if levels else "at the state's own deck temperature (temperature_c)"
+
+        def per_bridge(per_level):
+            values = np.stack([per_level(row) for row in rows])
+            return values if levels else values[:, 0]
+
+        if levels:
             array("temperature", np.asarray(study.temperatures_c), ("temperature",), "degC")
-            at = np.stack([_padded(row, modes) for row in truth["at_temperature"]])
-            array("state_temperature_frequencies_hz", at, ("state", "temperature", "mode"), "Hz")
+        array("state_frequencies_hz", per_bridge(lambda row: _padded([t["frequencies_hz"] for t in row], modes)),
+              (*bridge, "mode"), "Hz", f"natural frequencies of the bridge the state's crossings ran on, {ran}")
+        array("state_damping_ratios", per_bridge(lambda row: _padded([t["damping_ratios"] for t in row], modes)),
+              (*bridge, "mode"), "1")
+        array("state_mode_shapes", per_bridge(lambda row: _padded([np.asarray(t["shapes_at_points"]).T
+                                                                   for t in row], modes)),
+              (*bridge, "mode", "point"), "1", "mass-normalised mode shape at the points")
+        array("state_mode_kinds", per_bridge(lambda row: np.array([list(t["kinds"]) + [""] * (modes - len(t["kinds"]))
+                                                                   for t in row], dtype=str)), (*bridge, "mode"))
+        _write_labels(group, study, progress)
+        per_crossing = (chunk,)
         for name, (third, units, description) in SERIES.items():
             width = {"point": len(points), "tyre": len(truth["tyres"]), "dof": len(truth["dofs"])}[third]
             created = group.create_array(name, shape=(count, samples, width), dtype=SERIES_DTYPE,
@@ -833,6 +897,49 @@ def create_store(study: Study, path: str | Path) -> Path:
         shutil.rmtree(temporary, ignore_errors=True)
         raise
     return path
+
+
+def _labels(study: Study, crossings: Crossings) -> dict:
+    """The labels of a range of crossings: name -> (values, units, description)."""
+    labels = {
+        "crossing": (crossings.index, None, None),
+        "state_name": (crossings.state_name, None, None),
+        "state_index": (crossings.state_index, None, None),
+        "speed_m_s": (crossings.speed_m_s, "m/s", None),
+        "seed": (crossings.seed, None, "road profile seed"),
+        "temperature_c": (crossings.temperature_c, "degC", "deck temperature"),
+        "noise_name": (crossings.noise_name, None, None),
+        "noise_index": (crossings.noise_index, None, None),
+        "noise_seed": (crossings.noise_seed, None, "the seed of the crossing's noise (its sensors.noise.seed)"),
+        "vehicle_name": (crossings.vehicle_name, None, None),
+        "vehicle_index": (crossings.vehicle_index, None, None),
+    }
+    if study.temperatures_c is not None:
+        labels["temperature_index"] = (crossings.temperature_index, None, "index of temperature_c in temperature")
+    return labels
+
+
+def _write_labels(group, study: Study, progress: bool | None) -> None:
+    """Every crossing's labels, computed and written in chunks of whole blocks (about
+    :data:`LABEL_CHUNK_CROSSINGS` crossings each: the client holds one chunk of labels at a time)."""
+    from tqdm import tqdm
+
+    count, chunk = study.crossing_count, study.chunk_crossings
+    step = min(max(1, LABEL_CHUNK_CROSSINGS // chunk) * chunk, count)
+    arrays = {}
+    with tqdm(total=count, unit="crossing", desc="labels", delay=PROGRESS_DELAY_S, dynamic_ncols=True,
+              disable=None if progress is None else not progress) as bar:
+        for start in range(0, count, step):
+            stop = min(start + step, count)
+            for name, (values, units, description) in _labels(study, study_crossings(study, start, stop)).items():
+                if name not in arrays:
+                    arrays[name] = group.create_array(name, shape=(count,), chunks=(step,),
+                                                      dtype=str if values.dtype.kind == "U" else values.dtype,
+                                                      dimension_names=("crossing",))
+                    arrays[name].attrs.update({key: text for key, text in (("units", units),
+                                                                           ("description", description)) if text})
+                arrays[name][start:stop] = values
+            bar.update(stop - start)
 
 
 def check_store(study: Study, path: str | Path) -> None:
