@@ -62,8 +62,16 @@ def reference(study, tmp_path_factory) -> Path:
     out = folder / "local.zarr"
     code, output = run_dataset(study, out, "--workers", "2", log=folder / "local.log", timeout_s=RUN_TIMEOUT_S)
     assert code == 0, output
+    _assert_one_line(output)
     assert f"{CROSSINGS} of {CROSSINGS} crossings done, 0 failed" in output, output
     return out
+
+
+def _assert_one_line(output: str) -> None:
+    """A successful --quiet run prints its summary line only: no worker log, heartbeat or leaked-semaphore
+    traceback (issue 21 item 7)."""
+    lines = output.strip().splitlines()
+    assert len(lines) == 1 and "crossings done" in lines[0], output[-3000:]
 
 
 def _assert_complete(store: Path) -> None:
@@ -108,12 +116,14 @@ def test_cluster_run_is_the_local_run_bit_for_bit(study, reference, tmp_path):
                                    timeout_s=RUN_TIMEOUT_S)
         assert code == 0, output
         assert f"{CROSSINGS} of {CROSSINGS} crossings done, 0 failed" in output, output
+        _assert_one_line(output)
         assert cluster.worker_count() == 2
     _assert_complete(out)
     assert_stores_equal(out, reference)
     one = tmp_path / "one_worker.zarr"
     code, output = run_dataset(study, one, "--workers", "1", log=tmp_path / "one.log", timeout_s=RUN_TIMEOUT_S)
     assert code == 0, output
+    _assert_one_line(output)
     assert_stores_equal(one, reference)
     dataset = xarray.open_zarr(out)
     assert dataset.sizes["crossing"] == CROSSINGS

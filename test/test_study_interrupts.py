@@ -377,3 +377,23 @@ def test_sigint_of_a_cluster_study_then_another_study_to_the_same_path_is_the_un
         assert code == 0, output
     assert_stores_equal(out, reference)
     print(f"SIGINT of a --scheduler study: exit {elapsed_s:.2f} s after SIGINT")
+
+
+def _group_size(pgid: int) -> int:
+    """Processes of the process group ``pgid`` (Linux /proc)."""
+    count = 0
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        with contextlib.suppress(OSError, IndexError, ValueError):
+            count += int(stat.read_text().rsplit(")", 1)[1].split()[2]) == pgid
+    return count
+
+
+def test_ctrl_c_of_a_campaign_while_its_cluster_starts_is_one_line(tmp_path):
+    out, log = tmp_path / "out", tmp_path / "run.log"
+    process = start([sys.executable, "-m", "vbi.cli", *_command("campaign", Path(), out), "--profiles", "200",
+                     "--workers", "2", "--quiet"], log)
+    _wait_for(lambda: _group_size(process.pid) > 2, process, log, "the local cluster's processes started")
+    code, elapsed_s, lines = _interrupt(process, log)
+    assert code == 130 and lines == ["vbi: interrupted"], lines
+    assert not out.exists()
+    print(f"Ctrl-C of a campaign at cluster start: exit {elapsed_s:.2f} s after SIGINT")

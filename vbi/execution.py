@@ -196,7 +196,9 @@ def _scheduler_client(address: str, timeout_s: float):
 def _resource_tracker_stopped():
     """multiprocessing's resource tracker stopped (and reaped) at the end of the block if it was started in it
     (the local cluster's spawned workers start it): else it exits only after this process, an orphan that
-    outlives the command."""
+    outlives the command. The semaphores of the cluster's queues are released first (collected): a tracker stopped
+    while they are still registered prints a leaked-semaphore warning."""
+    import gc
     from multiprocessing import resource_tracker
 
     tracker = resource_tracker._resource_tracker
@@ -205,6 +207,7 @@ def _resource_tracker_stopped():
         yield
     finally:
         if not running and getattr(tracker, "_fd", None) is not None and hasattr(tracker, "_stop"):
+            gc.collect()
             with contextlib.suppress(Exception):
                 tracker._stop()
 
@@ -236,12 +239,13 @@ def dask_client(scheduler: str | None = None, workers: int | None = None,
             # Dask's profiler samples each worker's stack every 10 ms and keeps one call tree per second for the
             # last distributed.admin.low-level-log-length (1000) seconds: the worker's memory then grows with the
             # run's wall time for 17 minutes (measured: its trees were 80 % of a worker's growth)
-            # a Ctrl-C while the cluster starts stops the command once it is up
+            # a Ctrl-C while the cluster starts stops the command once it is up. The workers log nothing below
+            # CRITICAL: a task's error reaches the client, and a heartbeat to a scheduler closing first is no error
             cluster = None
             try:
                 with sigint_deferred(), dask.config.set({WORKER_MALLOC_KEY: None, WORKER_PROFILE_KEY: False}):
                     cluster = LocalCluster(n_workers=count, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                           dashboard_address=None, silence_logs=logging.ERROR,
+                                           dashboard_address=None, silence_logs=logging.CRITICAL,
                                            # no dashboard; the scheduler's health routes on a free port, not 8787
                                            scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})
                 client = Client(cluster, set_as_default=False)
