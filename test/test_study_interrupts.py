@@ -241,22 +241,28 @@ def test_ctrl_c_during_store_creation_leaves_nothing_and_no_flood(tmp_path):
     print(f"Ctrl-C during store creation: exit {elapsed_s:.2f} s after SIGINT")
 
 
-def test_a_damaged_completion_mask_under_resume_is_one_line(study, tmp_path, capsys):
+@pytest.mark.parametrize("name, what", [("completed", "its completion mask"), ("error", "its crossings' errors")])
+def test_a_damaged_chunk_under_resume_is_one_line(study, tmp_path, capsys, name, what):
+    """A garbage chunk of ``completed`` (read to find the pending blocks) or ``error`` (read for the summary, in a
+    block already complete, so never rewritten): one line naming it, exit 2."""
+    import zarr
+
     from vbi.cli import main
     from vbi.datasets import create_store, load_study
 
     out = tmp_path / "out.zarr"
-    import zarr
-
     create_store(load_study(study), out)
-    zarr.open_group(str(out), mode="r+")["completed"][:4] = True  # the first chunk written
-    chunk = out / "completed" / "c" / "0"
+    group = zarr.open_group(str(out), mode="r+")
+    # the chunks of the first block written (not all fill values), complete when its error chunk is the damaged one
+    group["completed"][:4] = [True, True, True, name == "error"]
+    group["error"][:4] = ["", "", "", "written"]
+    chunk = out / name / "c" / "0"
     assert chunk.is_file()
     chunk.write_bytes(b"\x28\xb5\x2f\xfd garbage, not a zstd frame" * 4)
-    assert main(["dataset", str(study), "--out", str(out), "--resume", "--quiet"]) == 2
+    assert main(["dataset", str(study), "--out", str(out), "--resume", "--quiet", "--workers", "1"]) == 2
     lines = capsys.readouterr().err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith(f"vbi: error: --resume: {out}: its completion mask (completed) is "
-                                                   "unreadable ("), lines
+    assert len(lines) == 1 and lines[0].startswith(f"vbi: error: --resume: {out}: {what} ({name}) is unreadable ("), \
+        lines
     assert lines[0].endswith("the store is damaged: remove it and run the study again")
 
 

@@ -961,13 +961,19 @@ def check_store(study: Study, path: str | Path) -> None:
 
 
 def completed_mask(path: str | Path) -> np.ndarray:
-    """The store's ``completed`` array; InputError naming ``--resume`` should it be unreadable (a damaged chunk)."""
+    """The store's ``completed`` array (:func:`stored_array`)."""
+    return np.asarray(stored_array(path, "completed", "its completion mask"), dtype=bool)
+
+
+def stored_array(path: str | Path, name: str, what: str) -> np.ndarray:
+    """The store's array ``name``; InputError naming ``--resume`` and ``what`` should it be unreadable (a damaged
+    chunk)."""
     import zarr
 
     try:
-        return np.asarray(zarr.open_group(str(path), mode="r")["completed"][...], dtype=bool)
+        return zarr.open_group(str(path), mode="r")[name][...]
     except Exception as error:  # noqa: BLE001 (whatever zarr or its codec raises on damaged bytes)
-        raise InputError(f"--resume: {path}: its completion mask (completed) is unreadable ({type(error).__name__}: "
+        raise InputError(f"--resume: {path}: {what} ({name}) is unreadable ({type(error).__name__}: "
                          f"{_write_error(error)[:120]}); the store is damaged: remove it and run the study "
                          "again") from None
 
@@ -1140,9 +1146,7 @@ def run_study(study: Study, path: str | Path, scheduler: str | None = None, work
         completed = int(np.count_nonzero(mask))
         errors, missing = {}, 0
         if exists:
-            import zarr
-
-            error_text = zarr.open_group(store, mode="r")["error"][...]
+            error_text = stored_array(store, "error", "its crossings' errors")
             errors = {int(i): str(error_text[i]) for i in np.flatnonzero(error_text != "")}
             if not interrupted:  # every crossing of a block that ran is completed or names its error: never a gap
                 ran = np.zeros(mask.size, dtype=bool)
