@@ -76,6 +76,7 @@ class StudySize:
     store_bytes: float
 
     def block_bytes_for(self, crossings: int) -> float:
+        """A worker's peak with a block of ``crossings``: itself, one crossing's working set, the block's arrays."""
         return WORKER_BASE_BYTES + self.crossing_bytes + \
             BLOCK_ARRAY_COPIES * crossings * self.samples * self.sample_bytes
 
