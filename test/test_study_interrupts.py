@@ -304,12 +304,12 @@ def _mount_tmpfs(folder: Path, size: str) -> bool:
 
 
 def _fill(folder: Path) -> None:
-    """Write a file in ``folder`` until its disk is full."""
-    with open(folder / "filler", "wb") as handle:
-        with contextlib.suppress(OSError):
-            while True:
-                handle.write(b"\0" * 65536)
-                handle.flush()
+    """Write a file in ``folder`` until its disk is full (the run may have filled it first: then even the file's
+    creation fails, and the disk is full all the same)."""
+    with contextlib.suppress(OSError), open(folder / "filler", "wb") as handle:
+        while True:
+            handle.write(b"\0" * 65536)
+            handle.flush()
 
 
 def test_a_disk_that_fills_during_the_run_is_one_line_and_no_worker_log(study, tmp_path):

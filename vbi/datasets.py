@@ -1024,14 +1024,14 @@ def check_out(path: str | Path, resume: bool) -> Path:
     return path
 
 
-def _create_store(study: Study, path: Path) -> None:
-    """:func:`create_store`, which a Ctrl-C stops with nothing left behind: the writes still queued on zarr's I/O
-    loop are cancelled and awaited (they would go on writing, then be destroyed pending at exit), and the
-    ``.NAME.creating-*`` folder made is removed."""
+def _create_store(study: Study, path: Path, progress: bool) -> None:
+    """:func:`create_store` (its bars on a terminal with ``progress``, never without), which a Ctrl-C stops with
+    nothing left behind: the writes still queued on zarr's I/O loop are cancelled and awaited (they would go on
+    writing, then be destroyed pending at exit), and the ``.NAME.creating-*`` folder made is removed."""
     pattern = f".{path.name}.creating-*"
     before = set(path.parent.glob(pattern))
     try:
-        create_store(study, path)
+        create_store(study, path, progress=None if progress else False)
     except KeyboardInterrupt:
         from vbi.execution import sigint_deferred
 
@@ -1115,11 +1115,13 @@ def run_study(study: Study, path: str | Path, scheduler: str | None = None, work
                 if exists:
                     check_store(study, path)
                 blocks = pending_blocks(study, path) if exists else list(range(study.block_count))
+                if not exists:
+                    check_store_space(study, path)  # before a cluster starts
                 if blocks and client is None:  # reach the cluster before anything is written
                     client = stack.enter_context(dask_client(scheduler, workers,
                                                              scheduler_timeout_s or SCHEDULER_TIMEOUT_S))
                 if not exists:
-                    _create_store(study, path)
+                    _create_store(study, path, progress)
                 before = int(np.count_nonzero(completed_mask(store)))
                 if blocks:
                     run_id = _write_run_id(path)

@@ -36,10 +36,11 @@ TASK_RETRIES = 2
 NO_WORKER_NOTE_S = 3.0
 #: Seconds that leaving :func:`run_tasks` early waits for the cancelled tasks still running on the workers.
 DRAIN_TIMEOUT_S = 30.0
-#: Most local worker processes per CPU of this machine, and the memory each is given at least (bytes): a
-#: worker process with the solver imported takes about 0.1 GB before its first crossing.
+#: Most local worker processes per CPU of this machine.
 MAX_WORKERS_PER_CPU = 4
-WORKER_MEMORY_BYTES = 256 * 2**20
+#: A worker process before its first task, the solver imported (178-194 MiB measured, bench/README.md): what each
+#: local worker is given at least, and what a dataset block's memory estimate starts from.
+WORKER_BASE_BYTES = 250e6
 
 #: The worker environment variable of Dask's nanny that the local cluster leaves unset (:func:`dask_client`).
 WORKER_MALLOC_KEY = "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_"
@@ -62,9 +63,9 @@ def check_scheduler_address(address: str, option: str = "--scheduler") -> str:
 
 def max_local_workers() -> int:
     """Most worker processes of a local cluster on this machine: :data:`MAX_WORKERS_PER_CPU` per CPU, and no
-    more than its memory holds at :data:`WORKER_MEMORY_BYTES` each."""
+    more than its memory holds at :data:`WORKER_BASE_BYTES` each."""
     memory = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
-    return max(1, min(MAX_WORKERS_PER_CPU * (os.cpu_count() or 1), memory // WORKER_MEMORY_BYTES))
+    return max(1, min(MAX_WORKERS_PER_CPU * (os.cpu_count() or 1), int(memory // WORKER_BASE_BYTES)))
 
 
 def check_workers(workers: int, option: str = "--workers") -> int:
@@ -72,7 +73,7 @@ def check_workers(workers: int, option: str = "--workers") -> int:
     bound = max_local_workers()
     if isinstance(workers, bool) or not isinstance(workers, int) or not 1 <= workers <= bound:
         raise InputError(f"{option}: must be 1 to {bound} on this machine ({MAX_WORKERS_PER_CPU} per CPU of its "
-                         f"{os.cpu_count() or 1}, {WORKER_MEMORY_BYTES // 2**20} MB of memory each), got {workers}")
+                         f"{os.cpu_count() or 1}, {WORKER_BASE_BYTES / 1e6:.0f} MB of memory each), got {workers}")
     return workers
 
 

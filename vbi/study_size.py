@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from vbi.execution import WORKER_BASE_BYTES
 from vbi_common.errors import ScenarioError
 
 if TYPE_CHECKING:
@@ -31,8 +32,6 @@ DEFAULT_CHUNK_CROSSINGS = 8
 #: A block's time series arrays and a copy of each as Zarr encodes it (the peak measured 1.4 times the arrays, at
 #: 32 crossings at 2 m/s and at 1,024 at 20 m/s).
 BLOCK_ARRAY_COPIES = 2.0
-#: A worker process before any block (178-194 MiB measured, bench/README.md).
-WORKER_BASE_BYTES = 250e6
 #: A block may use this fraction of the machine's memory per core (a Dask worker of one thread is given the memory
 #: per core, and Dask pauses it at 80 % of that: distributed.worker.memory.pause).
 WORKER_MEMORY_FRACTION = 0.8
