@@ -305,6 +305,8 @@ class BridgeNode(VbiNode):
         self.state = "accepted"
         self._announce(recorder=self.recorder_topics is not None, window_steps=self.scenario.solver.window_steps,
                        speed_m_s=self.active["speed_m_s"],
+                       tyre_names=self.active["tyre_names"], gravity_m_s2=GRAVITY_M_S2,
+                       bridge_acceleration_includes_gravity=self.gravity_in_acceleration,
                        ground_truth=modal_ground_truth(self.model, self.points, self.bridge_model))
         self._send(self.session.start())
 
