@@ -18,6 +18,23 @@ import numpy as np
 BIN = Path(sys.executable).parent
 #: Seconds any single wait of these helpers may take.
 WAIT_S = 60.0
+PAPER_SCENARIO = Path(__file__).resolve().parent.parent / "msg_config" / "paper_three_span.yaml"
+
+
+def short_tail_study(folder: Path, states: dict, speeds: list[float], profiles: int, chunk: int, seed: int,
+                     name: str = "study.yaml") -> Path:
+    """A study file ``name`` in ``folder`` over a copy of the paper scenario with a 0.2 s tail (short_tail.yaml
+    beside it), full factorial."""
+    import yaml
+
+    scenario = yaml.safe_load(PAPER_SCENARIO.read_text())
+    scenario["crossing"]["free_vibration_tail_s"] = 0.2
+    (folder / "short_tail.yaml").write_text(yaml.safe_dump(scenario, sort_keys=False))
+    path = folder / name
+    path.write_text(yaml.safe_dump({"scenario": "short_tail.yaml", "seed": seed, "crossings": "full_factorial",
+                                    "factors": {"state": states, "speed_m_s": speeds, "road_profiles": profiles},
+                                    "chunk_crossings": chunk}, sort_keys=False))
+    return path
 
 
 def child_environment() -> dict:

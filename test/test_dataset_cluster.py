@@ -15,8 +15,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
-
 from test.dask_support import (
     WAIT_S,
     DaskCluster,
@@ -25,13 +23,12 @@ from test.dask_support import (
     kill_group,
     log_tail,
     run_dataset,
+    short_tail_study,
     start_dataset,
     stop,
     wait_partly_completed,
 )
 
-ROOT = Path(__file__).resolve().parent.parent
-PAPER_SCENARIO = ROOT / "msg_config" / "paper_three_span.yaml"
 STATES = {"healthy": {}, "span2_loss": {"damage": [{"x_m": [33.0, 46.2], "y_m": [0.0, 10.7],
                                                     "stiffness_factor": 0.7}]}}
 SPEEDS = [20.0, 25.0, 30.0]
@@ -44,15 +41,7 @@ RUN_TIMEOUT_S = 150.0
 @pytest.fixture(scope="module")
 def study(tmp_path_factory) -> Path:
     """A copy of the paper scenario with a short tail, and the study file beside it that names it."""
-    folder = tmp_path_factory.mktemp("study")
-    scenario = yaml.safe_load(PAPER_SCENARIO.read_text())
-    scenario["crossing"]["free_vibration_tail_s"] = 0.2
-    (folder / "short_tail.yaml").write_text(yaml.safe_dump(scenario, sort_keys=False))
-    path = folder / "study.yaml"
-    path.write_text(yaml.safe_dump({"scenario": "short_tail.yaml", "seed": 7, "crossings": "full_factorial",
-                                    "factors": {"state": STATES, "speed_m_s": SPEEDS, "road_profiles": PROFILES},
-                                    "chunk_crossings": CHUNK}, sort_keys=False))
-    return path
+    return short_tail_study(tmp_path_factory.mktemp("study"), STATES, SPEEDS, PROFILES, CHUNK, seed=7)
 
 
 @pytest.fixture(scope="module")

@@ -20,7 +20,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from test.dask_support import WAIT_S, DaskCluster, child_environment, log_tail, start, stop
+from test.dask_support import WAIT_S, DaskCluster, child_environment, log_tail, short_tail_study, start, stop
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER_SCENARIO = ROOT / "msg_config" / "paper_three_span.yaml"
@@ -30,14 +30,7 @@ TIMEOUT_S = 2.0
 @pytest.fixture(scope="module")
 def study(tmp_path_factory) -> Path:
     """12 crossings of the paper scenario with a 0.2 s tail, in blocks of 4."""
-    folder = tmp_path_factory.mktemp("study")
-    scenario = yaml.safe_load(PAPER_SCENARIO.read_text())
-    scenario["crossing"]["free_vibration_tail_s"] = 0.2
-    (folder / "short_tail.yaml").write_text(yaml.safe_dump(scenario, sort_keys=False))
-    path = folder / "study.yaml"
-    path.write_text(yaml.safe_dump({"scenario": "short_tail.yaml", "seed": 7, "factors": {
-        "state": {"healthy": {}}, "speed_m_s": [20.0, 25.0], "road_profiles": 6}, "chunk_crossings": 4}))
-    return path
+    return short_tail_study(tmp_path_factory.mktemp("study"), {"healthy": {}}, [20.0, 25.0], 6, 4, seed=7)
 
 
 def _command(name: str, study: Path, out: Path) -> list[str]:
@@ -185,12 +178,13 @@ def _wait_for(condition, process: subprocess.Popen, log: Path, what: str):
     return value
 
 
-def _interrupt(process: subprocess.Popen, log: Path) -> tuple[int, float, list[str]]:
-    """SIGINT to the whole group (as a terminal's Ctrl-C): (exit status, seconds to exit, its output lines)."""
+def _interrupt(process: subprocess.Popen, log: Path, group: bool = True) -> tuple[int, float, list[str]]:
+    """SIGINT to the whole group (as a terminal's Ctrl-C), or to the process alone: (exit status, seconds to exit,
+    its output lines)."""
     import os
 
     sent = time.monotonic()
-    os.killpg(process.pid, signal.SIGINT)
+    (os.killpg if group else os.kill)(process.pid, signal.SIGINT)
     try:
         process.wait(timeout=WAIT_S)
     finally:
@@ -335,42 +329,24 @@ def test_a_disk_that_fills_during_the_run_is_one_line_and_no_worker_log(study, t
         subprocess.run(["umount", str(disk)], check=False)
 
 
-def _study_file(folder: Path, name: str, speeds: list[float], profiles: int, chunk: int) -> Path:
-    scenario = yaml.safe_load(PAPER_SCENARIO.read_text())
-    scenario["crossing"]["free_vibration_tail_s"] = 0.2
-    (folder / "short_tail.yaml").write_text(yaml.safe_dump(scenario, sort_keys=False))
-    path = folder / name
-    path.write_text(yaml.safe_dump({"scenario": "short_tail.yaml", "seed": 3, "factors": {
-        "state": {"healthy": {}}, "speed_m_s": speeds, "road_profiles": profiles}, "chunk_crossings": chunk}))
-    return path
-
-
 def test_sigint_of_a_cluster_study_then_another_study_to_the_same_path_is_the_uninterrupted_store(tmp_path):
     """Stale writers (issue 21 item 1): Ctrl-C of a --scheduler study waits for its running tasks, which stop
     and write nothing more; the count it prints is the store's; after rm -rf, a study of other chunks and
     speeds to the same path gives the store of an uninterrupted run of it, bit for bit."""
-    import os
     import shutil
 
     from test.dask_support import assert_stores_equal, completed_mask, run_dataset, start_dataset, \
         wait_partly_completed
 
-    first = _study_file(tmp_path, "first.yaml", [20.0, 25.0], 12, 4)
-    second = _study_file(tmp_path, "second.yaml", [22.0, 27.0, 32.0], 3, 3)
+    first = short_tail_study(tmp_path, {"healthy": {}}, [20.0, 25.0], 12, 4, seed=3, name="first.yaml")
+    second = short_tail_study(tmp_path, {"healthy": {}}, [22.0, 27.0, 32.0], 3, 3, seed=3, name="second.yaml")
     out, log = tmp_path / "out.zarr", tmp_path / "first.log"
     with DaskCluster(tmp_path / "cluster", workers=2) as cluster:
         process = start_dataset(first, out, "--scheduler", cluster.address, log=log)
         wait_partly_completed(out, process, log)
-        sent = time.monotonic()
-        os.kill(process.pid, signal.SIGINT)
-        try:
-            process.wait(timeout=WAIT_S)
-        finally:
-            stop(process)
-        elapsed_s = time.monotonic() - sent
-        lines = log.read_text(errors="replace").strip().splitlines()
+        code, elapsed_s, lines = _interrupt(process, log, group=False)
         mask = completed_mask(out)
-        assert process.returncode == 130 and lines == [
+        assert code == 130 and lines == [
             f"vbi: interrupted: {int(mask.sum())} of 24 crossings are in {out}; run again with --resume to finish "
             "it"], lines
         assert 0 < mask.sum() < mask.size and not (out / "vbi_run_id").exists()
