@@ -13,9 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
+from timing import median_seconds
 from vbi.coupling import build_crossing_model, solve_crossings
 from vbi.studies import run_campaign
-from timing import median_seconds
 from vbi_common.scenario import load_scenario
 from vbi_common.threads import single_threaded_blas
 

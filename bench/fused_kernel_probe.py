@@ -68,7 +68,7 @@ def kernels(numba, cache: bool, fastmath: bool):
     @numba.njit(cache=cache, fastmath=fastmath)
     def bridge_window(values, slopes, first, count, loads, speed, pole_sum, pole_product, d_taps, v_taps,
                       before_last, last, displacement, velocity, deflection, rate):
-        """values/slopes[l]: (n_l, M) from sample first[l]; loads (S, T); d/v_taps (3, M); y_-2, y_-1 (M);
+        """values/slopes[tyre]: (n_tyre, M) from sample first[tyre]; loads (S, T); d/v_taps (3, M); y_-2, y_-1 (M);
         T, T' out as (S, M)."""
         samples, tyres = loads.shape
         modes = pole_sum.size
@@ -77,33 +77,33 @@ def kernels(numba, cache: bool, fastmath: bool):
         force = np.empty(modes)
         for k in range(samples):
             force[:] = 0.0
-            for l in range(tyres):
-                j = k - first[l]
-                if 0 <= j < count[l]:
-                    p = loads[k, l]
+            for tyre in range(tyres):
+                j = k - first[tyre]
+                if 0 <= j < count[tyre]:
+                    p = loads[k, tyre]
                     for m in range(modes):
-                        force[m] += values[l, j, m] * p
+                        force[m] += values[tyre, j, m] * p
             for m in range(modes):
                 y = force[m] + (pole_sum[m] * y1[m] + (-pole_product[m]) * y2[m])
                 displacement[k, m] = d_taps[0, m] * y + d_taps[1, m] * y1[m] + d_taps[2, m] * y2[m]
                 velocity[k, m] = v_taps[0, m] * y + v_taps[1, m] * y1[m] + v_taps[2, m] * y2[m]
                 y2[m] = y1[m]
                 y1[m] = y
-            for l in range(tyres):
-                j = k - first[l]
-                if 0 <= j < count[l]:
+            for tyre in range(tyres):
+                j = k - first[tyre]
+                if 0 <= j < count[tyre]:
                     w = 0.0
                     wt = 0.0
                     wx = 0.0
                     for m in range(modes):
-                        w += values[l, j, m] * displacement[k, m]
-                        wt += values[l, j, m] * velocity[k, m]
-                        wx += slopes[l, j, m] * displacement[k, m]
-                    deflection[k, l] = w
-                    rate[k, l] = wt + wx * speed[k, l]
+                        w += values[tyre, j, m] * displacement[k, m]
+                        wt += values[tyre, j, m] * velocity[k, m]
+                        wx += slopes[tyre, j, m] * displacement[k, m]
+                    deflection[k, tyre] = w
+                    rate[k, tyre] = wt + wx * speed[k, tyre]
                 else:
-                    deflection[k, l] = 0.0
-                    rate[k, l] = 0.0
+                    deflection[k, tyre] = 0.0
+                    rate[k, tyre] = 0.0
 
     @numba.njit(cache=cache, fastmath=fastmath)
     def vehicle_window(deflection, rate, elevation, road_rate, z0, eigenvalues, start_gain, end_gain,

@@ -88,7 +88,7 @@ class TyreShapes:
     values: tuple[np.ndarray, ...]
     slopes: tuple[np.ndarray, ...]
 
-    def window(self, start: int, stop: int) -> "TyreShapes":
+    def window(self, start: int, stop: int) -> TyreShapes:
         """The shapes of samples start..stop-1 (a view)."""
         ranges, values, slopes = [], [], []
         for (first, end), value, slope in zip(self.ranges, self.values, self.slopes):

@@ -96,7 +96,7 @@ class DaskCluster:
         self.count = workers
         self.address = ""
 
-    def __enter__(self) -> "DaskCluster":
+    def __enter__(self) -> DaskCluster:
         try:
             self.start()
         except BaseException:

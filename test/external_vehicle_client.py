@@ -149,9 +149,9 @@ class ExternalVehicle(Node):
         s = me["speed_m_s"] * (t - me["entry_time_s"])[:, None] - offsets.max() + offsets
         self.x, self.dx_dt = (s if forward else status["deck_length_m"] - s), me["speed_m_s"] * (1 if forward else -1)
         columns = range(len(self.tyres))
-        self.r = np.column_stack([np.interp(self.x[:, l], x_stations[:, l], elevation[:, l], 0, 0) for l in columns])
-        self.r_rate = self.dx_dt * np.column_stack([np.interp(self.x[:, l], x_stations[:, l], slope[:, l], 0, 0)
-                                                    for l in columns])
+        self.r = np.column_stack([np.interp(self.x[:, i], x_stations[:, i], elevation[:, i], 0, 0) for i in columns])
+        self.r_rate = self.dx_dt * np.column_stack([np.interp(self.x[:, i], x_stations[:, i], slope[:, i], 0, 0)
+                                                    for i in columns])
         self.dynamics = Dynamics(self.args, self.dt)
         self.state, _ = self.dynamics.run(self.dynamics.at_rest(self.r[0], self.r_rate[0]), self.r[: self.approach + 1],
                                           self.r_rate[: self.approach + 1])  # from the approach's first sample

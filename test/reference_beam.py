@@ -40,8 +40,8 @@ Statics is the same formulation at omega = 0 (the exact cubic element), with nod
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 import scipy.linalg
@@ -234,7 +234,7 @@ class _Beam:
     mass_per_length_kg_m: float
 
     @classmethod
-    def build(cls, span_lengths_m, ei_segments, mass_per_length_kg_m, extra_nodes_m=()) -> "_Beam":
+    def build(cls, span_lengths_m, ei_segments, mass_per_length_kg_m, extra_nodes_m=()) -> _Beam:
         spans = np.asarray(span_lengths_m, float)
         if spans.ndim != 1 or spans.size == 0 or not np.all(np.isfinite(spans) & (spans > 0.0)):
             raise ValueError("span_lengths_m must be one or more positive lengths")

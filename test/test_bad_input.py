@@ -3,8 +3,8 @@ file and the field, writes nothing, and shows no traceback."""
 
 import pytest
 
-from test.conftest import PAPER_SCENARIO
 from test.cli_support import run_cli
+from test.conftest import PAPER_SCENARIO
 
 PAPER = PAPER_SCENARIO.read_text()
 

@@ -13,8 +13,8 @@ import tracemalloc
 import numpy as np
 import pytest
 
-from test.conftest import PAPER_SCENARIO
 from test.cli_support import run_cli, run_vbi
+from test.conftest import PAPER_SCENARIO
 from vbi import studies
 from vbi.coupling import solve_crossings
 from vbi_common.errors import InputError

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from test.dask_support import (
     WAIT_S,
     DaskCluster,

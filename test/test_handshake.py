@@ -39,9 +39,9 @@ def test_the_road_messages_are_the_road_input_of_every_vehicle(road):
         assert x.shape[0] == record["station_count"] and np.allclose(np.diff(x[:, 0]), scenario.road.sample_spacing_m)
         assert records[motion.name]["tyre_y_m"] == motion.tyre_y_m.tolist()
         tyre_x = motion.tyre_x_m(plan.times_s)
-        elevation = np.column_stack([np.interp(tyre_x[:, l], x[:, l], r[:, l], 0, 0) for l in range(tyres)])
-        rate = motion.tyre_speed_m_s * np.column_stack([np.interp(tyre_x[:, l], x[:, l], slope[:, l], 0, 0)
-                                                        for l in range(tyres)])
+        elevation = np.column_stack([np.interp(tyre_x[:, i], x[:, i], r[:, i], 0, 0) for i in range(tyres)])
+        rate = motion.tyre_speed_m_s * np.column_stack([np.interp(tyre_x[:, i], x[:, i], slope[:, i], 0, 0)
+                                                        for i in range(tyres)])
         scale = max(np.abs(half.road_elevation_m).max(), 1e-3)
         assert np.abs(elevation - half.road_elevation_m[0]).max() <= 1e-12 * scale
         assert np.abs(rate - half.road_rate_m_s[0]).max() <= 1e-12 * max(np.abs(half.road_rate_m_s).max(), 1e-3)

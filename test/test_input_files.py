@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 import yaml
 
-from test.conftest import PAPER_SCENARIO
 from test.cli_support import run_cli, run_vbi
+from test.conftest import PAPER_SCENARIO
 from vbi import studies
 from vbi.coupling import build_crossing_model, solve_crossings
 from vbi_common.errors import InputError, ScenarioError

@@ -5,8 +5,8 @@ import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 
-from vbi.ros.batch_serializer import padding_mask
 from vbi.protocol import Commit, Deflection, Finish, Loads
+from vbi.ros.batch_serializer import padding_mask
 from vbi.ros.lockstep import MessageClock, RawJointState, decode_message, encode_message, encode_window
 from vbi_common.conventions import LockstepKey
 

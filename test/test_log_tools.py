@@ -12,8 +12,8 @@ import pytest
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
-from test.conftest import ROOT
 from test.cli_support import run_cli
+from test.conftest import ROOT
 
 SAMPLE = ROOT / "bags" / "paper_three_span_20ms.mcap"
 TOPICS = ["/clock", "/bridge/sensors/p5/displacement", "/bridge/sensors/p5/acceleration", "/vehicle/vehicle/tyre_loads"]

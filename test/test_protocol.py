@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from bridge_sim.response import BridgeHalf
+from test.conftest import PAPER_SCENARIO
 from vbi.coupling import build_crossing_model, solve_traffic
 from vbi.protocol import (
     BridgeSession,
@@ -25,8 +26,6 @@ from vbi_common.crossing import plan_traffic
 from vbi_common.scenario import load_scenario, with_overrides
 from vbi_common.threads import one_blas_thread
 from vehicle_sim.crossing import prepare_traffic
-
-from test.conftest import PAPER_SCENARIO
 
 TRAFFIC = PAPER_SCENARIO.parent / "three_vehicle_traffic.yaml"
 

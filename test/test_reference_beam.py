@@ -94,7 +94,7 @@ def test_equal_spans_match_periodic_support_formula(spans):
     span = 15.0
     roots = [math.pi, 2 * math.pi]
     for low, high in ((math.pi, 4.730040745), (2 * math.pi, 7.853204624)):
-        roots += [brentq(lambda x: periodic_band_parameter(x) - math.cos(k * math.pi / spans), low + 1e-12,
+        roots += [brentq(lambda x, k=k: periodic_band_parameter(x) - math.cos(k * math.pi / spans), low + 1e-12,
                          high - 1e-9, xtol=1e-15) for k in range(1, spans)]
     computed = continuous_beam_frequencies_hz([span] * spans, [(0.0, spans * span, EI_N_M2)], MASS_KG_M,
                                               2 * spans)

@@ -10,8 +10,8 @@ import pytest
 from test.conftest import PAPER_SCENARIO
 from vbi_common.crossing import plan_traffic, vehicle_motion
 from vbi_common.scenario import with_overrides
-from vehicle_sim.crossing import traffic_surface
 from vehicle_sim import road as road_module
+from vehicle_sim.crossing import traffic_surface
 from vehicle_sim.models import vehicle_from_config
 from vehicle_sim.road import generate_profile, generate_surface, roughness_coefficient, roughness_psd, tile_stations
 

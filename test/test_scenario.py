@@ -5,9 +5,10 @@ import subprocess
 import sys
 
 import pytest
+
+from test.conftest import PAPER_SCENARIO
 from vbi_common.errors import ScenarioError
 from vbi_common.scenario import load_scenario, parse_scenario, read_yaml
-from test.conftest import PAPER_SCENARIO
 
 
 @pytest.fixture(scope="module")

@@ -146,10 +146,10 @@ def test_a_scheduler_without_workers_says_so_and_honours_the_timeout(study, tmp_
 
 @pytest.mark.parametrize("command", ["dataset", "campaign"])
 def test_workers_zero_negative_and_too_many_get_the_same_bound(study, tmp_path, command):
+    import os
+
     from vbi.execution import MAX_WORKERS_PER_CPU, check_workers, max_local_workers
     from vbi_common.errors import InputError
-
-    import os
 
     bound = max_local_workers()
     assert bound <= MAX_WORKERS_PER_CPU * os.cpu_count()
@@ -335,8 +335,7 @@ def test_sigint_of_a_cluster_study_then_another_study_to_the_same_path_is_the_un
     speeds to the same path gives the store of an uninterrupted run of it, bit for bit."""
     import shutil
 
-    from test.dask_support import assert_stores_equal, completed_mask, run_dataset, start_dataset, \
-        wait_partly_completed
+    from test.dask_support import assert_stores_equal, completed_mask, run_dataset, start_dataset, wait_partly_completed
 
     first = short_tail_study(tmp_path, {"healthy": {}}, [20.0, 25.0], 12, 4, seed=3, name="first.yaml")
     second = short_tail_study(tmp_path, {"healthy": {}}, [22.0, 27.0, 32.0], 3, 3, seed=3, name="second.yaml")

@@ -186,7 +186,7 @@ def test_a_block_too_big_for_a_worker_is_refused_naming_chunk_crossings(tmp_path
     message = refused(path)
     assert f"chunk_crossings: a block of 4,096 crossings at the slowest speed, 2 m/s ({samples_by_hand(2.0):,} " \
            f"samples of {CHANNELS} channels) takes about" in message, message
-    assert f"more than the 4 GB a worker may use" in message and f"give chunk_crossings: {fit} or fewer" in message
+    assert "more than the 4 GB a worker may use" in message and f"give chunk_crossings: {fit} or fewer" in message
     out = tmp_path / "out.zarr"
     code, _, stderr = run_cli(["dataset", path, "--out", out], capsys)
     assert code == 2 and stderr.count("\n") == 1 and "chunk_crossings: a block of 4,096" in stderr, stderr

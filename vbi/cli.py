@@ -28,7 +28,7 @@ def _terms(text: str) -> tuple[int, int]:
     try:
         longitudinal, transverse = (int(part) for part in text.lower().split("x"))
     except ValueError:
-        raise argparse.ArgumentTypeError(f"must look like 9x5 (longitudinal x transverse terms), got {text!r}")
+        raise argparse.ArgumentTypeError(f"must look like 9x5 (longitudinal x transverse terms), got {text!r}") from None
     return longitudinal, transverse
 
 
@@ -198,7 +198,7 @@ def _positive(name: str, limits: tuple[float, float] | None = None, unit: str = 
         try:
             value = float(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"must be a number, got {text!r}")
+            raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
         if limits is None and not (value > 0 and value < float("inf")):
             raise argparse.ArgumentTypeError(f"must be positive and finite, got {text!r}")
         if limits is not None and not limits[0] <= value <= limits[1]:
@@ -238,7 +238,7 @@ def _non_negative_int(text: str) -> int:
     try:
         value = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}")
+        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
     if value < 0:
         raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
     return value
@@ -591,9 +591,8 @@ def command_export(args: argparse.Namespace) -> int:
 
 def command_bag_repair(args: argparse.Namespace) -> int:
     """vbi bag repair: a valid MCAP from a truncated one (a killed recorder)."""
-    from vbi_common.files import check_output_folder
     from vbi.ros.mcap_log import repair
-    from vbi_common.files import atomic_output
+    from vbi_common.files import atomic_output, check_output_folder
 
     source, target = Path(args.input), Path(args.output)
     if not source.is_file():

@@ -130,7 +130,7 @@ def _scheduler_identity(address: str, timeout_s: float) -> dict:
 
     try:
         reply = asyncio.run(asyncio.wait_for(_identity(address, timeout_s), timeout_s))
-    except (TimeoutError, asyncio.TimeoutError):
+    except TimeoutError:
         raise InputError(f"--scheduler: cannot reach the Dask scheduler at {address} within {timeout_s:g} s (no "
                          "answer)") from None
     except OSError as error:

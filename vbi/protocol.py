@@ -30,8 +30,8 @@ free-vibration tail is a second window), W = 1 is step-by-step coupling.
 from __future__ import annotations
 
 from collections import Counter, deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 

@@ -18,9 +18,9 @@ import multiprocessing.pool
 import os
 import pickle
 import signal
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 

@@ -162,7 +162,7 @@ class LockstepKey:
         return f"{self.run_id}/{self.window}/{self.iteration}/{self.start}/{self.kind}"
 
     @classmethod
-    def decode(cls, text: str) -> "LockstepKey | None":
+    def decode(cls, text: str) -> LockstepKey | None:
         fields = text.split("/")
         if len(fields) != 5 or not fields[0] or not all(field.isdigit() for field in fields[1:4]) or \
                 fields[4] not in cls.KINDS:

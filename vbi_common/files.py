@@ -78,7 +78,7 @@ class OutputLock:
         self._handle.close()
         self._handle = None
 
-    def __enter__(self) -> "OutputLock":
+    def __enter__(self) -> OutputLock:
         return self
 
     def __exit__(self, *exc) -> None:

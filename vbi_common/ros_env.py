@@ -42,7 +42,7 @@ class DomainLease:
             self._handle.close()
             self._handle = None
 
-    def __enter__(self) -> "DomainLease":
+    def __enter__(self) -> DomainLease:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -61,7 +61,7 @@ class ModalBasis(_Strict):
     modes: int = Field(13, ge=1)
 
     @model_validator(mode="after")
-    def _modes_fit_basis(self) -> "ModalBasis":
+    def _modes_fit_basis(self) -> ModalBasis:
         size = self.longitudinal_terms * self.transverse_terms
         if self.modes > size:
             raise ValueError(
@@ -89,7 +89,7 @@ class RayleighDamping(_Strict):
     ratio_b: float = Field(0.02, ge=0, lt=1)
 
     @model_validator(mode="after")
-    def _distinct_modes(self) -> "RayleighDamping":
+    def _distinct_modes(self) -> RayleighDamping:
         if self.mode_a == self.mode_b:
             raise ValueError("mode_a and mode_b must differ")
         return self
@@ -113,7 +113,7 @@ class ModalDamping(_Strict):
     ratios: list[Annotated[float, Field(ge=0, lt=1, allow_inf_nan=False)]] | None = Field(None, min_length=1)
 
     @model_validator(mode="after")
-    def _given(self) -> "ModalDamping":
+    def _given(self) -> ModalDamping:
         if self.ratio is None and self.ratios is None:
             raise ValueError("give ratio (every mode), ratios (mode by mode), or both (ratio beyond the list)")
         return self
@@ -137,7 +137,7 @@ class DamageRegion(_Strict):
     stiffness_factor: float = Field(gt=0, le=1, allow_inf_nan=False)
 
     @model_validator(mode="after")
-    def _ordered(self) -> "DamageRegion":
+    def _ordered(self) -> DamageRegion:
         for name, (low, high) in (("x_m", self.x_m), ("y_m", self.y_m)):
             if not low < high:
                 raise ValueError(f"{name} must be [low, high] with low < high, got [{low:g}, {high:g}]")
@@ -158,7 +158,7 @@ class Temperature(_Strict):
         return 1.0 + self.modulus_coefficient_per_c * (self.deck_c - self.reference_c)
 
     @model_validator(mode="after")
-    def _positive_modulus(self) -> "Temperature":
+    def _positive_modulus(self) -> Temperature:
         if self.modulus_factor <= 0.0:
             raise ValueError(f"1 + modulus_coefficient_per_c (deck_c - reference_c) must be positive, got "
                              f"{self.modulus_factor:g}")
@@ -208,7 +208,7 @@ class Bridge(_Strict):
         return value
 
     @model_validator(mode="after")
-    def _damage_on_deck(self) -> "Bridge":
+    def _damage_on_deck(self) -> Bridge:
         length, width = self.length_m, self.width_m
         for index, region in enumerate(self.damage):
             for name, (low, high), limit in (("x_m", region.x_m, length), ("y_m", region.y_m, width)):
@@ -217,7 +217,7 @@ class Bridge(_Strict):
         return self
 
     @model_validator(mode="after")
-    def _damping_covers_modes(self) -> "Bridge":
+    def _damping_covers_modes(self) -> Bridge:
         modes = self.modal_basis.modes
         if isinstance(self.damping, ExplicitDamping) and len(self.damping.ratios) < modes:
             raise ValueError(f"damping.ratios needs at least modal_basis.modes = {modes} entries")
@@ -407,7 +407,7 @@ class LinearVehicleModel(_Strict):
         return value
 
     @model_validator(mode="after")
-    def _stable(self) -> "LinearVehicleModel":
+    def _stable(self) -> LinearVehicleModel:
         """Statically stable on its tyres: K + sum k_l g_l g_l^T positive definite."""
         import numpy as np
 
@@ -441,7 +441,7 @@ class TrafficVehicle(_Strict):
     x = L for -x), on the scenario's time axis."""
 
     name: str = Field(min_length=1, max_length=64)
-    vehicle: "VehicleConfig"
+    vehicle: VehicleConfig
     lane_offset_m: NonNegativeFloat = 1.0
     direction: Literal["+x", "-x"] = "+x"
     entry_time_s: float = Field(0.0, ge=0.0, le=MAX_ENTRY_TIME_S, allow_inf_nan=False)
@@ -487,7 +487,7 @@ class Road(_Strict):
     profile_csv: str | None = None
 
     @model_validator(mode="after")
-    def _consistent(self) -> "Road":
+    def _consistent(self) -> Road:
         if self.cutoff_low_cycles_m >= self.cutoff_high_cycles_m:
             raise ValueError(
                 "cutoff_low_cycles_m must be below cutoff_high_cycles_m, got "
@@ -563,7 +563,7 @@ class Scenario(_Strict):
     solver: Solver = Solver()
 
     @model_validator(mode="after")
-    def _points_on_deck(self) -> "Scenario":
+    def _points_on_deck(self) -> Scenario:
         length, width = self.bridge.length_m, self.bridge.width_m
         for index, point in enumerate(self.sensors.points or []):
             if not (0.0 <= point.x_m <= length):

@@ -106,7 +106,7 @@ class VehicleHalf:
 
     @classmethod
     def on_surfaces(cls, integrator: VehicleIntegrator, plans: list[TrafficPlan], vehicle: int,
-                    surfaces: list[RoadSurface]) -> "VehicleHalf":
+                    surfaces: list[RoadSurface]) -> VehicleHalf:
         """Vehicle ``vehicle`` of a batch of events (one plan and surface each, equal sample counts), each
         starting in the state of :func:`approach_state`."""
         elevations, rates, states = [], [], []

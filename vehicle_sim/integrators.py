@@ -29,7 +29,7 @@ class VehicleResponse:
     The loads come first (the iteration of Figure 4 needs nothing else); states and accelerations are formed
     from the propagation when first asked for, i.e. once per committed window."""
 
-    def __init__(self, integrator: "VehicleIntegrator", trajectory: Trajectory, inputs: np.ndarray,
+    def __init__(self, integrator: VehicleIntegrator, trajectory: Trajectory, inputs: np.ndarray,
                  tyre_loads_n: np.ndarray):
         self._integrator = integrator
         self._trajectory = trajectory

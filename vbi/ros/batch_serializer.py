@@ -98,7 +98,7 @@ class BatchSerializer:
     field_offsets: tuple[int, ...]
 
     @classmethod
-    def for_template(cls, template, float_fields: list[str], stamp: str = "header.stamp") -> "BatchSerializer":
+    def for_template(cls, template, float_fields: list[str], stamp: str = "header.stamp") -> BatchSerializer:
         """``stamp`` names the template's builtin_interfaces/Time; ``float_fields`` are dotted paths such as
         'vector.z' or 'position[2]' (array entries of a template whose arrays already have their final length)."""
         padding = padding_mask(template)

@@ -52,7 +52,6 @@ from vbi_common.node_parameters import check_suite_points
 from vbi_common.scenario import Road, load_scenario, with_overrides
 from vbi_common.sensor_noise import sensor_noise
 
-
 #: Message type and varying field of each sensor quantity (vertical, z up).
 SENSOR_MESSAGES = {"displacement": (Vector3Stamped, "vector.z"), "velocity": (TwistStamped, "twist.linear.z"),
                    "acceleration": (Imu, "linear_acceleration.z")}

@@ -22,7 +22,6 @@ from rclpy.exceptions import InvalidParameterTypeException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.signals import SignalHandlerOptions
 from rclpy.qos import (
     DurabilityPolicy,
     HistoryPolicy,
@@ -30,9 +29,9 @@ from rclpy.qos import (
     QoSProfile,
     ReliabilityPolicy,
 )
+from rclpy.signals import SignalHandlerOptions
 
-from vbi_common.conventions import QosProfile as QosSpec
-from vbi_common.conventions import config_dir
+from vbi_common.conventions import QosProfile as QosSpec, config_dir
 from vbi_common.errors import VbiError
 from vbi_common.files import atomic_output
 from vbi_common.latency import CpuLatencyRequest, pin_process
@@ -143,7 +142,7 @@ def stop_requested() -> int | None:
 
 
 #: The nodes this process created, destroyed by :func:`run_node` before rclpy shuts down.
-_CREATED: list["VbiNode"] = []
+_CREATED: list[VbiNode] = []
 
 
 def run_node(factory, args=None, label: str = "vbi node") -> int:

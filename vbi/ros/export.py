@@ -27,7 +27,6 @@ from vbi_common.conventions import GRAVITY_M_S2
 from vbi_common.errors import InputError
 from vbi_common.files import atomic_output
 
-
 _MAGIC = b"\x89MCAP0\r\n"
 _EXPORTED = ("geometry_msgs/msg/Vector3Stamped", "geometry_msgs/msg/TwistStamped", "sensor_msgs/msg/Imu",
              "sensor_msgs/msg/JointState")

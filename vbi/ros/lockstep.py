@@ -31,7 +31,6 @@ from vbi.protocol import Commit, Deflection, Finish, Hello, Loads, Message
 from vbi.ros.common import NANOSECONDS
 from vbi_common.conventions import LockstepKey
 
-
 _LITTLE_ENDIAN_CDR = b"\x00\x01\x00\x00"
 
 
@@ -109,7 +108,7 @@ class RawJointState:
         return [self._raw[start:stop].decode() for start, stop in self._name_spans]
 
     @classmethod
-    def parse(cls, raw: bytes) -> "RawJointState | None":
+    def parse(cls, raw: bytes) -> RawJointState | None:
         """None if the bytes are not a well-formed CDR JointState."""
         if len(raw) < 16 or raw[0] != 0 or raw[1] not in (0, 1):
             return None

@@ -22,7 +22,6 @@ import sys
 import time
 from pathlib import Path
 
-
 from vbi.ros.common import VbiNode, declare, message_class, ros_qos, run_node
 from vbi.ros.mcap_log import channels, read_messages, stamp_ns, stamped_topics
 from vbi_common.conventions import QosProfile

@@ -26,8 +26,7 @@ from std_msgs.msg import String
 
 from vbi.protocol import VehicleClient
 from vbi.ros.batch_serializer import PUBLISH_SLICE_STEPS, BatchSerializer, CommittedBatch, publish_samples
-from vbi.ros.common import NodeFailure, VbiNode, resolve_config_path, ros_qos, run_node
-from vbi.ros.common import write_summary
+from vbi.ros.common import NodeFailure, VbiNode, resolve_config_path, ros_qos, run_node, write_summary
 from vbi.ros.lockstep import MessageClock, decode_message, decode_status, encode_message, hello_status, status_message
 from vbi.ros.parameters import declare_from_table
 from vbi_common.conventions import GRAVITY_M_S2, IMU_STREAM_DOFS, load_conventions, vehicle_streams
