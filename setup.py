@@ -16,7 +16,8 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
-        (f"share/{PACKAGE}/msg_config", sorted(glob("msg_config/*.yaml") + glob("msg_config/*.json") + glob("msg_config/*.xml"))),
+        (f"share/{PACKAGE}/msg_config",
+         sorted(glob("msg_config/*.yaml") + glob("msg_config/*.json") + glob("msg_config/*.xml"))),
         (f"share/{PACKAGE}/msg_config/vehicles", sorted(glob("msg_config/vehicles/*"))),
         (f"share/{PACKAGE}/launch", sorted(glob("launch/*.launch.py"))),
     ],

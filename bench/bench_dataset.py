@@ -14,7 +14,8 @@ quantities + tyre loads, contact displacement and vehicle accelerations (docs/da
    ratios. Also the end-to-end CLI
    `vbi dataset STUDY --out DIR --workers 2 --quiet` (cluster start and imports included), median of 2.
 2. Per crossing inside one process: `dataset_block` of a chunk of `chunk_crossings` (8) crossings (a warm model),
-   its time split into the solve (`solve_crossings`, timed by wrapping it) and the rest (sampling, padding, the Zarr writes).
+   its time split into the solve (`solve_crossings`, timed by wrapping it) and the rest (sampling, padding, the
+   Zarr writes).
 3. Memory: the same factors sampled to 1,000 and 10,000 crossings (1,000 and 4,000 if the 10,000 would take more
    than 8 min at the measured throughput), each on a fresh 2-worker cluster: each worker's peak RSS (psutil,
    sampled every 0.2 s from the client, and ru_maxrss from ``client.run`` at the end) and the client's peak RSS.

@@ -83,7 +83,8 @@ def node_run(environment, scenario: Path, vehicles: list[str], window_steps: int
     children = [subprocess.Popen(
         [sys.executable, "-m", "vbi.ros.bridge_node", "--ros-args", *common, "-p", f"window_steps:={window_steps}",
          "-p", f"summary_path:={bridge_summary}", "-p", f"cpu:={cpus[0]}",
-         *(["-p", f"window_parts:={window_parts}"] if window_parts else [])], env=environment, stdout=subprocess.DEVNULL,
+         *(["-p", f"window_parts:={window_parts}"] if window_parts else [])], env=environment,
+         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL)]
     for name, cpu in zip(vehicles, cpus[1:]):
         children.append(subprocess.Popen(

@@ -208,7 +208,8 @@ class ModalOscillators:
         self.transition = np.exp(z)
         coupling = 1.0 / (self.eigenvalues - np.conj(self.eigenvalues))
         ramp = h * _ramp_integral(z)
-        # The factor 2 of T = 2 Re(eta) is folded into the gains and the initial coordinate: the recurrence runs on 2 eta.
+        # The factor 2 of T = 2 Re(eta) is folded into the gains and the initial coordinate: the recurrence runs
+        # on 2 eta.
         self.start_gain = (2.0 * coupling * (h * np.expm1(z) / z - ramp))[:, None]
         self.end_gain = (2.0 * coupling * ramp)[:, None]
         self._conjugate = np.conj(self.eigenvalues)
@@ -415,7 +416,8 @@ class BridgeHalf:
         self.state = window.final_state
 
 
-def point_response(model, modal_states: np.ndarray, modal_forces: np.ndarray, point_shapes: np.ndarray) -> PointResponse:
+def point_response(model, modal_states: np.ndarray, modal_forces: np.ndarray,
+                   point_shapes: np.ndarray) -> PointResponse:
     """w, w', w'' at fixed points (eq 2) from modal states [T, T'] and forces; T'' from eq 6.
 
     modal_states (..., 2M), modal_forces (..., M), point_shapes (points, M) -> (..., points) each.

@@ -180,8 +180,8 @@ def print_summary(rows: dict) -> None:
         if "df1_true" in row:
             error = row["df1_identified"] - row["df1_true"]
             print(f"f1 change {state} - {reference}: identified {row['df1_identified']:+.4f} Hz, true "
-                  f"{row['df1_true']:+.4f} Hz, difference {error:+.5f} Hz ({100 * error / rows[reference]['true'][0]:+.3f} "
-                  f"% of f1)")
+                  f"{row['df1_true']:+.4f} Hz, difference {error:+.5f} Hz "
+                  f"({100 * error / rows[reference]['true'][0]:+.3f} % of f1)")
 
 
 def plot(dataset, identified: np.ndarray, path: Path) -> None:

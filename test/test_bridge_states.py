@@ -120,7 +120,8 @@ def test_every_command_accepts_a_damaged_cool_deck(tmp_path, ros_environment):
     truth = decoded(read_metadata(bag))
     np.testing.assert_allclose(truth[GROUND_TRUTH]["frequencies_hz"], model.modal_frequencies_hz, rtol=1e-9)
     np.testing.assert_allclose(truth[GROUND_TRUTH]["shapes_at_points"],
-                               model.shapes([p.x_m for p in loaded.sensor_points], [p.y_m for p in loaded.sensor_points]),
+                               model.shapes([p.x_m for p in loaded.sensor_points],
+                                            [p.y_m for p in loaded.sensor_points]),
                                rtol=1e-9)
     assert truth[RUN]["speed_m_s"] == 30.0 and truth[RUN]["road"]["surface"] == "smooth"
     assert truth[SCENARIO]["content_hash"] == loaded.content_hash()
@@ -143,7 +144,8 @@ def test_damaged_beam_ratios_match_the_exact_piecewise_beam(region, paper_scenar
     mass = bridge.mass_per_area_kg_m2 * bridge.width_m
     segments = piecewise_ei(bridge.length_m, ei, [(*region["x_m"], region["stiffness_factor"])])
     exact = (np.array(continuous_beam_frequencies_hz(bridge.span_lengths_m, segments, mass, 13))
-             / np.array(continuous_beam_frequencies_hz(bridge.span_lengths_m, piecewise_ei(bridge.length_m, ei), mass, 13)))
+             / np.array(continuous_beam_frequencies_hz(bridge.span_lengths_m, piecewise_ei(bridge.length_m, ei), mass,
+                                                       13)))
     ritz = (bridge_modal_model(state(paper_scenario, damage=[region]).bridge, "beam").modal_frequencies_hz
             / bridge_modal_model(bridge, "beam").modal_frequencies_hz)
     np.testing.assert_allclose(ritz, exact, atol=1e-3)

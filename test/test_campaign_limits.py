@@ -96,10 +96,12 @@ def test_largest_campaign_starts_at_once(small_scenario, monkeypatch, tmp_path):
 @pytest.mark.parametrize(
     "argv, message",
     [
-        (["--speeds-m-s", "10:45:0.0000353"], "--speeds-m-s: '10:45:0.0000353' holds 991,502 speeds, at most 10,000 allowed"),
+        (["--speeds-m-s", "10:45:0.0000353"],
+         "--speeds-m-s: '10:45:0.0000353' holds 991,502 speeds, at most 10,000 allowed"),
         (["--speeds-m-s", "10:45:1e-300"], "at most 10,000 allowed"),
         (["--speeds-m-s", ",".join(str(20 + index * 1e-3) for index in range(10_001))], "10,001 speeds given"),
-        (["--road", "rough", "--profiles", "100000"], "--profiles: 100,000 profile(s) x 29 speeds is 2,900,000 crossings"),
+        (["--road", "rough", "--profiles", "100000"],
+         "--profiles: 100,000 profile(s) x 29 speeds is 2,900,000 crossings"),
     ],
     ids=["fine_step", "tiny_step", "long_list", "many_profiles"],
 )

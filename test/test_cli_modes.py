@@ -37,7 +37,8 @@ def test_modes_table_and_plot(tmp_path):
 
 
 def test_bad_terms_and_plot_path(tmp_path):
-    for args, field in ((("--terms", "0x5"), "longitudinal_terms"), (("--plot", str(tmp_path / "no" / "x.png")), "--plot")):
+    for args, field in ((("--terms", "0x5"), "longitudinal_terms"),
+                        (("--plot", str(tmp_path / "no" / "x.png")), "--plot")):
         result = vbi("modes", str(PAPER_SCENARIO), *args)
         assert result.returncode == 2
         assert field in result.stderr and len(result.stderr.strip().splitlines()) == 1
@@ -67,7 +68,8 @@ def test_modes_against_a_baseline(tmp_path):
     assert min(m for m in baseline["mac_points"] if m is not None) > 1 - 1e-12
     damaged = tmp_path / "damaged.yaml"
     damaged.write_text(PAPER_SCENARIO.read_text().replace(
-        "  modal_basis:", "  damage: [{x_m: [26.4, 52.8], y_m: [0.0, 10.7], stiffness_factor: 0.7}]\n  modal_basis:", 1))
+        "  modal_basis:", "  damage: [{x_m: [26.4, 52.8], y_m: [0.0, 10.7], stiffness_factor: 0.7}]\n  modal_basis:",
+        1))
     table = vbi("modes", str(damaged), "--baseline", str(PAPER_SCENARIO), "--plot", str(tmp_path / "modes.png"))
     assert table.returncode == 0, table.stderr
     rows = [line.split() for line in table.stdout.splitlines()[2:15]]

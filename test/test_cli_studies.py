@@ -26,7 +26,8 @@ def test_simulate_json_and_plot(tmp_path):
     assert [p["id"] for p in data["points"]] == list(range(1, 10))
     for point in data["points"]:
         assert point["max_static_deflection_m"] > 0
-        assert point["amplification_factor"] == pytest.approx(point["max_dynamic_deflection_m"] / point["max_static_deflection_m"])
+        assert point["amplification_factor"] == pytest.approx(point["max_dynamic_deflection_m"]
+                                                              / point["max_static_deflection_m"])
     assert plot.read_bytes()[:4] == b"\x89PNG"
 
 
@@ -87,7 +88,8 @@ def test_campaign_on_a_dask_cluster_gives_the_in_process_numbers(tmp_path):
     with a note) gives af.csv and summary.json those of one process: same AF per crossing, same order, same
     statistics. Byte for byte from workers of one thread each; a worker running two crossings at once in two
     threads gets its arrays at other addresses, and numpy's vector loops then round some sums differently
-    (alignment-dependent peeling), so its numbers agree to rounding (1e-12 on AFs near 1, and on their spreads), not to the bit."""
+    (alignment-dependent peeling), so its numbers agree to rounding (1e-12 on AFs near 1, and on their spreads),
+    not to the bit."""
     from distributed import LocalCluster
 
     outs = {name: tmp_path / name for name in ("one", "local", "remote")}

@@ -26,7 +26,8 @@ def test_colcon_build_installs_a_package_whose_nodes_record_a_complete_log(ros_e
     install = tmp_path / "ws" / "install"
     share = install / "vbi" / "share"
     assert (share / "ament_index" / "resource_index" / "packages" / "vbi").is_file()
-    assert {p.name for p in (share / "vbi" / "msg_config").iterdir()} >= {p.name for p in (ROOT / "msg_config").iterdir()}
+    assert ({p.name for p in (share / "vbi" / "msg_config").iterdir()}
+            >= {p.name for p in (ROOT / "msg_config").iterdir()})
     assert (share / "vbi" / "launch" / "vbi_run.launch.py").is_file() and (share / "vbi" / "package.xml").is_file()
     executables = install / "vbi" / "lib" / "vbi"
     assert {"bridge_node", "vehicle_node", "recorder_node", "replay_node"} <= {p.name for p in executables.iterdir()}
@@ -41,7 +42,9 @@ def test_colcon_build_installs_a_package_whose_nodes_record_a_complete_log(ros_e
                        params=str(share / "vbi" / "msg_config" / "vbi_nodes.params.yaml"),
                        scenario=str(share / "vbi" / "msg_config" / "paper_three_span.yaml"))
     assert_complete(tmp_path)
-    imported = subprocess.run(["bash", "-c", f'. "{install}/setup.sh" && "{sys.executable}" -c "import vbi.ros.recorder_node '
-                               'as m; print(m.__file__)"'], capture_output=True, text=True, cwd=run_dir, env={**ros_environment, "PYTHONPATH": ""})
+    imported = subprocess.run(["bash", "-c",
+                               f'. "{install}/setup.sh" && "{sys.executable}" -c "import vbi.ros.recorder_node '
+                               'as m; print(m.__file__)"'], capture_output=True, text=True, cwd=run_dir,
+                               env={**ros_environment, "PYTHONPATH": ""})
     assert imported.stdout.startswith(f"{install}/vbi/lib/python"), imported  # the installed code, not the checkout
     assert "waiting for the recorder's subscriptions" in logs["bridge_node"]

@@ -351,7 +351,8 @@ def test_stray_publisher_is_ignored_and_counted(ros_environment, tmp_path):
         assert recorder.wait(timeout=60) == 0
     finally:
         stop(recorder, bridge, stray)
-    dropped = {**read_summary(tmp_path / "bridge.json")["dropped"], **read_summary(tmp_path / "vehicle.json")["dropped"]}
+    dropped = {**read_summary(tmp_path / "bridge.json")["dropped"],
+               **read_summary(tmp_path / "vehicle.json")["dropped"]}
     assert sum(dropped.values()) > 0
     assert {"other_run", "bad_key", "unexpected_window_or_iteration"} <= set(dropped)
     assert sensor_payloads(noisy_bag) == sensor_payloads(clean_bag)
@@ -451,5 +452,6 @@ def test_time_step_too_long_for_the_modes_is_refused(ros_environment, tmp_path):
     scenario.write_text(PAPER_SCENARIO.read_text().replace("time_step_s: 0.001", "time_step_s: 0.05")
                         .replace("sample_rate_hz: 200.0", "sample_rate_hz: 20.0"))
     result = subprocess.run([sys.executable, "-m", "vbi.cli", "run", str(scenario), "--speed-m-s", "20", "--bag",
-                             str(tmp_path / "x.mcap")], env=ros_environment, capture_output=True, text=True, timeout=120)
+                             str(tmp_path / "x.mcap")], env=ros_environment, capture_output=True, text=True,
+                             timeout=120)
     assert result.returncode != 0 and "solver.time_step_s" in result.stderr

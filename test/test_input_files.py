@@ -146,8 +146,10 @@ def test_recursive_alias_is_one_line(tmp_path):
 
 def test_loader_is_libyaml_with_yaml_12_floats():
     assert issubclass(_Yaml12Loader, yaml.CSafeLoader)
-    pure = type("PureYaml12Loader", (yaml.SafeLoader,), {"yaml_implicit_resolvers": _Yaml12Loader.yaml_implicit_resolvers})
-    numbers = "[1e-6, 14.54e10, 1454e8, -2E+3, .5, 1., 1_000, 0x10, 010, .inf, -.Inf, .nan, 1e, e5, yes, null, ~, 1.0.0]"
+    pure = type("PureYaml12Loader", (yaml.SafeLoader,),
+                {"yaml_implicit_resolvers": _Yaml12Loader.yaml_implicit_resolvers})
+    numbers = ("[1e-6, 14.54e10, 1454e8, -2E+3, .5, 1., 1_000, 0x10, 010, .inf, -.Inf, .nan, 1e, e5, yes, null, ~, "
+               "1.0.0]")
     documents = [numbers, *(path.read_text() for path in PAPER_SCENARIO.parent.glob("*.yaml"))]
     for text in documents:
         expected = yaml.load(text, Loader=pure)

@@ -111,7 +111,8 @@ def test_damaged_road_raises_af(paper_model):
     speeds = [15.0, 25.0, 35.0]
     smooth = np.array([r.amplification_factors for r in solve_crossings(paper_model, speeds, road_surface="smooth")])
     rough = np.array(
-        [r.amplification_factors for r in solve_crossings(paper_model, speeds * 3, seeds=[1] * 3 + [2] * 3 + [3] * 3, road_surface="rough")]
+        [r.amplification_factors for r in solve_crossings(paper_model, speeds * 3, seeds=[1] * 3 + [2] * 3 + [3] * 3,
+                                                          road_surface="rough")]
     )
     assert rough.mean() > smooth.mean()
 

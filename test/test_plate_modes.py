@@ -68,14 +68,16 @@ def test_leissa_square_plate_ss_free_ss_free(paper_scenario):
     scenario = with_basis(paper_scenario, 7, 15, 6, span_lengths_m=[10.0], width_m=10.0, thickness_m=0.1)
     model = plate_modal_model(scenario.bridge)
     bridge = scenario.bridge
-    parameter = model.angular_frequencies_rad_s * 10.0**2 * np.sqrt(bridge.mass_per_area_kg_m2 / bridge.flexural_rigidity_n_m)
+    parameter = (model.angular_frequencies_rad_s * 10.0**2
+                 * np.sqrt(bridge.mass_per_area_kg_m2 / bridge.flexural_rigidity_n_m))
     np.testing.assert_allclose(parameter, LEISSA_SS_F_SS_F_SQUARE, rtol=5e-3)
     assert np.all(parameter >= np.array(LEISSA_SS_F_SS_F_SQUARE) * (1 - 1e-4))
 
 
 def test_frequencies_converge_from_above(paper_scenario):
     bases = [(3, 3), (5, 3), (9, 5), (13, 7), (17, 9)]
-    frequencies = np.array([plate_modal_model(with_basis(paper_scenario, i, j, 8).bridge).modal_frequencies_hz for i, j in bases])
+    frequencies = np.array([plate_modal_model(with_basis(paper_scenario, i, j, 8).bridge).modal_frequencies_hz
+                            for i, j in bases])
     assert np.all(np.diff(frequencies, axis=0) <= 1e-9)
     steps = np.abs(np.diff(frequencies[:, 0]))
     assert steps[-1] < steps[1]

@@ -170,7 +170,8 @@ def vbi(*args):
 
 def test_vbi_road_writes_csv_and_plot(tmp_path):
     out, plot = tmp_path / "road.csv", tmp_path / "road.png"
-    result = vbi("road", str(PAPER_SCENARIO), "--length-m", "300", "--seed", "4", "--out", str(out), "--plot", str(plot), "--class", "ordinary")
+    result = vbi("road", str(PAPER_SCENARIO), "--length-m", "300", "--seed", "4", "--out", str(out), "--plot",
+                 str(plot), "--class", "ordinary")
     assert result.returncode == 0, result.stderr
     assert out.read_text().splitlines()[0] == "x_m,left_m,right_m"
     assert load_profile_csv(out).x_m[-1] >= 300.0

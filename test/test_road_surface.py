@@ -70,7 +70,8 @@ def two_track_formula(road, length_m, track_width_m, seed, start_m=0.0):
 
 
 @pytest.mark.parametrize(
-    "seed, track_width_m, length_m", [(0, 1.8, 300.0), (3, 2.05, 123.4), (11, 0.0, 250.0), (5, 1e-6, 100.0), (2, 3.7, 50.0)]
+    "seed, track_width_m, length_m",
+    [(0, 1.8, 300.0), (3, 2.05, 123.4), (11, 0.0, 250.0), (5, 1e-6, 100.0), (2, 3.7, 50.0)]
 )
 def test_two_lines_equal_two_track_formula_bit_for_bit(rough_road, seed, track_width_m, length_m):
     x, left, right = two_track_formula(rough_road, length_m, track_width_m, seed, start_m=-4.0)
@@ -115,7 +116,8 @@ def coherence_matrix(frequency, lines_y_m):
     return np.array([[isotropic_coherence(frequency, d) for d in row] for row in separation])
 
 
-@pytest.mark.parametrize("lines_y_m", [FOUR_LINES_Y_M, [1 + 1e-6, 1.0, 1 - 1e-6, -0.8], list(np.linspace(10.0, 0.0, 12))])
+@pytest.mark.parametrize("lines_y_m",
+                         [FOUR_LINES_Y_M, [1 + 1e-6, 1.0, 1 - 1e-6, -0.8], list(np.linspace(10.0, 0.0, 12))])
 def test_coherence_matrix_positive_semidefinite_and_factored(lines_y_m):
     """chi(gamma, |dy|) is the Fourier transform in y of the positive F of eq 18, so C is positive semidefinite
     at every frequency: that makes C = L L^T valid."""
@@ -186,18 +188,21 @@ def test_every_pair_has_the_coherence_of_eq_19_at_its_separation(rough_road, fou
     for (i, j), cross in spectra["cross"].items():
         separation = FOUR_LINES_Y_M[i] - FOUR_LINES_Y_M[j]
         separations.add(round(separation, 9))
-        cross_psd = welch_expectation(frequency[band], spectra["spacing"], lambda nu, d=separation: isotropic_coherence(nu, d) * psd(nu))
+        cross_psd = welch_expectation(frequency[band], spectra["spacing"],
+                                      lambda nu, d=separation: isotropic_coherence(nu, d) * psd(nu))
         expected = cross_psd / reference_auto
         above = frequency[band] >= 0.1
         np.testing.assert_allclose(expected[above], isotropic_coherence(frequency[band][above], separation), atol=0.02)
         normalised = cross[band] / np.sqrt(spectra["auto"][i][band] * spectra["auto"][j][band])
         sigma = (1 - expected**2) / np.sqrt(2 * spectra["effective_segments"])
-        assert np.all(np.abs(np.abs(normalised) - expected) <= 5 * sigma), (separation, np.max(np.abs(np.abs(normalised) - expected) / sigma))
+        error = np.abs(np.abs(normalised) - expected)
+        assert np.all(error <= 5 * sigma), (separation, np.max(error / sigma))
         # Isotropy makes the cross-spectrum real and positive: zero phase, imaginary part noise only.
         assert np.all(np.abs(normalised.imag) <= 5 * sigma), separation
         coherent = expected >= 0.2
         phase = np.angle(normalised[coherent])
-        assert abs(np.mean(phase)) <= 5 * np.mean(sigma[coherent] / expected[coherent]) / np.sqrt(coherent.sum()), separation
+        phase_sigma = np.mean(sigma[coherent] / expected[coherent]) / np.sqrt(coherent.sum())
+        assert abs(np.mean(phase)) <= 5 * phase_sigma, separation
     assert separations == {1.8, 2.2, 4.0, 5.8}
 
 
@@ -269,7 +274,8 @@ def test_interpolation_smooth_and_measured_surfaces(rough_road):
         (100.0, [], "lines_y_m: at least one wheel line needed"),
         (100.0, [1.0, float("nan")], "lines_y_m must be finite"),
         (100.0, [0.0, float("inf")], "lines_y_m must be finite"),
-        (100.0, list(np.arange(MAX_SURFACE_LINES + 1) * 0.5), f"{MAX_SURFACE_LINES + 1} distinct lines, at most {MAX_SURFACE_LINES}"),
+        (100.0, list(np.arange(MAX_SURFACE_LINES + 1) * 0.5),
+         f"{MAX_SURFACE_LINES + 1} distinct lines, at most {MAX_SURFACE_LINES}"),
         (100.0, ["left"], "lines_y_m must be numbers"),
         (-5.0, [0.0], "road length must be positive"),
         (float("nan"), [0.0], "road length must be positive"),

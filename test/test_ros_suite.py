@@ -260,7 +260,7 @@ def test_shipped_sample_log():
     assert bag.stat().st_size < 5 * 2**20
     with AnyReader([bag]) as reader:
         topics = {connection.topic for connection in reader.connections}
-    assert "/bridge/sensors/p5/acceleration" in topics and "/clock" in topics and "/vehicle/vehicle/tyre_loads" in topics
+    assert {"/bridge/sensors/p5/acceleration", "/clock", "/vehicle/vehicle/tyre_loads"} <= topics
 
 
 def test_the_foxglove_layout_names_recorded_topics_and_fields(whole_crossing_bag):

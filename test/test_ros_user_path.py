@@ -24,7 +24,8 @@ PARAMS = "msg_config/vbi_nodes.params.yaml"
 
 
 def start_by_hand(command: list[str], node: str, environment: dict, tmp_path: Path, params: str = PARAMS,
-                  scenario: str = "msg_config/paper_three_span.yaml", cwd: Path = ROOT) -> tuple[subprocess.Popen, Path]:
+                  scenario: str = "msg_config/paper_three_span.yaml",
+                  cwd: Path = ROOT) -> tuple[subprocess.Popen, Path]:
     """``command --ros-args --params-file PARAMS`` plus the scenario, a summary and (recorder) the output."""
     log = tmp_path / f"{node}.log"
     extra = ["-p", f"scenario:={scenario}", "-p", f"summary_path:={tmp_path / node}.json"]
@@ -169,4 +170,5 @@ def test_the_run_description_is_what_vbi_run_and_the_launch_file_use(paper_scena
     assert bridge == {"wait_for_subscribers": 1, "scenario": "<scenario>", "window_steps": "<window_steps>"}
     # the launch file (untested here: no launch wheel) builds its nodes from the same description
     launch = (ROOT / "launch/vbi_run.launch.py").read_text()
-    assert "from vbi_common.run_nodes import LAUNCH_ARGUMENTS, RUN_NODES" in launch and "for node in RUN_NODES" in launch
+    assert "from vbi_common.run_nodes import LAUNCH_ARGUMENTS, RUN_NODES" in launch
+    assert "for node in RUN_NODES" in launch

@@ -21,7 +21,8 @@ def test_paper_values(paper_scenario):
     assert bridge.span_lengths_m == [26.4, 26.4, 26.4]
     assert (bridge.width_m, bridge.thickness_m, bridge.youngs_modulus_pa) == (10.7, 0.95, 14.54e10)
     assert (bridge.poisson_ratio, bridge.mass_per_area_kg_m2) == (0.3, 2375.0)
-    assert (bridge.modal_basis.longitudinal_terms, bridge.modal_basis.transverse_terms, bridge.modal_basis.modes) == (9, 5, 13)
+    basis = bridge.modal_basis
+    assert (basis.longitudinal_terms, basis.transverse_terms, basis.modes) == (9, 5, 13)
     assert (bridge.damping.ratio_a, bridge.damping.ratio_b) == (0.02, 0.02)
     vehicle = paper_scenario.vehicle
     assert (vehicle.a1_m, vehicle.a2_m, vehicle.d_m, vehicle.s_m) == (3.153, 1.577, 2.05, 1.41)
@@ -63,9 +64,12 @@ BAD_INPUTS = [
     ("bridge.poisson_ratio", lambda d: d["bridge"].__setitem__("poisson_ratio", -1.0), "greater than -1"),
     ("bridge.youngs_modulus_pa", lambda d: d["bridge"].__setitem__("youngs_modulus_pa", float("nan")), "finite"),
     ("bridge.colour", lambda d: d["bridge"].__setitem__("colour", "red"), "unknown key"),
-    ("bridge.modal_basis.transverse_terms", lambda d: d["bridge"]["modal_basis"].__setitem__("transverse_terms", 0), "greater than or equal to 1"),
-    ("bridge.modal_basis.longitudinal_terms", lambda d: d["bridge"]["modal_basis"].__setitem__("longitudinal_terms", 10000), "less than or equal to 60"),
-    ("road.roughness_class", lambda d: d["road"].__setitem__("roughness_class", "awful"), "'good', 'ordinary', 'damaged', 'A'"),
+    ("bridge.modal_basis.transverse_terms", lambda d: d["bridge"]["modal_basis"].__setitem__("transverse_terms", 0),
+     "greater than or equal to 1"),
+    ("bridge.modal_basis.longitudinal_terms",
+     lambda d: d["bridge"]["modal_basis"].__setitem__("longitudinal_terms", 10000), "less than or equal to 60"),
+    ("road.roughness_class", lambda d: d["road"].__setitem__("roughness_class", "awful"),
+     "'good', 'ordinary', 'damaged', 'A'"),
     ("vehicle", lambda d: d.pop("vehicle"), "Field required"),
 ]
 
@@ -102,7 +106,8 @@ def test_yaml_12_floats_are_numbers(tmp_path):
 
 @pytest.mark.parametrize(
     "content, expected",
-    [(None, "does not exist"), ("bridge: [unclosed", "YAML syntax error at line 1"), ("- a\n- b\n", "must be a YAML mapping")],
+    [(None, "does not exist"), ("bridge: [unclosed", "YAML syntax error at line 1"),
+     ("- a\n- b\n", "must be a YAML mapping")],
 )
 def test_unreadable_files(tmp_path, content, expected):
     path = tmp_path / "s.yaml"

@@ -50,7 +50,8 @@ def test_static_tyre_loads(truck, paper_scenario):
 
 
 def test_sprung_mass_closed_form():
-    vehicle = sprung_mass_vehicle(SprungMassVehicle(model="sprung_mass", mass_kg=5750.0, stiffness_n_m=1595e3, damping_n_s_m=3e4))
+    vehicle = sprung_mass_vehicle(SprungMassVehicle(model="sprung_mass", mass_kg=5750.0, stiffness_n_m=1595e3,
+                                                    damping_n_s_m=3e4))
     (mode,) = vehicle.modal_analysis()
     omega = np.sqrt(1595e3 / 5750.0)
     assert mode.frequency_hz == pytest.approx(omega / (2 * np.pi), rel=1e-12)
@@ -131,7 +132,8 @@ def test_window_continuation_equals_one_run(truck):
 
 def test_constant_forces_never_change():
     vehicle = constant_force_vehicle(
-        ConstantForceVehicle(model="constant_forces", forces=[{"x_offset_m": 0.0, "load_n": 1e5}, {"x_offset_m": -4.0, "load_n": 5e4}])
+        ConstantForceVehicle(model="constant_forces",
+                             forces=[{"x_offset_m": 0.0, "load_n": 1e5}, {"x_offset_m": -4.0, "load_n": 5e4}])
     )
     response = VehicleIntegrator(vehicle, 1e-3).simulate(np.ones((10, 2)), np.ones((10, 2)))
     np.testing.assert_array_equal(response.tyre_loads_n[0], np.tile([-1e5, -5e4], (10, 1)))

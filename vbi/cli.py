@@ -28,7 +28,8 @@ def _terms(text: str) -> tuple[int, int]:
     try:
         longitudinal, transverse = (int(part) for part in text.lower().split("x"))
     except ValueError:
-        raise argparse.ArgumentTypeError(f"must look like 9x5 (longitudinal x transverse terms), got {text!r}") from None
+        raise argparse.ArgumentTypeError(
+            f"must look like 9x5 (longitudinal x transverse terms), got {text!r}") from None
     return longitudinal, transverse
 
 
@@ -336,7 +337,8 @@ def _print_points(points: list[dict]) -> None:
     print(f"{'point':>5}  {'x_m':>7}  {'y_m':>6}  {'static_mm':>9}  {'dynamic_mm':>10}  {'AF':>7}")
     for point in points:
         print(
-            f"{point['id']:>5}  {point['x_m']:>7.2f}  {point['y_m']:>6.2f}  {1e3 * point['max_static_deflection_m']:>9.4f}  "
+            f"{point['id']:>5}  {point['x_m']:>7.2f}  {point['y_m']:>6.2f}  "
+            f"{1e3 * point['max_static_deflection_m']:>9.4f}  "
             f"{1e3 * point['max_dynamic_deflection_m']:>10.4f}  {point['amplification_factor']:>7.4f}"
         )
 
@@ -565,7 +567,8 @@ def command_run(args: argparse.Namespace) -> int:
             _warn_contact_loss(tyre if scenario.traffic is None else f"{name}/{tyre}",
                                vehicle["contact_loss"]["time_s"])
         dropped.update({f"vehicle {name} {k}": v for k, v in vehicle.get("dropped", {}).items()})
-    print(f"recorded {recorder.get('messages', 0)} messages on {len(recorder.get('per_topic', {}))} topics to {request.bag}"
+    print(f"recorded {recorder.get('messages', 0)} messages on {len(recorder.get('per_topic', {}))} topics "
+          f"to {request.bag}"
           + (f"; dropped lockstep messages: {dropped}" if dropped else ""))
     return 0
 
@@ -700,7 +703,8 @@ def build_parser() -> argparse.ArgumentParser:
     simulate.add_argument("--road", choices=("smooth", "rough"), help="road surface (default: the scenario's)")
     simulate.add_argument("--seed", type=_seed, help="road profile seed (default: the scenario's)")
     simulate.add_argument("--window-steps", type=_window_steps,
-                          help="coupling window W in steps (1 = step by step; default: the scenario's, 0 = whole crossing)")
+                          help="coupling window W in steps (1 = step by step; default: the scenario's, "
+                               "0 = whole crossing)")
     simulate.add_argument("--model", choices=("plate", "beam"), default="plate", help="bridge model (default plate)")
     simulate.add_argument("--point", type=int, default=2, help="sensor point for --plot (default 2)")
     simulate.add_argument("--json", action="store_true", help="print JSON instead of a table")

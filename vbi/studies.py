@@ -83,7 +83,8 @@ def simulate_summary(result: CrossingResult) -> dict:
     dynamic = result.max_dynamic_deflection_m
     static = result.static_max_deflection_m
     contact_loss = result.contact_loss
-    vehicles = [{"name": motion.name, "speed_m_s": motion.speed_m_s, "direction": "+x" if motion.direction > 0 else "-x",
+    vehicles = [{"name": motion.name, "speed_m_s": motion.speed_m_s,
+                 "direction": "+x" if motion.direction > 0 else "-x",
                  "entry_time_s": motion.entry_time_s} for motion in result.plan.vehicles]
     return {
         "speed_m_s": vehicles[0]["speed_m_s"] if len(vehicles) == 1 else None,

@@ -132,7 +132,8 @@ class VehicleHalf:
         state = self.state if initial_state is None else initial_state
         return self.integrator.simulate(displacement, velocity, initial_state=state)
 
-    def accelerations(self, states: np.ndarray, deflection_m: np.ndarray, deflection_rate_m_s: np.ndarray) -> np.ndarray:
+    def accelerations(self, states: np.ndarray, deflection_m: np.ndarray,
+                      deflection_rate_m_s: np.ndarray) -> np.ndarray:
         """q'' at the crossing's samples from states and the deflection (and rate) under the tyres there."""
         samples = states.shape[1]
         inputs = np.concatenate([deflection_m + self.road_elevation_m[:, :samples],
@@ -163,5 +164,6 @@ def prepare_traffic(integrators: list[VehicleIntegrator], plans: list[TrafficPla
                     road: Road) -> tuple[list[VehicleHalf], list[RoadSurface]]:
     """The vehicle halves (one per vehicle, batched over the events) and the events' road surfaces."""
     surfaces = [traffic_surface(road, plan, seed) for plan, seed in zip(plans, seeds)]
-    halves = [VehicleHalf.on_surfaces(integrator, plans, index, surfaces) for index, integrator in enumerate(integrators)]
+    halves = [VehicleHalf.on_surfaces(integrator, plans, index, surfaces)
+              for index, integrator in enumerate(integrators)]
     return halves, surfaces

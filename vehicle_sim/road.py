@@ -153,7 +153,8 @@ class RoadProfile:
             writer = csv.writer(handle)
             writer.writerow(["x_m", "left_m", "right_m"])
             writer.writerows(
-                [f"{x:.9g}", f"{left:.9g}", f"{right:.9g}"] for x, left, right in zip(self.x_m, self.left_m, self.right_m)
+                [f"{x:.9g}", f"{left:.9g}", f"{right:.9g}"]
+                for x, left, right in zip(self.x_m, self.left_m, self.right_m)
             )
 
 
@@ -237,7 +238,8 @@ def load_profile_csv(path: str | Path) -> RoadProfile:
     return RoadProfile(x, data[:, 1], data[:, 2])
 
 
-def road_profile(road: Road, length_m: float, track_width_m: float, start_m: float = 0.0, seed: int | None = None) -> RoadProfile:
+def road_profile(road: Road, length_m: float, track_width_m: float, start_m: float = 0.0,
+                 seed: int | None = None) -> RoadProfile:
     """The scenario's road over [start, start + length]: smooth, generated (rough) or loaded from CSV."""
     if road.surface == "smooth":
         return smooth_profile(start_m, length_m, road.sample_spacing_m)
@@ -304,7 +306,8 @@ class RoadSurface:
         index = int(np.argmin(distance))
         if not distance[index] <= LINE_TOLERANCE_M:
             raise InputError(
-                f"no road surface line at y = {y_m:.9g} m; lines at y = {', '.join(f'{y:.9g}' for y in self.lines_y_m)} m"
+                f"no road surface line at y = {y_m:.9g} m; "
+                f"lines at y = {', '.join(f'{y:.9g}' for y in self.lines_y_m)} m"
             )
         return index
 
@@ -372,7 +375,8 @@ def _coherence_factor(frequency_cycles_m: np.ndarray, lines_y_m: np.ndarray) -> 
         for column in range(count):
             pivot = matrix[column, column] - np.sum(factor[column, :column] ** 2, axis=0)
             factor[column, column] = np.sqrt(pivot)
-            below = matrix[column + 1 :, column] - np.sum(factor[column + 1 :, :column] * factor[column, :column], axis=1)
+            below = matrix[column + 1 :, column] - np.sum(factor[column + 1 :, :column] * factor[column, :column],
+                                                          axis=1)
             factor[column + 1 :, column] = below / factor[column, column]
     failed = ~np.all(np.isfinite(factor), axis=(0, 1))
     if np.any(failed):
@@ -513,4 +517,5 @@ def surface_from_profile(profile: RoadProfile, left_y_m: float, right_y_m: float
         raise InputError(
             f"left_y_m must be finite and above right_y_m, got left_y_m = {left_y_m}, right_y_m = {right_y_m}"
         )
-    return RoadSurface(profile.x_m, np.array([left_y_m, right_y_m], dtype=float), np.array([profile.left_m, profile.right_m]))
+    return RoadSurface(profile.x_m, np.array([left_y_m, right_y_m], dtype=float),
+                       np.array([profile.left_m, profile.right_m]))

@@ -162,7 +162,8 @@ class LinearVehicle:
         for index in np.nonzero(eigenvalues.imag > 1e-9 * np.abs(eigenvalues))[0]:
             magnitude = abs(eigenvalues[index])
             modes.append(
-                VehicleMode(self.dof_modes[dominant[index]], magnitude / (2 * np.pi), -eigenvalues[index].real / magnitude)
+                VehicleMode(self.dof_modes[dominant[index]], magnitude / (2 * np.pi),
+                            -eigenvalues[index].real / magnitude)
             )
         real = [i for i in range(eigenvalues.size) if abs(eigenvalues[i].imag) <= 1e-9 * abs(eigenvalues[i])]
         for dof in sorted({int(dominant[i]) for i in real}):

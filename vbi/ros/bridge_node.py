@@ -541,7 +541,8 @@ def points_table(points: list[dict]) -> list[str]:
     lines = [f"{'point':>5}  {'x_m':>7}  {'y_m':>6}  {'static_mm':>9}  {'dynamic_mm':>10}  {'AF':>7}"]
     for point in points:
         lines.append(f"{point['id']:>5}  {point['x_m']:>7.2f}  {point['y_m']:>6.2f}  "
-                     f"{1e3 * point['max_static_deflection_m']:>9.4f}  {1e3 * point['max_dynamic_deflection_m']:>10.4f}  "
+                     f"{1e3 * point['max_static_deflection_m']:>9.4f}  "
+                     f"{1e3 * point['max_dynamic_deflection_m']:>10.4f}  "
                      f"{point['amplification_factor']:>7.4f}")
     return lines
 

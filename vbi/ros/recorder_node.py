@@ -92,7 +92,8 @@ class RecorderNode(VbiNode):
         for spec in self.specs:
             qos = conventions.qos(spec)
             self.log.add_channel(spec.topic, spec.type, qos)
-            self.create_subscription(message_class(spec.type), spec.topic, self._writer(spec.topic), ros_qos(qos), raw=True)
+            self.create_subscription(message_class(spec.type), spec.topic, self._writer(spec.topic), ros_qos(qos),
+                                     raw=True)
         status = conventions.lockstep.status
         self.create_subscription(String, status.topic, self.on_status, ros_qos(conventions.qos(status)))
         # transient local: producers started later see it too, and wait for these subscriptions

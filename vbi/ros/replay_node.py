@@ -39,7 +39,8 @@ def recorded_qos(metadata: dict) -> QosProfile:
         profiles = read_yaml(metadata.get("offered_qos_profiles", "")) or []
         first = profiles[0]
         fields = {key: first[key] for key in ("history", "depth", "reliability", "durability", "liveliness")}
-        return QosProfile(**{key: str(value).lower() if key != "depth" else int(value) for key, value in fields.items()})
+        return QosProfile(**{key: str(value).lower() if key != "depth" else int(value)
+                             for key, value in fields.items()})
     except Exception:  # noqa: BLE001 - any unreadable or foreign QoS description falls back to the default
         return _DEFAULT_QOS
 
@@ -71,7 +72,8 @@ class ReplayNode(VbiNode):
         self.input = declare(self, "input", "bags/paper_three_span_20ms.mcap", "MCAP log to publish")
         self.rate = declare(self, "rate", 1.0, "playback speed (1: as recorded; 0: as fast as possible)", 0.0, 1000.0)
         topics = declare(self, "topics", [""], "topics to publish (empty: all)")
-        self.wait_for_subscribers = declare(self, "wait_for_subscribers", 0, "start when every topic has this many subscribers", 0, 100)
+        self.wait_for_subscribers = declare(self, "wait_for_subscribers", 0,
+                                            "start when every topic has this many subscribers", 0, 100)
         self.startup_timeout_s = declare(self, "startup_timeout_s", 30.0, "longest wait for subscribers", 0.1, 3600.0)
         path = Path(self.input)
         if not path.is_file():
@@ -108,7 +110,8 @@ class ReplayNode(VbiNode):
     def run(self) -> int:
         if self.wait_for_subscribers:
             self.spin_until(
-                lambda: all(p.get_subscription_count() >= self.wait_for_subscribers for p in self.publishers_by_topic.values()),
+                lambda: all(p.get_subscription_count() >= self.wait_for_subscribers
+                            for p in self.publishers_by_topic.values()),
                 self.startup_timeout_s, f"{self.wait_for_subscribers} subscriber(s) on every replayed topic",
             )
         topics = len(self.publishers_by_topic)

@@ -262,11 +262,13 @@ class VehicleNode(VbiNode):
             self.spin_until(lambda: self.bridge_saw_recorder is not None, self.startup_timeout_s,
                             "the bridge node to start the run", progress=self.bridge_progress)
             if self.bridge_saw_recorder:
-                self.spin_until(lambda: self.recorder_topics is not None, self.startup_timeout_s, "the recorder's status")
+                self.spin_until(lambda: self.recorder_topics is not None, self.startup_timeout_s,
+                                "the recorder's status")
             self._wait_for_stream_subscribers()
         self.state = "running"
         started = time.monotonic()
-        remaining = self.plan.step_count * self.plan.time_step_s / self.real_time_factor if self.real_time_factor else 0.0
+        remaining = (self.plan.step_count * self.plan.time_step_s / self.real_time_factor
+                     if self.real_time_factor else 0.0)
         try:
             self.spin_until(lambda: self.client.state == "finished", self.step_timeout_s + remaining,
                             "the bridge node's next deflection", progress=self._lockstep_progress,
