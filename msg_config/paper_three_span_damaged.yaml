@@ -1,6 +1,6 @@
 # The paper's deck (msg_config/paper_three_span.yaml) with a damaged middle span, for monitoring studies:
 # span 2's middle half (x 33-46.2 m) over the full width at 70 % of its bending stiffness, and the 25 x 13 basis
-# that damage studies need (README, "Basis and modes": the 9 x 5 paper basis misses the damaged/healthy
+# that damage studies need (docs/validation.md, "Basis and modes": the 9 x 5 paper basis misses the damaged/healthy
 # frequency ratios by up to 3.8e-3, 25 x 13 by at most 6.9e-4). Everything else is the paper scenario's.
 name: paper_three_span_damaged
 description: >
@@ -25,7 +25,7 @@ bridge:
     ratio_a: 0.02
     mode_b: 2
     ratio_b: 0.02
-  damage:                     # README, "The scenario": regions multiply D (E) by their factor
+  damage:                     # docs/validation.md, "The scenario": regions multiply D (E) by their factor
     - x_m: [33.0, 46.2]       # the middle half of span 2 (26.4-52.8 m)
       y_m: [0.0, 10.7]        # the full width
       stiffness_factor: 0.7

@@ -72,7 +72,7 @@ class ModalBasis(_Strict):
 
 #: Named bases: the paper's (9 x 5 terms, 13 modes: its tables), and the smallest found to bring the point
 #: deflections under the paper's vehicle moving at 20 m/s within 0.5 % of a converged thin-plate solution
-#: (bench/convergence_study.py; README, "Basis and modes").
+#: (bench/convergence_study.py; docs/validation.md, "Basis and modes").
 MODAL_BASIS_PRESETS = {
     "paper": {"longitudinal_terms": 9, "transverse_terms": 5, "modes": 13},
     "converged": {"longitudinal_terms": 25, "transverse_terms": 17, "modes": 100},
