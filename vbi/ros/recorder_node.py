@@ -137,7 +137,13 @@ class RecorderNode(VbiNode):
         if status["node"] == "bridge" and status["state"] == "accepted" and RUN not in self.recorded_metadata:
             keys = ("run_id", "vehicles", "traffic", "speed_m_s", "road", "window_steps", "time_step_s",
                     "start_time_s", "step_count", "tyre_names", "gravity_m_s2", "bridge_acceleration_includes_gravity")
-            self.log.add_metadata(RUN, json_record({key: status.get(key) for key in keys}))
+            record = {key: status.get(key) for key in keys}
+            road = status.get("road")
+            if isinstance(road, dict) and isinstance(road.get("road"), dict):
+                # the road section as run (surface, seed, class, ...), as in every log; where its samples went apart
+                record["road"] = road["road"]
+                record["road_samples"] = {key: value for key, value in road.items() if key != "road"}
+            self.log.add_metadata(RUN, json_record(record))
             self.recorded_metadata.add(RUN)
         if status["node"] == "bridge" and "ground_truth" in status and GROUND_TRUTH not in self.recorded_metadata:
             self.log.add_metadata(GROUND_TRUTH, json_record(status["ground_truth"]))
