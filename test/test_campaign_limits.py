@@ -48,10 +48,15 @@ def wait_for(condition, what):
 
 
 def test_memory_stays_flat_over_the_crossings(small_scenario, monkeypatch):
-    """Traced memory when the 24th profile starts is that when the 6th did: nothing is kept per crossing."""
+    """Traced memory when the 24th profile starts is that when the 6th did: nothing is kept per crossing. The
+    road's tile cache (at most vehicle_sim.road._TILE_CACHE_TILES tiles, each profile a new seed's) is emptied
+    before each measurement: it is bounded by design, and would fill over the first profiles."""
+    import vehicle_sim.road
+
     traced = []
 
     def measured(*args, **kwargs):
+        vehicle_sim.road._kept_tile_elevation.cache_clear()
         traced.append(tracemalloc.get_traced_memory()[0])
         return solve_crossings(*args, **kwargs)
 
