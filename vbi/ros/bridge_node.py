@@ -429,7 +429,7 @@ class BridgeNode(VbiNode):
         self._publish_committed(force=True)
         self.state = "finished"
         self._announce(published=self.published, dropped=self._dropped(), statistics=self._statistics())
-        if not self.flush_publishers(self.flush_budget_s(self.step_timeout_s)):
+        if not self.flush_publishers(self.final_flush_s()):
             self.get_logger().warning("some subscribers did not acknowledge every sample before the timeout")
         summary = self.summary()
         write_summary(self.summary_path, summary)

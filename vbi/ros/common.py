@@ -35,6 +35,7 @@ from vbi_common.conventions import QosProfile as QosSpec, config_dir
 from vbi_common.errors import VbiError
 from vbi_common.files import atomic_output
 from vbi_common.latency import CpuLatencyRequest, pin_process
+from vbi_common.node_parameters import NODE_PARAMETERS
 from vbi_common.ros_env import DOMAIN_ID_RANGE, STOP_SIGNALS, fastdds_profile, record_stop_signal
 from vbi_common.threads import single_threaded_blas
 
@@ -299,6 +300,13 @@ class VbiNode(Node):
             self.spin_until(lambda: producer in self.recorder_ended, timeout_s, "the recorder to record the end status")
         except NodeFailure as failure:
             self.get_logger().warning(str(failure))
+
+    def final_flush_s(self) -> float:
+        """The wait for acknowledgements at a run's end: :meth:`flush_budget_s` from the longer of this node's
+        ``step_timeout_s`` and the recorder's default ``finish_timeout_s`` (the silence a recorder waits through for
+        missing messages): a recorder still draining 300 topics is not cut off by a short lockstep timeout."""
+        finish_s = NODE_PARAMETERS["recorder_node"]["finish_timeout_s"].default
+        return self.flush_budget_s(max(self.step_timeout_s, finish_s))
 
     def flush_budget_s(self, base_s: float) -> float:
         """How long to wait for acknowledgements: ``base_s`` plus 0.1 ms per message published (several times what

@@ -285,7 +285,7 @@ class VehicleNode(VbiNode):
         self.status_pub.publish(status_message(node="vehicle", vehicle=self.name, state="finished",
                                                run_id=self.client.run_id, published=self.published,
                                                dropped=self._dropped()))
-        if not self.flush_publishers(self.flush_budget_s(self.step_timeout_s), skip=(self.loads_pub,)):
+        if not self.flush_publishers(self.final_flush_s(), skip=(self.loads_pub,)):
             self.get_logger().warning("some subscribers did not acknowledge every sample before the timeout")
         self.wait_until_recorded(f"vehicle/{self.name}", self.step_timeout_s)
         summary = self.summary()
