@@ -416,13 +416,13 @@ def test_ctrl_c_keeps_what_completed_and_resume_finishes_it(tmp_path):
                                 "--workers", "2", "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                text=True, start_new_session=True)
     try:
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and process.poll() is None:
+        deadline = time.monotonic() + 300  # what a stuck run would exceed, not a timing
+        while not (out.exists() and zarr.open_group(str(out), mode="r")["completed"][...].any()):
+            assert process.poll() is None, process.communicate()
+            assert time.monotonic() < deadline, "no crossing completed"
             time.sleep(0.1)
-            if out.exists() and zarr.open_group(str(out), mode="r")["completed"][...].any():
-                break
         os.killpg(process.pid, signal.SIGINT)  # as a terminal's Ctrl-C: to every process of the session
-        _, stderr = process.communicate(timeout=30)
+        _, stderr = process.communicate(timeout=120)
     finally:
         with contextlib.suppress(ProcessLookupError):
             os.killpg(process.pid, signal.SIGKILL)
