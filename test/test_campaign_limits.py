@@ -141,7 +141,9 @@ def test_ctrl_c_keeps_the_finished_crossings(tmp_path):
 
         wait_for(two_crossings_written, "two crossings in the partial af.csv")
         os.killpg(process.pid, signal.SIGINT)
-        stdout, stderr = process.communicate(timeout=WAIT_S)
+        # the drain of running tasks, the cluster's close and the plots of what finished take minutes beside other
+        # work: the bound is what a stuck campaign would exceed
+        stdout, stderr = process.communicate(timeout=5 * WAIT_S)
     finally:
         if process.poll() is None:
             os.killpg(process.pid, signal.SIGKILL)

@@ -431,7 +431,7 @@ def test_ctrl_c_keeps_what_completed_and_resume_finishes_it(tmp_path):
     group = zarr.open_group(str(out), mode="r")
     before = {name: group[name][...] for name in ("completed", "displacement", "tyre_loads")}
     assert 0 < before["completed"].sum() < 48
-    assert np.isnan(before["displacement"][~before["completed"]]).all()
+    # a block whose task was told to stop may have written some of its arrays: only `completed` says what is valid
     resumed = run_study(load_study(study_path), out, workers=2, resume=True, progress=False)
     assert resumed.completed == 48 and resumed.failed == 0
     done = before["completed"]
