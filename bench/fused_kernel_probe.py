@@ -32,6 +32,7 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 from bridge_sim.response import BridgeHalf  # noqa: E402
+from timing import median_seconds  # noqa: E402
 from vbi.coupling import build_crossing_model, solve_crossings  # noqa: E402
 from vbi_common.scenario import load_scenario  # noqa: E402
 from vehicle_sim.crossing import VehicleHalf  # noqa: E402
@@ -233,15 +234,6 @@ def vehicle_inputs(half, start, deflection, rate, state):
             np.empty(deflection.shape[1:])]
 
 
-def median_time(function, repeats):
-    samples = []
-    for _ in range(repeats):
-        begin = time.perf_counter()
-        function()
-        samples.append(time.perf_counter() - begin)
-    return statistics.median(samples)
-
-
 def relative(a, b):
     return float(np.abs(a - b).max() / np.abs(b).max())
 
@@ -300,7 +292,7 @@ def main() -> None:
     for index in range(arguments.rounds):
         names = list(runs) if index % 2 == 0 else list(runs)[::-1]
         for name in names:
-            times[name].append(median_time(runs[name], 3))
+            times[name].append(median_seconds(runs[name], 3, warm_up=False))
     for name in ("bridge fused", "vehicle fused", "vehicle real"):
         numpy_s, fused_s = times[name.split()[0] + " numpy"], times[name]
         ratios = sorted(a / b for a, b in zip(numpy_s, fused_s))
