@@ -3,7 +3,7 @@ iteration (vbi/protocol.py BridgeSession) over per-vehicle deflection/loads topi
 Asserts nothing.
 
 * W = whole crossing, one vehicle (msg_config/paper_three_span.yaml, 20 m/s), the nodes on the CPUs `vbi run`
-  gives them (the ``cpu`` parameter, vbi_common.latency.run_cpus) and the bridge's default window_parts,
+  gives them (the ``cpu`` parameter, vbi.ros.latency.run_cpus) and the bridge's default window_parts,
   alternating with window_parts 2 and with the nodes not pinned: the bridge node's lockstep time
   (summary "statistics"/"lockstep_wall_s": from the start of the iteration to the last commit) against
   solve_crossings(model, [20.0], window_steps=0) in-process, measured just before and after each ROS run (the
@@ -40,8 +40,8 @@ from pathlib import Path
 from ros_round_trip import round_trip_us
 
 from vbi.coupling import build_crossing_model, solve_crossings, solve_traffic
-from vbi_common.latency import run_cpus
-from vbi_common.ros_env import DomainLease, localhost_environment
+from vbi.ros.latency import run_cpus
+from vbi.ros.ros_env import DomainLease, localhost_environment
 from vbi_common.scenario import load_scenario
 from vbi_common.threads import single_threaded_blas
 

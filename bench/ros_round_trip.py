@@ -18,8 +18,8 @@ from sensor_msgs.msg import JointState
 
 from vbi.ros.common import make_executor, ros_qos
 from vbi.ros.lockstep import encode_window
+from vbi.ros.ros_env import DomainLease, localhost_environment
 from vbi_common.conventions import LockstepKey, load_conventions
-from vbi_common.ros_env import DomainLease, localhost_environment
 
 REQUEST, RESPONSE = "/bench/round_trip/request", "/bench/round_trip/response"
 DISCOVERY_TIMEOUT_S = 30.0

@@ -1,6 +1,6 @@
 """ros2 launch vbi vbi_run.launch.py [speed_m_s:=20.0] [window_steps:=-1] [bag:=run.mcap] [scenario:=...]
 
-What `vbi run` does, for users with a ROS 2 install: the nodes of a run (vbi_common/run_nodes.py, shared with
+What `vbi run` does, for users with a ROS 2 install: the nodes of a run (vbi/ros/run_nodes.py, shared with
 `vbi run`), each its own process, with the parameters of msg_config/vbi_nodes.params.yaml and those a run
 sets. Set ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and your own ROS_DOMAIN_ID to keep the traffic on this machine.
 """
@@ -15,7 +15,7 @@ from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-from vbi_common.run_nodes import LAUNCH_ARGUMENTS, RUN_NODES, default, launch_parameters
+from vbi.ros.run_nodes import LAUNCH_ARGUMENTS, RUN_NODES, default, launch_parameters
 
 
 def generate_launch_description():

@@ -4,7 +4,7 @@ from pathlib import Path
 
 import pytest
 
-from vbi_common.ros_env import DomainLease, localhost_environment
+from vbi.ros.ros_env import DomainLease, localhost_environment
 from vbi_common.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -1,4 +1,4 @@
-"""The CPU wake-up latency request the lockstep nodes hold and the CPUs they run on (vbi_common/latency.py)."""
+"""The CPU wake-up latency request the lockstep nodes hold and the CPUs they run on (vbi/ros/latency.py)."""
 
 import os
 import struct
@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from vbi_common.latency import CpuLatencyRequest, run_cpus
+from vbi.ros.latency import CpuLatencyRequest, run_cpus
 
 
 def test_cpu_latency_request_holds_the_value_and_fails_softly(tmp_path):
@@ -38,7 +38,7 @@ def test_run_cpus_give_the_bridge_and_each_vehicle_a_cpu():
 
 PINNED = """
 import os, sys, threading, time
-from vbi_common.latency import pin_process
+from vbi.ros.latency import pin_process
 stop = threading.Event()
 early = threading.Thread(target=stop.wait)  # a thread started before the pin, as rclpy's and DDS's are
 early.start()

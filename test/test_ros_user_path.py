@@ -17,8 +17,8 @@ import yaml
 from test.conftest import ROOT
 from vbi.cli import build_parser
 from vbi.ros.run import RunRequest, SuiteRun
+from vbi.ros.run_nodes import LAUNCH_ARGUMENTS, RUN_NODES, launch_parameters
 from vbi_common.node_parameters import NODE_PARAMETERS, check_parameter
-from vbi_common.run_nodes import LAUNCH_ARGUMENTS, RUN_NODES, launch_parameters
 
 PARAMS = "msg_config/vbi_nodes.params.yaml"
 
@@ -170,5 +170,5 @@ def test_the_run_description_is_what_vbi_run_and_the_launch_file_use(paper_scena
     assert bridge == {"wait_for_subscribers": 1, "scenario": "<scenario>", "window_steps": "<window_steps>"}
     # the launch file (untested here: no launch wheel) builds its nodes from the same description
     launch = (ROOT / "launch/vbi_run.launch.py").read_text()
-    assert "from vbi_common.run_nodes import LAUNCH_ARGUMENTS, RUN_NODES" in launch
+    assert "from vbi.ros.run_nodes import LAUNCH_ARGUMENTS, RUN_NODES" in launch
     assert "for node in RUN_NODES" in launch

@@ -224,8 +224,8 @@ def test_the_quick_start_leaves_the_domain_to_vbi_run():
 def test_vbi_run_leases_a_domain_only_when_none_is_set(monkeypatch, tmp_path):
     """What the README's quick start says: without ROS_DOMAIN_ID vbi run leases one (held: another lease gets
     another domain); with it, the user's domain is used and nothing is leased."""
+    from vbi.ros.ros_env import DomainLease
     from vbi.ros.run import RunRequest, SuiteRun
-    from vbi_common.ros_env import DomainLease
 
     request = RunRequest(scenario=ROOT / "msg_config/paper_three_span.yaml", speed_m_s=20.0, bag=tmp_path / "b.mcap")
     monkeypatch.delenv("ROS_DOMAIN_ID", raising=False)

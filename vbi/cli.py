@@ -765,7 +765,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--road", choices=("smooth", "rough"), help="road surface (default: the scenario's)")
     run.add_argument("--seed", type=_seed, help="road profile seed (default: the scenario's)")
     run.add_argument("--window-steps", type=_window_steps, help="coupling window W (default: the scenario's)")
-    from vbi_common.run_nodes import default, run_node
+    from vbi.ros.run_nodes import default, run_node
 
     run.add_argument("--no-low-latency", dest="low_latency", action="store_false",
                      help="do not hold the CPU wake-up latency request (/dev/cpu_dma_latency) while running")

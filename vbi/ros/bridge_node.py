@@ -12,7 +12,7 @@ committed data is ever published.
 from __future__ import annotations
 
 if __name__ == "__main__":  # before the heavy imports: a signal during start-up is recorded, not a traceback
-    from vbi_common.ros_env import catch_stop_signals
+    from vbi.ros.ros_env import catch_stop_signals
 
     catch_stop_signals()
 

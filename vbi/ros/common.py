@@ -31,12 +31,12 @@ from rclpy.qos import (
 )
 from rclpy.signals import SignalHandlerOptions
 
+from vbi.ros.latency import CpuLatencyRequest, pin_process
+from vbi.ros.ros_env import DOMAIN_ID_RANGE, STOP_SIGNALS, fastdds_profile, record_stop_signal
 from vbi_common.conventions import QosProfile as QosSpec, config_dir
 from vbi_common.errors import VbiError
 from vbi_common.files import atomic_output
-from vbi_common.latency import CpuLatencyRequest, pin_process
 from vbi_common.node_parameters import NODE_PARAMETERS
-from vbi_common.ros_env import DOMAIN_ID_RANGE, STOP_SIGNALS, fastdds_profile, record_stop_signal
 from vbi_common.threads import single_threaded_blas
 
 NANOSECONDS = 1_000_000_000
@@ -133,7 +133,7 @@ class NodeInterrupted(VbiError, RuntimeError):
     """SIGINT or SIGTERM arrived; the node finishes cleanly (status, flush, summary) and exits 128 + signal."""
 
 
-_SIGNAL = STOP_SIGNALS  # shared with vbi_common.ros_env.catch_stop_signals, installed before the heavy imports
+_SIGNAL = STOP_SIGNALS  # shared with vbi.ros.ros_env.catch_stop_signals, installed before the heavy imports
 _on_signal = record_stop_signal
 
 
@@ -219,7 +219,7 @@ class VbiNode(Node):
 
     def hold_low_latency(self, enabled: bool) -> None:
         """The ``low_latency`` parameter: hold a 0 us CPU wake-up latency request for the node's lifetime
-        (:mod:`vbi_common.latency`); without permission the node runs on and says so once."""
+        (:mod:`vbi.ros.latency`); without permission the node runs on and says so once."""
         if not enabled:
             return
         self.latency_request = CpuLatencyRequest(0)
@@ -228,7 +228,7 @@ class VbiNode(Node):
                                    "lockstep runs slower (grant write access to it, or set low_latency false)")
 
     def pin_cpu(self, cpu: int) -> None:
-        """The ``cpu`` parameter: this process on that CPU only (:func:`vbi_common.latency.pin_process`)."""
+        """The ``cpu`` parameter: this process on that CPU only (:func:`vbi.ros.latency.pin_process`)."""
         pin_process(cpu)
         if cpu >= 0:
             self.get_logger().info(f"running on CPU {cpu}")

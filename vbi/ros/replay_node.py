@@ -14,7 +14,7 @@ how many messages it replayed and exits 128 + signal.
 from __future__ import annotations
 
 if __name__ == "__main__":  # before the heavy imports: a signal during start-up is recorded, not a traceback
-    from vbi_common.ros_env import catch_stop_signals
+    from vbi.ros.ros_env import catch_stop_signals
 
     catch_stop_signals()
 

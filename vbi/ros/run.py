@@ -27,12 +27,12 @@ import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from vbi.ros.latency import run_cpus
+from vbi.ros.ros_env import DomainLease, localhost_environment
+from vbi.ros.run_nodes import RUN_NODES, default
 from vbi_common.errors import InputError, VbiError
 from vbi_common.files import OutputLock, check_output_file, incomplete_path, lock_path, recording_path
-from vbi_common.latency import run_cpus
 from vbi_common.node_parameters import check_parameter
-from vbi_common.ros_env import DomainLease, localhost_environment
-from vbi_common.run_nodes import RUN_NODES, default
 
 _STOP_GRACE_S = 10.0
 
