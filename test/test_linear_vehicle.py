@@ -8,7 +8,7 @@ import pytest
 
 from test.test_vehicle import TABLE_2
 from vbi.coupling import build_crossing_model, solve_crossings
-from vbi_common.conventions import GRAVITY_M_S2
+from vbi_common.constants import GRAVITY_M_S2
 from vbi_common.errors import ScenarioError
 from vbi_common.scenario import parse_scenario, read_yaml, with_sections
 from vehicle_sim.models import vehicle_from_config

@@ -7,7 +7,7 @@ import re
 import pytest
 
 from test.conftest import PAPER_SCENARIO, ROOT
-from vbi_common.conventions import GRAVITY_M_S2
+from vbi_common.constants import GRAVITY_M_S2
 from vbi_common.scenario import (
     ConstantForceVehicle,
     LinearTyre,

@@ -15,7 +15,7 @@ from test.cli_support import run_cli
 from test.conftest import PAPER_SCENARIO
 from test.reference_beam import piecewise_ei, static_deflection as exact_static_deflection
 from vbi.preflight import checked_crossing_model, checked_modal_model, static_deflection
-from vbi_common.conventions import GRAVITY_M_S2
+from vbi_common.constants import GRAVITY_M_S2
 from vbi_common.errors import ScenarioError
 from vbi_common.scenario import parse_scenario, read_yaml
 

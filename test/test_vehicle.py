@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from vbi_common.conventions import GRAVITY_M_S2
+from vbi_common.constants import GRAVITY_M_S2
 from vbi_common.scenario import ConstantForceVehicle, SprungMassVehicle
 from vehicle_sim.integrators import VehicleIntegrator
 from vehicle_sim.models import constant_force_vehicle, sprung_mass_vehicle, vehicle_from_config

@@ -179,7 +179,7 @@ def static_deflection(modal_model, bridge, vehicles=(), tyre_y_m=()) -> StaticDe
     ``tyre_y_m``, in order) moved alone across the deck in steps of a 40th of the shortest span, the largest."""
     from bridge_sim.modal import uniform_load_modal_forces
     from bridge_sim.response import static_deflection_history
-    from vbi_common.conventions import GRAVITY_M_S2
+    from vbi_common.constants import GRAVITY_M_S2
 
     supports = np.asarray(bridge.support_positions_m)
     spans = np.diff(supports)

@@ -19,8 +19,6 @@ from vbi_common.errors import ScenarioError
 from vbi_common.scenario import read_yaml_file
 
 PACKAGE = "vbi"
-#: Standard gravity [m/s^2]: the static loads, and what an accelerometer reading adds to a + g.
-GRAVITY_M_S2 = 9.81
 SENSOR_QUANTITIES = ("displacement", "velocity", "acceleration")
 #: A vehicle's own streams: Imu of the body and axles (vehicles with those DOFs), its DOFs and its tyre loads.
 VEHICLE_STREAMS = ("body", "front_axle", "rear_axle", "dofs", "tyre_loads")

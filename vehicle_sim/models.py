@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from vbi_common.conventions import GRAVITY_M_S2
+from vbi_common.constants import GRAVITY_M_S2
 from vbi_common.scenario import ConstantForceVehicle, LinearVehicleModel, SevenDofVehicle, SprungMassVehicle
 from vehicle_sim.vehicle import LinearVehicle, Tyre, gravity_static_loads
 

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vbi_common.conventions import GRAVITY_M_S2
+from vbi_common.constants import GRAVITY_M_S2
 
 
 @dataclass(frozen=True)

@@ -23,7 +23,7 @@ from mcap_ros2.decoder import DecoderFactory
 
 from vbi.ground_truth import RUN, decoded
 from vbi.ros.mcap_log import read_metadata
-from vbi_common.conventions import GRAVITY_M_S2
+from vbi_common.constants import GRAVITY_M_S2
 from vbi_common.errors import InputError
 from vbi_common.files import atomic_output
 

@@ -29,7 +29,8 @@ from vbi.ros.batch_serializer import PUBLISH_SLICE_STEPS, BatchSerializer, Commi
 from vbi.ros.common import NodeFailure, VbiNode, resolve_config_path, ros_qos, run_node, write_summary
 from vbi.ros.lockstep import MessageClock, decode_message, decode_status, encode_message, hello_status, status_message
 from vbi.ros.parameters import declare_from_table
-from vbi_common.conventions import GRAVITY_M_S2, IMU_STREAM_DOFS, load_conventions, vehicle_streams
+from vbi_common.constants import GRAVITY_M_S2
+from vbi_common.conventions import IMU_STREAM_DOFS, load_conventions, vehicle_streams
 from vbi_common.crossing import check_time_step, plan_traffic, vehicle_motion
 from vbi_common.errors import InputError
 from vbi_common.scenario import load_scenario, with_overrides
