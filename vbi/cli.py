@@ -379,8 +379,8 @@ def command_simulate(args: argparse.Namespace) -> int:
     """vbi simulate: one crossing by the iterative procedure of Figure 4; AF per point."""
     from bridge_sim.response import static_deflection_history
     from vbi.coupling import solve_crossings, solve_traffic
+    from vbi.measurement import simulate_summary
     from vbi.preflight import checked_crossing_model
-    from vbi.studies import simulate_summary
 
     plot_path = _output_path(args.plot, ".png") if args.plot else None
     scenario = _scenario_for_run(args)

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vbi.coupling import CrossingModel, CrossingResult, build_crossing_model, solve_crossings
+from vbi.coupling import CrossingModel, build_crossing_model, solve_crossings
 from vbi.execution import check_workers, sigint_deferred
 from vbi_common.errors import InputError
 from vbi_common.files import atomic_output
@@ -76,34 +76,6 @@ def parse_speed_range(text: str) -> np.ndarray:
 def speed_parameter(speeds_m_s: np.ndarray, span_length_m: float, first_frequency_hz: float) -> np.ndarray:
     """sigma = V / (2 l f_1) of eq 20."""
     return np.asarray(speeds_m_s) / (2.0 * span_length_m * first_frequency_hz)
-
-
-def simulate_summary(result: CrossingResult) -> dict:
-    """The JSON document of ``vbi simulate`` (deflections downward, positive)."""
-    dynamic = result.max_dynamic_deflection_m
-    static = result.static_max_deflection_m
-    contact_loss = result.contact_loss
-    vehicles = [{"name": motion.name, "speed_m_s": motion.speed_m_s,
-                 "direction": "+x" if motion.direction > 0 else "-x",
-                 "entry_time_s": motion.entry_time_s} for motion in result.plan.vehicles]
-    return {
-        "speed_m_s": vehicles[0]["speed_m_s"] if len(vehicles) == 1 else None,
-        "vehicles": vehicles,
-        "iterations": result.iterations,
-        "residual": result.residual,
-        "contact_loss": None if contact_loss is None else {"tyre": contact_loss[0], "time_s": contact_loss[1]},
-        "points": [
-            {
-                "id": point.id,
-                "x_m": point.x_m,
-                "y_m": point.y_m,
-                "max_static_deflection_m": float(static[index]),
-                "max_dynamic_deflection_m": float(dynamic[index]),
-                "amplification_factor": float(dynamic[index] / static[index]),
-            }
-            for index, point in enumerate(result.model.points)
-        ],
-    }
 
 
 #: The one-BLAS-thread limit of this process while it solves crossings (a worker's, for its life).

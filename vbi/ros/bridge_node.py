@@ -30,6 +30,7 @@ from std_msgs.msg import String
 from bridge_sim.response import BridgeHalf, point_response
 from vbi.coupling import build_crossing_model, static_envelope
 from vbi.ground_truth import modal_ground_truth
+from vbi.measurement import PointSensors, point_maxima, points_table
 from vbi.protocol import BridgeSession, Finish, ProtocolError, check_hello, crossing_windows
 from vbi.ros.batch_serializer import PUBLISH_SLICE_STEPS, BatchSerializer, CommittedBatch, publish_samples
 from vbi.ros.common import (
@@ -51,7 +52,6 @@ from vbi_common.crossing import plan_traffic
 from vbi_common.errors import VbiError
 from vbi_common.node_parameters import check_suite_points
 from vbi_common.scenario import Road, load_scenario, with_overrides
-from vbi_common.sensor_noise import sensor_noise
 
 #: Message type and varying field of each sensor quantity (vertical, z up).
 SENSOR_MESSAGES = {"displacement": (Vector3Stamped, "vector.z"), "velocity": (TwistStamped, "twist.linear.z"),
@@ -248,8 +248,8 @@ class BridgeNode(VbiNode):
             "plan": plan, "windows": windows, "clock": MessageClock(plan.start_time_s, scenario.solver.time_step_s),
             "tyre_names": self.tyre_names,
             "committed": CommittedBatch(), "pending": deque(), "static": static_envelope(self.crossing_model, motions),
-            "max_down": np.full(len(self.points), -np.inf),
-            "noise": self._noise(plan.step_count // self.scenario.sensor_decimation + 1),
+            "sensors": PointSensors.for_run(scenario, plan.own_step_count, plan.step_count,
+                                            self.gravity_in_acceleration),
             "wall_start": None, "answered": False, "speed_m_s": speed,
         }
         self.session = BridgeSession(
@@ -293,11 +293,6 @@ class BridgeNode(VbiNode):
     def _subscribers_ready(self) -> bool:
         """Every awaited publisher has its subscribers."""
         return all(publisher.get_subscription_count() >= count for publisher, count in self.awaited)
-
-    def _noise(self, count: int) -> dict:
-        """The run's sensor noise per (point id, quantity), ``count`` samples (:func:`sensor_noise`)."""
-        return sensor_noise(self.scenario.sensors.noise, self.scenario.sensors.sample_rate_hz,
-                            [point.id for point in self.points], count)
 
     # --- lockstep --------------------------------------------------------------------------------------
     def _start(self) -> None:
@@ -368,34 +363,16 @@ class BridgeNode(VbiNode):
         run = self.active
         self._heartbeat()
         response = point_response(self.model, modal_states, modal_forces, self.point_shapes)
-        own = samples <= run["plan"].own_step_count
-        if np.any(own):
-            run["max_down"] = np.maximum(run["max_down"], np.max(-response.displacement_m[own], axis=0))
-        decimation = self.scenario.sensor_decimation
-        chosen = own & (samples % decimation == 0)
-        if not np.any(chosen):
+        measured = run["sensors"].observe(samples, response)
+        if measured.samples.size == 0:
             return
-        rows = np.flatnonzero(chosen)
-        times = run["clock"].stamp_ns(samples[chosen])
-        index = samples[chosen] // decimation
-        gravity = GRAVITY_M_S2 if self.gravity_in_acceleration else 0.0
-        series = {"displacement": response.displacement_m[rows], "velocity": response.velocity_m_s[rows],
-                  "acceleration": response.acceleration_m_s2[rows]}
+        times = run["clock"].stamp_ns(measured.samples)
+        measured.check_finite(times[0] / 1e9)
         streams = []
-        for column, point in enumerate(self.points):
-            for quantity in SENSOR_QUANTITIES:
-                values = series[quantity][:, column]
-                noise = run["noise"].get((point.id, quantity))
-                if noise is not None:
-                    values = values + noise[index]
-                if quantity == "acceleration":
-                    values = values + gravity
-                self._heartbeat()
-                if not np.all(np.isfinite(values)):
-                    raise NodeFailure(f"non-finite {quantity} at point {point.id} from t = {times[0] / 1e9:g} s; "
-                                      "nothing of it was published")
-                publisher, topic, serializer = self.sensor_streams[(point.id, quantity)]
-                streams.append((publisher, topic, serializer.serialize(times, values)))
+        for key, values in measured.values.items():
+            self._heartbeat()
+            publisher, topic, serializer = self.sensor_streams[key]
+            streams.append((publisher, topic, serializer.serialize(times, values)))
         streams.append((self.clock_pub, self.conventions.clock.topic, self.clock_serializer.serialize(times, [])))
         publish_samples(streams, self.published, lambda sample: self._pace(int(times[sample])))
         self.last_message = time.monotonic()
@@ -453,12 +430,7 @@ class BridgeNode(VbiNode):
 
     def summary(self) -> dict:
         run = self.active or {}
-        points = []
-        if run:
-            for index, point in enumerate(self.points):
-                static, dynamic = float(run["static"][index]), float(run["max_down"][index])
-                points.append({"id": point.id, "x_m": point.x_m, "y_m": point.y_m, "max_static_deflection_m": static,
-                               "max_dynamic_deflection_m": dynamic, "amplification_factor": dynamic / static})
+        points = point_maxima(self.points, run["static"], run["sensors"].max_deflection_m) if run else []
         return {"node": "bridge", "state": self.state, "run_id": self.run_id, "speed_m_s": run.get("speed_m_s"),
                 "vehicles": self.vehicle_names, "points": points, "published": self.published,
                 "dropped": self._dropped(), "statistics": self._statistics()}
@@ -535,17 +507,6 @@ class BridgeNode(VbiNode):
         write_summary(self.summary_path, {**self.summary(), "reason": reason})
         self.flush_publishers(self.flush_budget_s(1.0))
         return 1
-
-
-def points_table(points: list[dict]) -> list[str]:
-    """The per-point lines of a summary, as ``vbi run`` prints them: static and dynamic maxima (mm, down), AF."""
-    lines = [f"{'point':>5}  {'x_m':>7}  {'y_m':>6}  {'static_mm':>9}  {'dynamic_mm':>10}  {'AF':>7}"]
-    for point in points:
-        lines.append(f"{point['id']:>5}  {point['x_m']:>7.2f}  {point['y_m']:>6.2f}  "
-                     f"{1e3 * point['max_static_deflection_m']:>9.4f}  "
-                     f"{1e3 * point['max_dynamic_deflection_m']:>10.4f}  "
-                     f"{point['amplification_factor']:>7.4f}")
-    return lines
 
 
 def main(args=None) -> int:
