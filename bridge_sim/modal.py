@@ -22,6 +22,7 @@ from bridge_sim.beam_functions import (
     interval_overlap_integrals,
     overlap_integrals,
 )
+from vbi_common.choices import BRIDGE_MODEL
 from vbi_common.scenario import Bridge, Damping, ExplicitDamping, ModalDamping, RayleighDamping
 
 FLEXURAL = "flexural"
@@ -314,14 +315,14 @@ def continuous_beam_modal_model(bridge: Bridge, modes: int | None = None) -> Con
 
 
 def bridge_modal_model(
-    bridge: Bridge, model: str = "plate", terms: tuple[int, int] | None = None
+    bridge: Bridge, model: str = BRIDGE_MODEL.default, terms: tuple[int, int] | None = None
 ) -> PlateModalModel | ContinuousBeamModalModel:
     """The deck's modal model by name: 'plate' (Rayleigh–Ritz, eqs 12–14) or 'beam' (Table 1)."""
     if model == "plate":
         return plate_modal_model(bridge, terms)
     if model == "beam":
         return continuous_beam_modal_model(bridge)
-    raise ValueError(f"model must be 'plate' or 'beam', got {model!r}")
+    raise ValueError(f"model must be one of {', '.join(BRIDGE_MODEL.choices)}, got {model!r}")
 
 
 def modal_assurance(shapes_a: np.ndarray, shapes_b: np.ndarray) -> np.ndarray:

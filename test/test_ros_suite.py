@@ -19,7 +19,8 @@ from rosbags.highlevel import AnyReader
 from test.conftest import PAPER_SCENARIO
 from test.ros_support import sensor_series, vbi_run
 from vbi.coupling import build_crossing_model, solve_crossings
-from vbi_common.conventions import SENSOR_QUANTITIES, load_conventions
+from vbi_common.choices import SENSOR_QUANTITIES
+from vbi_common.conventions import load_conventions
 
 SPEED = 40.0
 

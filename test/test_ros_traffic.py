@@ -16,7 +16,8 @@ from mcap.reader import make_reader
 from test.conftest import PAPER_SCENARIO
 from test.ros_support import sensor_series
 from vbi.coupling import build_crossing_model, solve_traffic
-from vbi_common.conventions import SENSOR_QUANTITIES, load_conventions
+from vbi_common.choices import SENSOR_QUANTITIES
+from vbi_common.conventions import load_conventions
 from vbi_common.files import incomplete_path
 from vbi_common.scenario import load_scenario, with_overrides
 

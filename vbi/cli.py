@@ -14,9 +14,11 @@ import signal
 import sys
 from pathlib import Path
 
+from vbi_common.choices import BRIDGE_MODEL, ROAD_CLASS, VEHICLE_DAMPING_SCALE
 from vbi_common.errors import InputError, VbiError
-from vbi_common.node_parameters import MAX_SEED, NODE_PARAMETERS
+from vbi_common.node_parameters import NODE_PARAMETERS
 from vbi_common.scenario import SINGLE_VEHICLE_NAME, Scenario, load_scenario, with_overrides
+from vbi_common.scenario_limits import MAX_SEED
 
 if multiprocessing.current_process().name != "MainProcess":
     # a process this command spawned (a local Dask cluster's worker runs the command's main module first, named by
@@ -442,8 +444,7 @@ def command_campaign(args: argparse.Namespace) -> int:
     if out_dir.exists() and not out_dir.is_dir():
         raise InputError(f"--out: {args.out!r} exists and is not a directory")
     check_output_folder(out_dir if out_dir.is_dir() else out_dir.parent, "--out")
-    if not (0.0 <= args.vehicle_damping_scale <= 10.0):
-        raise InputError(f"--vehicle-damping-scale: must be in [0, 10], got {args.vehicle_damping_scale:g}")
+    VEHICLE_DAMPING_SCALE.check(args.vehicle_damping_scale, "--vehicle-damping-scale")
     scenario = load_scenario(args.scenario)
     if scenario.traffic is not None:
         raise InputError(f"{args.scenario}: a campaign sweeps the speed of one vehicle (vehicle:); this scenario has a "
@@ -655,7 +656,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     modes.add_argument("scenario", help="scenario YAML file, e.g. msg_config/paper_three_span.yaml")
     modes.add_argument("--terms", type=_terms, help="Rayleigh–Ritz terms IxJ of eq 12 (default: the scenario's)")
-    modes.add_argument("--model", choices=("plate", "beam"), default="plate", help="bridge model (default plate)")
+    modes.add_argument("--model", choices=BRIDGE_MODEL.choices, default=BRIDGE_MODEL.default,
+                       help=f"bridge model (default {BRIDGE_MODEL.default})")
     modes.add_argument("--json", action="store_true", help="print JSON instead of a table")
     modes.add_argument("--baseline", metavar="HEALTHY.yaml",
                        help="pair each mode with this scenario's by MAC (dense grid and sensor points); report the "
@@ -686,7 +688,7 @@ def build_parser() -> argparse.ArgumentParser:
     road.add_argument("--seed", type=_seed, default=0, help="random seed (default 0)")
     road.add_argument("--out", required=True, metavar="FILE.csv", help="output CSV")
     road.add_argument(
-        "--class", dest="road_class", choices=("good", "ordinary", "damaged", *"ABCDEFGH"),
+        "--class", dest="road_class", choices=ROAD_CLASS.choices,
         help="roughness class: the paper's (§2.4) or ISO 8608 A-H (default: the scenario's)",
     )
     road.add_argument("--plot", metavar="FILE.png", help="profiles, PSD vs eq 16 and coherence vs eq 19")
@@ -705,7 +707,8 @@ def build_parser() -> argparse.ArgumentParser:
     simulate.add_argument("--window-steps", type=_window_steps,
                           help="coupling window W in steps (1 = step by step; default: the scenario's, "
                                "0 = whole crossing)")
-    simulate.add_argument("--model", choices=("plate", "beam"), default="plate", help="bridge model (default plate)")
+    simulate.add_argument("--model", choices=BRIDGE_MODEL.choices, default=BRIDGE_MODEL.default,
+                          help=f"bridge model (default {BRIDGE_MODEL.default})")
     simulate.add_argument("--point", type=int, default=2, help="sensor point for --plot (default 2)")
     simulate.add_argument("--json", action="store_true", help="print JSON instead of a table")
     simulate.add_argument("--plot", metavar="FILE.png", help="time histories and mode contributions (Figure 11)")
@@ -726,7 +729,7 @@ def build_parser() -> argparse.ArgumentParser:
     campaign.add_argument("--road", choices=("smooth", "rough"), help="road surface (default: the scenario's)")
     campaign.add_argument("--profiles", type=int, default=20, help="road profiles on a rough road (default 20)")
     campaign.add_argument("--seed", type=_seed, help="seed of the first profile (default: the scenario's)")
-    campaign.add_argument("--vehicle-damping-scale", type=float, default=1.0,
+    campaign.add_argument("--vehicle-damping-scale", type=float, default=VEHICLE_DAMPING_SCALE.default,
                           help="factor on every vehicle damper (Figure 15(c) uses 0.1)")
     campaign.add_argument("--out", required=True, metavar="DIR", help="output folder")
     _add_execution_options(campaign, "(default: this machine's cores)",

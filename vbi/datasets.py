@@ -39,9 +39,8 @@ from vbi.study_size import (
     check_study_size,
     study_size,
 )
-from vbi_common.conventions import SENSOR_QUANTITIES
+from vbi_common.choices import SENSOR_QUANTITIES
 from vbi_common.errors import InputError, ScenarioError
-from vbi_common.node_parameters import MAX_SEED, MAX_SPEED_M_S, MIN_SPEED_M_S
 from vbi_common.scenario import (
     Scenario,
     SensorNoise,
@@ -49,6 +48,7 @@ from vbi_common.scenario import (
     parse_scenario,
     read_yaml_file,
 )
+from vbi_common.scenario_limits import MAX_SEED, MAX_SPEED_M_S, MIN_SPEED_M_S
 from vbi_common.sensor_noise import sensor_noise
 
 #: Most crossings of a study (a store of about 1.7 TB at the paper's scenario at 15-30 m/s; its size is checked

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vbi_common.choices import BRIDGE_MODEL
 from vbi_common.crossing import crossing_step_count
 from vbi_common.errors import InputError, ScenarioError
 from vbi_common.scenario import Scenario, Temperature, with_overrides
@@ -215,7 +216,7 @@ def _softest_region(bridge, x_m: float, y_m: float) -> int:
     return min(covering or range(len(regions)), key=lambda index: regions[index].stiffness_factor)
 
 
-def check_linear_validity(scenario: Scenario, modal_model, source: str, bridge_model: str = "plate",
+def check_linear_validity(scenario: Scenario, modal_model, source: str, bridge_model: str = BRIDGE_MODEL.default,
                           vehicles=(), tyre_y_m=()) -> StaticDeflection:
     """Refuse a state the linear model cannot stand behind (docs/validity.md): the deck's static deflection under
     its own weight and the vehicles' (:func:`static_deflection`) beyond span / MIN_SPAN_OVER_DEFLECTION. The line
@@ -276,7 +277,7 @@ def _model_error(error: Exception, source: str) -> ScenarioError:
     return ScenarioError(message if message.startswith(source) else f"{source}: {message}")
 
 
-def checked_modal_model(scenario: Scenario, source: str, bridge_model: str = "plate"):
+def checked_modal_model(scenario: Scenario, source: str, bridge_model: str = BRIDGE_MODEL.default):
     """The deck's modal model, any failure of it a ScenarioError naming the file."""
     from bridge_sim.modal import bridge_modal_model
 
@@ -289,7 +290,7 @@ def checked_modal_model(scenario: Scenario, source: str, bridge_model: str = "pl
     return model
 
 
-def checked_crossing_model(scenario: Scenario, source: str, speeds_m_s, bridge_model: str = "plate",
+def checked_crossing_model(scenario: Scenario, source: str, speeds_m_s, bridge_model: str = BRIDGE_MODEL.default,
                            damping_scale: float = 1.0, integration_method: str = "exact",
                            speed_option: str = "--speed-m-s"):
     """:func:`vbi.coupling.build_crossing_model` after the size check of the slowest of ``speeds_m_s``; every

@@ -26,10 +26,12 @@ import numpy as np
 
 from vbi.coupling import CrossingModel, build_crossing_model, solve_crossings
 from vbi.execution import check_workers, sigint_deferred
+from vbi_common.choices import BRIDGE_MODEL
 from vbi_common.errors import InputError
 from vbi_common.files import atomic_output
-from vbi_common.node_parameters import MAX_SEED, NODE_PARAMETERS
+from vbi_common.node_parameters import NODE_PARAMETERS
 from vbi_common.scenario import Scenario
+from vbi_common.scenario_limits import MAX_SEED
 from vbi_common.threads import single_threaded_blas
 
 #: Most speeds of a campaign: summary.json and the plots hold every speed (a step of 0.0035 m/s over the
@@ -264,7 +266,7 @@ def run_campaign(
             from vbi.execution import SCHEDULER_TIMEOUT_S, dask_client
 
             client = stack.enter_context(dask_client(scheduler, workers, scheduler_timeout_s or SCHEDULER_TIMEOUT_S))
-        model = build_crossing_model(scenario, "plate", damping_scale)
+        model = build_crossing_model(scenario, BRIDGE_MODEL.default, damping_scale)
         point_ids = [point.id for point in model.points]
         statistics = RunningAfStatistics(speeds.size, len(point_ids))
         contact_losses = np.zeros(speeds.size, dtype=int)

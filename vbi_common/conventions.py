@@ -15,11 +15,11 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from vbi_common.choices import SENSOR_QUANTITIES
 from vbi_common.errors import ScenarioError
 from vbi_common.scenario import read_yaml_file
 
 PACKAGE = "vbi"
-SENSOR_QUANTITIES = ("displacement", "velocity", "acceleration")
 #: A vehicle's own streams: Imu of the body and axles (vehicles with those DOFs), its DOFs and its tyre loads.
 VEHICLE_STREAMS = ("body", "front_axle", "rear_axle", "dofs", "tyre_loads")
 #: The DOFs (translation, roll, pitch) each Imu stream reads; a vehicle without the translation has no such stream.

@@ -7,14 +7,10 @@ every value it will pass with :func:`check_parameter` before any process starts,
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
+from vbi_common.choices import BRIDGE_MODEL, VEHICLE_DAMPING_SCALE, Parameter
 from vbi_common.errors import InputError
+from vbi_common.scenario_limits import MAX_SEED, MAX_SPEED_M_S, MIN_SPEED_M_S
 
-#: Largest road or noise seed anywhere (scenario, command line, ROS parameter).
-MAX_SEED = 2**32 - 1
-#: Range of a vehicle's speed anywhere (scenario traffic, command line, ROS parameter).
-MIN_SPEED_M_S, MAX_SPEED_M_S = 0.01, 500.0
 #: Most sensor points the node suite publishes (3 topics each), the largest array recorded completely
 #: (bench/README.md); larger arrays belong to vbi simulate.
 MAX_SUITE_SENSOR_POINTS = 1000
@@ -24,90 +20,66 @@ AUTO_WAIT = ("-1: one each on the topics a running recorder records (it announce
              "without a recorder")
 
 
-@dataclass(frozen=True)
-class NodeParameter:
-    name: str
-    default: object
-    description: str
-    low: float | None = None
-    high: float | None = None
-    choices: tuple[str, ...] = ()
-
-    def check(self, value, option: str) -> None:
-        """InputError naming ``option`` and the allowed range or choices if ``value`` is not allowed."""
-        if isinstance(self.default, bool) or not isinstance(self.default, (int, float)):
-            if self.choices and value not in self.choices:
-                raise InputError(f"{option}: must be one of {', '.join(self.choices)}, got {value!r}")
-            return
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or \
-                (isinstance(self.default, int) and not isinstance(value, int)):
-            kind = "an integer" if isinstance(self.default, int) else "a number"
-            raise InputError(f"{option}: must be {kind}, got {value!r}")
-        if self.low is not None and not (self.low <= value <= self.high):
-            shown = (str if isinstance(self.default, int) else "{:g}".format)
-            raise InputError(f"{option}: must be in [{shown(self.low)}, {shown(self.high)}], got {shown(value)}")
-
-
-def _table(*parameters: NodeParameter) -> dict[str, NodeParameter]:
+def _table(*parameters: Parameter) -> dict[str, Parameter]:
     return {parameter.name: parameter for parameter in parameters}
 
 
-_SCENARIO = NodeParameter("scenario", "paper_three_span.yaml", "scenario YAML (or a name in msg_config/)")
-_SUMMARY = NodeParameter("summary_path", "", "write a JSON run summary here")
-_CPU = NodeParameter("cpu", -1, "run the node's process on this CPU only (-1: wherever the OS schedules it; vbi "
+_SCENARIO = Parameter("scenario", "paper_three_span.yaml", "scenario YAML (or a name in msg_config/)")
+_SUMMARY = Parameter("summary_path", "", "write a JSON run summary here")
+_CPU = Parameter("cpu", -1, "run the node's process on this CPU only (-1: wherever the OS schedules it; vbi "
                      "run gives the bridge and the vehicle nodes CPUs of their own when there are enough)", -1, 4095)
-_REAL_TIME = NodeParameter("real_time_factor", 0.0, "0: as fast as possible; 1: paced to the wall clock", 0.0, 1000.0)
+_REAL_TIME = Parameter("real_time_factor", 0.0, "0: as fast as possible; 1: paced to the wall clock", 0.0, 1000.0)
 
-NODE_PARAMETERS: dict[str, dict[str, NodeParameter]] = {
+NODE_PARAMETERS: dict[str, dict[str, Parameter]] = {
     "bridge_node": _table(
         _SCENARIO,
-        NodeParameter("bridge_model", "plate", "deck model: plate (Rayleigh-Ritz) or beam", choices=("plate", "beam")),
+        BRIDGE_MODEL,
         _REAL_TIME,
-        NodeParameter("window_steps", -1, "coupling window W (-1: the scenario's, 0: whole crossing)", -1, 10**9),
-        NodeParameter("window_parts", 2, "parts each window is exchanged in, so that the bridge solves one part "
+        Parameter("window_steps", -1, "coupling window W (-1: the scenario's, 0: whole crossing)", -1, 10**9),
+        Parameter("window_parts", 2, "parts each window is exchanged in, so that the bridge solves one part "
                       "while the vehicles integrate the next (1: whole windows; the solution is the same)", 1, 64),
-        NodeParameter("step_timeout_s", 10.0, "longest wait for a vehicle node's answer during a run", 0.05, 3600.0),
-        NodeParameter("startup_timeout_s", 60.0, "longest wait for every vehicle node to join", 0.1, 3600.0),
-        NodeParameter("wait_for_subscribers", -1, "start only when every sensor topic has this many subscribers "
+        Parameter("step_timeout_s", 10.0, "longest wait for a vehicle node's answer during a run", 0.05, 3600.0),
+        Parameter("startup_timeout_s", 60.0, "longest wait for every vehicle node to join", 0.1, 3600.0),
+        Parameter("wait_for_subscribers", -1, "start only when every sensor topic has this many subscribers "
                       f"(and /clock one); {AUTO_WAIT}", -1, 100),
-        NodeParameter("low_latency", True, LOW_LATENCY),
+        Parameter("low_latency", True, LOW_LATENCY),
         _CPU,
-        NodeParameter("accelerometer_includes_gravity", True, "Imu z = a + g, as accelerometers report"),
+        Parameter("accelerometer_includes_gravity", True, "Imu z = a + g, as accelerometers report"),
         _SUMMARY,
-        NodeParameter("run_id", "", "the run's identifier, which the vehicle nodes adopt (empty: a new random one)"),
+        Parameter("run_id", "", "the run's identifier, which the vehicle nodes adopt (empty: a new random one)"),
     ),
     "vehicle_node": _table(
         _SCENARIO,
-        NodeParameter("vehicle", "", "the scenario's vehicle to run, by name (empty: its only vehicle)"),
-        NodeParameter("speed_m_s", 20.0, "vehicle speed V [m/s] (a scenario with one vehicle; traffic gives its own)",
+        Parameter("vehicle", "", "the scenario's vehicle to run, by name (empty: its only vehicle)"),
+        Parameter("speed_m_s", 20.0, "vehicle speed V [m/s] (a scenario with one vehicle; traffic gives its own)",
                       MIN_SPEED_M_S, MAX_SPEED_M_S),
-        NodeParameter("road", "scenario", "road surface: scenario, smooth or rough",
+        Parameter("road", "scenario", "road surface: scenario, smooth or rough",
                       choices=("scenario", "smooth", "rough")),
-        NodeParameter("seed", -1, "road seed (-1: the scenario's)", -1, MAX_SEED),
-        NodeParameter("run_id", "", "join only the bridge of this run (empty: the bridge's run)"),
-        NodeParameter("step_timeout_s", 10.0, "longest wait for the bridge node's answer", 0.05, 3600.0),
-        NodeParameter("low_latency", True, LOW_LATENCY),
+        Parameter("seed", -1, "road seed (-1: the scenario's)", -1, MAX_SEED),
+        Parameter("run_id", "", "join only the bridge of this run (empty: the bridge's run)"),
+        Parameter("step_timeout_s", 10.0, "longest wait for the bridge node's answer", 0.05, 3600.0),
+        Parameter("low_latency", True, LOW_LATENCY),
         _CPU,
-        NodeParameter("startup_timeout_s", 60.0, "longest wait for the bridge node to appear", 0.1, 3600.0),
-        NodeParameter("integration_method", "exact", "vehicle integrator: exact or rk4", choices=("exact", "rk4")),
-        NodeParameter("vehicle_damping_scale", 1.0, "factor on every vehicle damper", 0.0, 10.0),
+        Parameter("startup_timeout_s", 60.0, "longest wait for the bridge node to appear", 0.1, 3600.0),
+        Parameter("integration_method", "exact", "vehicle integrator: exact or rk4", choices=("exact", "rk4")),
+        VEHICLE_DAMPING_SCALE,
         _REAL_TIME,
         _SUMMARY,
-        NodeParameter("wait_for_subscribers", -1, "start only when every vehicle stream has this many subscribers; "
+        Parameter("wait_for_subscribers", -1, "start only when every vehicle stream has this many subscribers; "
                       f"{AUTO_WAIT}", -1, 100),
     ),
     "recorder_node": _table(
-        NodeParameter("scenario", "paper_three_span.yaml", "scenario (its sensor points name the topics)"),
-        NodeParameter("output", "bags/run.mcap", "MCAP file to write (only a complete log gets this name; an "
+        Parameter("scenario", "paper_three_span.yaml", "scenario (its sensor points name the topics)"),
+        Parameter("output", "bags/run.mcap", "MCAP file to write (only a complete log gets this name; an "
                       "incomplete one is NAME.incomplete.mcap)"),
-        NodeParameter("topics", [""], "topics to record (empty: every committed stream of the suite)"),
-        NodeParameter("overwrite", False, "replace an existing log at output once the run finishes (false: an "
+        Parameter("topics", [""], "topics to record (empty: every committed stream of the suite)"),
+        Parameter("overwrite", False, "replace an existing log at output once the run finishes (false: an "
                       "existing output is refused at start, exit 2)"),
-        NodeParameter("chunk_size_bytes", 262144, "MCAP chunk size: at most this much is lost if killed",
+        Parameter("chunk_size_bytes", 262144, "MCAP chunk size: at most this much is lost if killed",
                       4096, 64 * 2**20),
-        NodeParameter("finish_timeout_s", 10.0, "after both nodes finished, longest silence before missing "
+        Parameter("finish_timeout_s", 10.0, "after both nodes finished, longest silence before missing "
                       "messages are an error", 0.1, 600.0),
-        NodeParameter("idle_timeout_s", 0.0, "stop after this long without any message or status (0: never)",
+        Parameter("idle_timeout_s", 0.0, "stop after this long without any message or status (0: never)",
                       0.0, 86400.0),
         _SUMMARY,
     ),

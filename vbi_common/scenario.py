@@ -27,24 +27,30 @@ from pydantic import (
     model_validator,
 )
 
+from vbi_common.choices import DAMPING_KIND, ROAD_CLASS
 from vbi_common.errors import ScenarioError
-from vbi_common.node_parameters import MAX_SEED, MAX_SPEED_M_S, MIN_SPEED_M_S
+from vbi_common.scenario_limits import (
+    MAX_DAMAGE_REGIONS,
+    MAX_ENTRY_TIME_S,
+    MAX_LINEAR_DOFS,
+    MAX_LONGITUDINAL_TERMS,
+    MAX_NOISE,
+    MAX_SEED,
+    MAX_SPEED_M_S,
+    MAX_TRAFFIC_VEHICLES,
+    MAX_TRANSVERSE_TERMS,
+    MIN_SPEED_M_S,
+)
 
 PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 NonNegativeFloat = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
 
-MAX_NOISE = 1.0e3
-MAX_DAMAGE_REGIONS = 50
-MAX_LONGITUDINAL_TERMS = 60
-MAX_TRANSVERSE_TERMS = 30
-MAX_TRAFFIC_VEHICLES = 32
 #: The name of a scenario's single ``vehicle:`` (its streams are under /vehicle/NAME/...).
 SINGLE_VEHICLE_NAME = "vehicle"
 #: A token of a ROS 2 topic name as rmw_validate_full_topic_name accepts it (letters, digits and _, not starting with a
 #: digit), lower-case here, as the scenario's names are.
 ROS_NAME_TOKEN = re.compile(r"^[a-z_][a-z0-9_]*$")
-MAX_ENTRY_TIME_S = 3600.0
 
 
 class _Strict(BaseModel):
@@ -79,10 +85,13 @@ MODAL_BASIS_PRESETS = {
 }
 
 
+_RAYLEIGH, _EXPLICIT, _MODAL = DAMPING_KIND.choices
+
+
 class RayleighDamping(_Strict):
     """Proportional damping (eqs 4–5) fitted to the ratios of two modes (1-based)."""
 
-    kind: Literal["rayleigh"] = "rayleigh"
+    kind: Literal[_RAYLEIGH] = _RAYLEIGH
     mode_a: int = Field(1, ge=1)
     ratio_a: float = Field(0.02, ge=0, lt=1)
     mode_b: int = Field(2, ge=1)
@@ -98,7 +107,7 @@ class RayleighDamping(_Strict):
 class ExplicitDamping(_Strict):
     """Modal damping ratios given mode by mode (eq 3, third relation)."""
 
-    kind: Literal["explicit"]
+    kind: Literal[_EXPLICIT]
     ratios: list[Annotated[float, Field(ge=0, lt=1)]] = Field(min_length=1)
 
 
@@ -108,7 +117,7 @@ class ModalDamping(_Strict):
     ``converged`` basis, where eq 5 fitted to modes 1-2 grows with the frequency towards 1 at its
     high modes."""
 
-    kind: Literal["modal"]
+    kind: Literal[_MODAL]
     ratio: float | None = Field(None, ge=0, lt=1, allow_inf_nan=False)
     ratios: list[Annotated[float, Field(ge=0, lt=1, allow_inf_nan=False)]] | None = Field(None, min_length=1)
 
@@ -301,7 +310,6 @@ class ConstantForceVehicle(_Strict):
         return max(offsets) - min(offsets)
 
 
-MAX_LINEAR_DOFS = 200
 _LINEAR_NAME = re.compile(r"[a-z0-9_]+")
 
 
@@ -465,10 +473,6 @@ class Crossing(_Strict):
     free_vibration_tail_s: NonNegativeFloat = 1.0
 
 
-PAPER_ROUGHNESS_CLASSES = ("good", "ordinary", "damaged")
-ISO_8608_CLASSES = ("A", "B", "C", "D", "E", "F", "G", "H")
-
-
 class Road(_Strict):
     """Road surface: smooth, Gaussian roughness with the PSD of eq 16, or a measured profile from a CSV file.
 
@@ -478,7 +482,7 @@ class Road(_Strict):
     """
 
     surface: Literal["smooth", "rough", "csv"] = "smooth"
-    roughness_class: Literal["good", "ordinary", "damaged", "A", "B", "C", "D", "E", "F", "G", "H"] = "damaged"
+    roughness_class: Literal[ROAD_CLASS.choices] = ROAD_CLASS.default
     roughness_coefficient_m_cycle: PositiveFloat | None = None
     cutoff_low_cycles_m: PositiveFloat = 0.015
     cutoff_high_cycles_m: PositiveFloat = 10.0
@@ -790,7 +794,7 @@ def read_yaml(text: str) -> object:
     return yaml.load(text, Loader=_Yaml12Loader)
 
 
-_UNION_TAGS = {"rayleigh", "explicit", "modal", "seven_dof", "sprung_mass", "constant_forces", "linear"}
+_UNION_TAGS = {*DAMPING_KIND.choices, "seven_dof", "sprung_mass", "constant_forces", "linear"}
 
 
 def _format_location(location: tuple) -> str:

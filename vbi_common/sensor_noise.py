@@ -10,7 +10,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from vbi_common.conventions import SENSOR_QUANTITIES
+from vbi_common.choices import SENSOR_QUANTITIES
 from vbi_common.scenario import SensorNoise
 
 

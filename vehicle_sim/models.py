@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from vbi_common.choices import VEHICLE_DAMPING_SCALE
 from vbi_common.constants import GRAVITY_M_S2
 from vbi_common.scenario import ConstantForceVehicle, LinearVehicleModel, SevenDofVehicle, SprungMassVehicle
 from vehicle_sim.vehicle import LinearVehicle, Tyre, gravity_static_loads
@@ -135,8 +136,9 @@ def vehicle_from_config(
     config: SevenDofVehicle | SprungMassVehicle | ConstantForceVehicle | LinearVehicleModel, damping_scale: float = 1.0
 ) -> LinearVehicle:
     """The scenario's vehicle as a :class:`LinearVehicle`."""
-    if not (0.0 <= damping_scale <= 10.0) or not np.isfinite(damping_scale):
-        raise ValueError(f"vehicle damping scale must be in [0, 10], got {damping_scale}")
+    low, high = VEHICLE_DAMPING_SCALE.low, VEHICLE_DAMPING_SCALE.high
+    if not (low <= damping_scale <= high) or not np.isfinite(damping_scale):
+        raise ValueError(f"vehicle damping scale must be in [{low:g}, {high:g}], got {damping_scale}")
     if isinstance(config, SevenDofVehicle):
         return seven_dof_vehicle(config, damping_scale)
     if isinstance(config, SprungMassVehicle):

@@ -33,17 +33,17 @@ from pathlib import Path
 
 import numpy as np
 
+from vbi_common.choices import ISO_8608_ROAD_CLASSES, PAPER_ROAD_CLASSES
 from vbi_common.errors import InputError
 from vbi_common.files import atomic_output
 from vbi_common.scenario import Road, read_input_file
 
 #: Default coefficient a (m^2 cycles/m, i.e. S in m^2/(cycles/m) times gamma^2) per class of §2.4: the middle of
 #: each range (good: a < 0.4e-6; ordinary 0.4e-6..0.64e-6; damaged 0.64e-6..1e-6).
-PAPER_CLASS_COEFFICIENTS = {"good": 0.2e-6, "ordinary": 0.52e-6, "damaged": 0.82e-6}
-PAPER_CLASS_RANGES = {"good": (0.0, 0.4e-6), "ordinary": (0.4e-6, 0.64e-6), "damaged": (0.64e-6, 1.0e-6)}
+PAPER_CLASS_COEFFICIENTS = dict(zip(PAPER_ROAD_CLASSES, (0.2e-6, 0.52e-6, 0.82e-6)))
 ISO_REFERENCE_FREQUENCY_CYCLES_M = 0.1
 #: ISO 8608 geometric-mean Gd(n0) in m^3 for classes A..H (16e-6 * 4^k).
-ISO_CLASS_GD_N0 = {name: 16e-6 * 4.0**index for index, name in enumerate("ABCDEFGH")}
+ISO_CLASS_GD_N0 = {name: 16e-6 * 4.0**index for index, name in enumerate(ISO_8608_ROAD_CLASSES)}
 #: Most stations of a generated profile (335 km at the default 0.02 m; its time and memory in bench/README.md).
 MAX_ROAD_STATIONS = 2**24
 #: Largest road profile CSV read (about 800,000 stations, 16 km at 0.02 m; its parse in bench/README.md).

@@ -46,8 +46,9 @@ from vbi.ros.common import (
 from vbi.ros.handshake import hello_road, hello_speed_m_s, run_road, traffic_records
 from vbi.ros.lockstep import MessageClock, decode_hello, decode_message, decode_status, encode_message, status_message
 from vbi.ros.parameters import declare_from_table
+from vbi_common.choices import SENSOR_QUANTITIES
 from vbi_common.constants import GRAVITY_M_S2
-from vbi_common.conventions import SENSOR_QUANTITIES, load_conventions
+from vbi_common.conventions import load_conventions
 from vbi_common.crossing import plan_traffic
 from vbi_common.errors import VbiError
 from vbi_common.node_parameters import check_suite_points

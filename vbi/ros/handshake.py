@@ -10,8 +10,8 @@ import numpy as np
 from vbi.protocol import ProtocolError
 from vbi.ros.lockstep import encode_road
 from vbi_common.crossing import TrafficPlan
-from vbi_common.node_parameters import MAX_SPEED_M_S, MIN_SPEED_M_S
 from vbi_common.scenario import Road
+from vbi_common.scenario_limits import MAX_SPEED_M_S, MIN_SPEED_M_S
 from vehicle_sim.crossing import traffic_surface
 
 
