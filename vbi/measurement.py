@@ -18,8 +18,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from vbi_common.choices import SENSOR_QUANTITIES
 from vbi_common.constants import GRAVITY_M_S2
-from vbi_common.conventions import SENSOR_QUANTITIES
 from vbi_common.errors import VbiError
 from vbi_common.sensor_noise import sensor_noise
 
