@@ -22,8 +22,8 @@ from bridge_sim.beam_functions import (
     interval_overlap_integrals,
     overlap_integrals,
 )
+from vbi_common.bridge_schema import Bridge, Damping, ExplicitDamping, ModalDamping, RayleighDamping
 from vbi_common.choices import BRIDGE_MODEL
-from vbi_common.scenario import Bridge, Damping, ExplicitDamping, ModalDamping, RayleighDamping
 
 FLEXURAL = "flexural"
 TORSIONAL = "torsional"

@@ -8,10 +8,11 @@ import pytest
 from bridge_sim.modal import bridge_modal_model
 from test.conftest import ROOT
 from vbi.cli import build_parser
+from vbi_common.bridge_schema import Bridge
 from vbi_common.choices import BRIDGE_MODEL, CHOICES, DAMPING_KIND, ROAD_CLASS, VEHICLE_DAMPING_SCALE
 from vbi_common.errors import InputError, ScenarioError
 from vbi_common.node_parameters import NODE_PARAMETERS
-from vbi_common.scenario import Bridge, Road, Scenario, load_scenario, parse_scenario
+from vbi_common.scenario import Road, Scenario, load_scenario, parse_scenario
 from vehicle_sim.models import vehicle_from_config
 from vehicle_sim.road import roughness_coefficient
 

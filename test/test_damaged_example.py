@@ -6,7 +6,8 @@ from __future__ import annotations
 import numpy as np
 
 from test.conftest import PAPER_SCENARIO, ROOT
-from vbi_common.scenario import load_scenario, parse_scenario, read_yaml
+from vbi_common.input_files import read_yaml
+from vbi_common.scenario import load_scenario, parse_scenario
 
 DAMAGED = ROOT / "msg_config" / "paper_three_span_damaged.yaml"
 

@@ -19,15 +19,8 @@ from test.conftest import PAPER_SCENARIO
 from vbi import studies
 from vbi.coupling import build_crossing_model, solve_crossings
 from vbi_common.errors import InputError, ScenarioError
-from vbi_common.scenario import (
-    MAX_SCENARIO_BYTES,
-    MAX_YAML_NODES,
-    YamlLimitError,
-    _Yaml12Loader,
-    load_scenario,
-    read_yaml,
-    with_overrides,
-)
+from vbi_common.input_files import MAX_SCENARIO_BYTES, MAX_YAML_NODES, YamlLimitError, _Yaml12Loader, read_yaml
+from vbi_common.scenario import load_scenario, with_overrides
 from vehicle_sim.road import (
     MAX_PROFILE_CSV_BYTES,
     MAX_ROAD_STATIONS,

@@ -10,7 +10,8 @@ from test.test_vehicle import TABLE_2
 from vbi.coupling import build_crossing_model, solve_crossings
 from vbi_common.constants import GRAVITY_M_S2
 from vbi_common.errors import ScenarioError
-from vbi_common.scenario import parse_scenario, read_yaml, with_sections
+from vbi_common.input_files import read_yaml
+from vbi_common.scenario import parse_scenario, with_sections
 from vehicle_sim.models import vehicle_from_config
 
 FIVE_AXLE = Path(__file__).resolve().parents[1] / "msg_config" / "vehicles" / "five_axle_articulated.yaml"

@@ -8,15 +8,15 @@ import pytest
 
 from test.conftest import PAPER_SCENARIO, ROOT
 from vbi_common.constants import GRAVITY_M_S2
-from vbi_common.scenario import (
+from vbi_common.input_files import read_yaml
+from vbi_common.scenario import load_scenario
+from vbi_common.vehicle_schema import (
     ConstantForceVehicle,
     LinearTyre,
     LinearVehicleModel,
     PointForce,
     SevenDofVehicle,
     SprungMassVehicle,
-    load_scenario,
-    read_yaml,
 )
 from vehicle_sim.models import vehicle_from_config
 

@@ -8,7 +8,8 @@ import pytest
 
 from test.conftest import PAPER_SCENARIO
 from vbi_common.errors import ScenarioError
-from vbi_common.scenario import load_scenario, parse_scenario, read_yaml
+from vbi_common.input_files import read_yaml
+from vbi_common.scenario import load_scenario, parse_scenario
 
 
 @pytest.fixture(scope="module")

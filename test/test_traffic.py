@@ -11,7 +11,8 @@ import pytest
 from test.cli_support import run_vbi
 from vbi.coupling import build_crossing_model, solve_crossings, solve_traffic
 from vbi_common.errors import ScenarioError
-from vbi_common.scenario import load_scenario, parse_scenario, read_yaml, with_overrides, with_sections
+from vbi_common.input_files import read_yaml
+from vbi_common.scenario import load_scenario, parse_scenario, with_overrides, with_sections
 
 ROOT = Path(__file__).resolve().parent.parent
 THREE_VEHICLES = ROOT / "msg_config" / "three_vehicle_traffic.yaml"

@@ -17,7 +17,8 @@ from test.reference_beam import piecewise_ei, static_deflection as exact_static_
 from vbi.preflight import checked_crossing_model, checked_modal_model, static_deflection
 from vbi_common.constants import GRAVITY_M_S2
 from vbi_common.errors import ScenarioError
-from vbi_common.scenario import parse_scenario, read_yaml
+from vbi_common.input_files import read_yaml
+from vbi_common.scenario import parse_scenario
 
 WHOLE_DECK = {"x_m": [0.0, 79.2], "y_m": [0.0, 10.7]}
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from vbi_common.constants import GRAVITY_M_S2
-from vbi_common.scenario import ConstantForceVehicle, SprungMassVehicle
+from vbi_common.vehicle_schema import ConstantForceVehicle, SprungMassVehicle
 from vehicle_sim.integrators import VehicleIntegrator
 from vehicle_sim.models import constant_force_vehicle, sprung_mass_vehicle, vehicle_from_config
 

@@ -8,7 +8,8 @@ import pytest
 
 from vbi.coupling import build_crossing_model, solve_crossings
 from vbi_common.crossing import plan_traffic, vehicle_motion
-from vbi_common.scenario import read_yaml, with_overrides, with_sections
+from vbi_common.input_files import read_yaml
+from vbi_common.scenario import with_overrides, with_sections
 from vehicle_sim.crossing import VehicleHalf, approach_state, road_input, traffic_surface
 from vehicle_sim.integrators import VehicleIntegrator
 from vehicle_sim.models import vehicle_from_config

@@ -14,7 +14,8 @@ import yaml
 from test.cli_support import run_cli
 from test.conftest import PAPER_SCENARIO
 from vbi_common.errors import ScenarioError
-from vbi_common.scenario import ROS_NAME_TOKEN, load_scenario, read_yaml
+from vbi_common.input_files import read_yaml
+from vbi_common.scenario import ROS_NAME_TOKEN, load_scenario
 
 PAPER = PAPER_SCENARIO.read_text()
 TRAFFIC = PAPER_SCENARIO.parent / "three_vehicle_traffic.yaml"

@@ -41,13 +41,8 @@ from vbi.study_size import (
 )
 from vbi_common.choices import SENSOR_QUANTITIES
 from vbi_common.errors import InputError, ScenarioError
-from vbi_common.scenario import (
-    Scenario,
-    SensorNoise,
-    _format_error,
-    parse_scenario,
-    read_yaml_file,
-)
+from vbi_common.input_files import read_yaml_file
+from vbi_common.scenario import Scenario, SensorNoise, _format_error, parse_scenario
 from vbi_common.scenario_limits import MAX_SEED, MAX_SPEED_M_S, MIN_SPEED_M_S
 from vbi_common.sensor_noise import sensor_noise
 

@@ -13,10 +13,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vbi_common.bridge_schema import Temperature
 from vbi_common.choices import BRIDGE_MODEL
 from vbi_common.crossing import crossing_step_count
 from vbi_common.errors import InputError, ScenarioError
-from vbi_common.scenario import Scenario, Temperature, with_overrides
+from vbi_common.scenario import Scenario, with_overrides
 
 #: Memory of a coupled crossing per solver step: a fixed part, per mode, per point (tracemalloc's peaks times 1.5
 #: for what it does not see; bench/README.md, "Memory of a crossing").

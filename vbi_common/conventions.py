@@ -17,7 +17,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from vbi_common.choices import SENSOR_QUANTITIES
 from vbi_common.errors import ScenarioError
-from vbi_common.scenario import read_yaml_file
+from vbi_common.input_files import read_yaml_file
 
 PACKAGE = "vbi"
 #: A vehicle's own streams: Imu of the body and axles (vehicles with those DOFs), its DOFs and its tyre loads.

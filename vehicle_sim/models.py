@@ -7,7 +7,7 @@ import numpy as np
 
 from vbi_common.choices import VEHICLE_DAMPING_SCALE
 from vbi_common.constants import GRAVITY_M_S2
-from vbi_common.scenario import ConstantForceVehicle, LinearVehicleModel, SevenDofVehicle, SprungMassVehicle
+from vbi_common.vehicle_schema import ConstantForceVehicle, LinearVehicleModel, SevenDofVehicle, SprungMassVehicle
 from vehicle_sim.vehicle import LinearVehicle, Tyre, gravity_static_loads
 
 SEVEN_DOF_NAMES = ("z", "theta", "phi", "z1", "phi1", "z2", "phi2")

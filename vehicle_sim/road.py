@@ -36,7 +36,8 @@ import numpy as np
 from vbi_common.choices import ISO_8608_ROAD_CLASSES, PAPER_ROAD_CLASSES
 from vbi_common.errors import InputError
 from vbi_common.files import atomic_output
-from vbi_common.scenario import Road, read_input_file
+from vbi_common.input_files import read_input_file
+from vbi_common.scenario import Road
 
 #: Default coefficient a (m^2 cycles/m, i.e. S in m^2/(cycles/m) times gamma^2) per class of §2.4: the middle of
 #: each range (good: a < 0.4e-6; ordinary 0.4e-6..0.64e-6; damaged 0.64e-6..1e-6).

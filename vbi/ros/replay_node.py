@@ -26,7 +26,7 @@ from vbi.ros.common import VbiNode, declare, message_class, ros_qos, run_node
 from vbi.ros.mcap_log import channels, read_messages, stamp_ns, stamped_topics
 from vbi_common.conventions import QosProfile
 from vbi_common.errors import InputError
-from vbi_common.scenario import read_yaml
+from vbi_common.input_files import read_yaml
 
 _DEFAULT_QOS = QosProfile(history="keep_all", depth=0, reliability="reliable", durability="volatile")
 _CHECK_S = 0.05
