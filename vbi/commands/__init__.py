@@ -1,0 +1,1 @@
+"""The ``vbi`` command's subcommands, one module per concern; :mod:`vbi.cli` holds the parser table."""

@@ -1,0 +1,65 @@
+"""What vbi simulate and vbi run share: the scenario with the command's road, the speeds, and the report."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from vbi_common.errors import InputError
+from vbi_common.scenario import Scenario, load_scenario, with_overrides
+
+
+def scenario_for_run(args: argparse.Namespace) -> Scenario:
+    """The scenario with --road and --seed, where given, in place of its road's."""
+    scenario = load_scenario(args.scenario)
+    road = {}
+    if args.road:
+        road["surface"] = args.road
+    if args.seed is not None:
+        road["seed"] = args.seed
+    return with_overrides(scenario, road=road) if road else scenario
+
+
+def run_speeds(scenario: Scenario, args: argparse.Namespace) -> list[float]:
+    """The speed of a single vehicle (``--speed-m-s``, required); none with traffic, whose file gives them."""
+    if scenario.traffic is not None:
+        if args.speed_m_s is not None:
+            raise InputError(f"--speed-m-s: the scenario's traffic gives every vehicle's speed "
+                             f"({len(scenario.traffic)} vehicles); leave it out")
+        return [entry.speed_m_s for entry in scenario.traffic]
+    if args.speed_m_s is None:
+        raise InputError("--speed-m-s: required for a scenario with one vehicle")
+    return [args.speed_m_s]
+
+
+def traffic_label(scenario: Scenario, speeds: list[float]) -> str:
+    """``V = 20 m/s`` for one vehicle, or each traffic vehicle's name, speed and direction."""
+    if scenario.traffic is None:
+        return f"V = {speeds[0]:g} m/s"
+    return f"traffic of {len(scenario.traffic)} vehicles (" + ", ".join(
+        f"{entry.name} {entry.speed_m_s:g} m/s {entry.direction}" for entry in scenario.traffic) + ")"
+
+
+def print_points(points: list[dict]) -> None:
+    """The per-point table of vbi simulate and vbi run: static and dynamic maxima (mm, downwards) and AF."""
+    print(f"{'point':>5}  {'x_m':>7}  {'y_m':>6}  {'static_mm':>9}  {'dynamic_mm':>10}  {'AF':>7}")
+    for point in points:
+        print(
+            f"{point['id']:>5}  {point['x_m']:>7.2f}  {point['y_m']:>6.2f}  "
+            f"{1e3 * point['max_static_deflection_m']:>9.4f}  "
+            f"{1e3 * point['max_dynamic_deflection_m']:>10.4f}  {point['amplification_factor']:>7.4f}"
+        )
+
+
+def warn_contact_loss(tyre: str, time_s: float) -> None:
+    """The warning that a tyre's load turns upward, where the linear model stops being physical."""
+    print(f"vbi: warning: tyre {tyre} leaves the road at t = {time_s:.3f} s (its load turns upward); the linear "
+          "model cannot represent contact loss, so the results after that are not physical", file=sys.stderr)
+
+
+def warn_lane_conflicts(model, source: str) -> None:
+    """One warning line per pair of traffic vehicles in one lane at once (:func:`vbi.coupling.lane_conflicts`)."""
+    from vbi.coupling import lane_conflicts
+
+    for conflict in lane_conflicts(model):
+        print(f"vbi: warning: {source}: {conflict}", file=sys.stderr)
