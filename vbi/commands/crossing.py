@@ -41,14 +41,11 @@ def traffic_label(scenario: Scenario, speeds: list[float]) -> str:
 
 
 def print_points(points: list[dict]) -> None:
-    """The per-point table of vbi simulate and vbi run: static and dynamic maxima (mm, downwards) and AF."""
-    print(f"{'point':>5}  {'x_m':>7}  {'y_m':>6}  {'static_mm':>9}  {'dynamic_mm':>10}  {'AF':>7}")
-    for point in points:
-        print(
-            f"{point['id']:>5}  {point['x_m']:>7.2f}  {point['y_m']:>6.2f}  "
-            f"{1e3 * point['max_static_deflection_m']:>9.4f}  "
-            f"{1e3 * point['max_dynamic_deflection_m']:>10.4f}  {point['amplification_factor']:>7.4f}"
-        )
+    """The per-point table of vbi simulate and vbi run (:func:`vbi.measurement.points_table`)."""
+    from vbi.measurement import points_table
+
+    for line in points_table(points):
+        print(line)
 
 
 def warn_contact_loss(tyre: str, time_s: float) -> None:
