@@ -14,7 +14,7 @@ from vbi_common.errors import InputError, ScenarioError
 from vbi_common.node_parameters import NODE_PARAMETERS
 from vbi_common.scenario import Road, Scenario, load_scenario, parse_scenario
 from vehicle_sim.models import vehicle_from_config
-from vehicle_sim.road import roughness_coefficient
+from vehicle_sim.road_spectrum import roughness_coefficient
 
 PAPER = ROOT / "msg_config/paper_three_span.yaml"
 

@@ -21,14 +21,9 @@ from vbi.coupling import build_crossing_model, solve_crossings
 from vbi_common.errors import InputError, ScenarioError
 from vbi_common.input_files import MAX_SCENARIO_BYTES, MAX_YAML_NODES, YamlLimitError, _Yaml12Loader, read_yaml
 from vbi_common.scenario import load_scenario, with_overrides
-from vehicle_sim.road import (
-    MAX_PROFILE_CSV_BYTES,
-    MAX_ROAD_STATIONS,
-    estimate_spectra,
-    generate_profile,
-    load_profile_csv,
-    station_count,
-)
+from vehicle_sim.road import generate_profile
+from vehicle_sim.road_profile import MAX_PROFILE_CSV_BYTES, MAX_ROAD_STATIONS, load_profile_csv, station_count
+from vehicle_sim.road_spectrum import estimate_spectra
 
 PAPER = PAPER_SCENARIO.read_text()
 WAIT_S = 60.0

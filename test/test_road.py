@@ -9,16 +9,12 @@ import pytest
 
 from test.conftest import PAPER_SCENARIO
 from vbi_common.errors import InputError
-from vehicle_sim.road import (
-    MAX_PROFILE_CSV_BYTES,
-    MAX_PROFILE_CSV_STATIONS,
-    RoadProfile,
+from vehicle_sim.road import generate_profile, road_profile
+from vehicle_sim.road_profile import MAX_PROFILE_CSV_BYTES, MAX_PROFILE_CSV_STATIONS, RoadProfile, load_profile_csv
+from vehicle_sim.road_spectrum import (
     estimate_spectra,
-    generate_profile,
     isotropic_coherence,
     isotropic_coherence_integral,
-    load_profile_csv,
-    road_profile,
     roughness_coefficient,
     roughness_psd,
 )

@@ -13,7 +13,8 @@ from vbi_common.scenario import with_overrides
 from vehicle_sim import road as road_module
 from vehicle_sim.crossing import traffic_surface
 from vehicle_sim.models import vehicle_from_config
-from vehicle_sim.road import generate_profile, generate_surface, roughness_coefficient, roughness_psd, tile_stations
+from vehicle_sim.road import generate_profile, generate_surface, tile_stations
+from vehicle_sim.road_spectrum import roughness_coefficient, roughness_psd
 
 LINES_Y_M = [6.1, 3.05, 1.0]
 

@@ -10,19 +10,16 @@ import scipy.signal
 from vbi_common.errors import InputError
 from vehicle_sim import road as road_module
 from vehicle_sim.road import (
-    MAX_ROAD_STATIONS,
     MAX_SURFACE_LINES,
     MAX_SURFACE_SAMPLES,
     generate_profile,
     generate_surface,
-    isotropic_coherence,
-    roughness_coefficient,
-    roughness_psd,
     smooth_surface,
-    station_count,
     surface_from_profile,
     tile_stations,
 )
+from vehicle_sim.road_profile import MAX_ROAD_STATIONS, station_count
+from vehicle_sim.road_spectrum import isotropic_coherence, roughness_coefficient, roughness_psd
 
 FOUR_LINES_Y_M = [7.0, 5.2, 3.0, 1.2]
 #: Welch estimates of the statistical tests: 30 surfaces of 400 m, Hann segments of 2048 stations (40.96 m).

@@ -15,13 +15,8 @@ from vbi_common.crossing import TrafficPlan, VehicleMotion
 from vbi_common.errors import InputError, ScenarioError
 from vbi_common.scenario import Road
 from vehicle_sim.integrators import VehicleIntegrator, VehicleResponse
-from vehicle_sim.road import (
-    RoadSurface,
-    generate_surface,
-    load_profile_csv,
-    smooth_surface,
-    surface_from_profile,
-)
+from vehicle_sim.road import RoadSurface, generate_surface, smooth_surface, surface_from_profile
+from vehicle_sim.road_profile import load_profile_csv
 
 ROAD_MARGIN_M = 5.0
 

@@ -49,7 +49,8 @@ def _rough_scenario(args: argparse.Namespace) -> Scenario:
 
 def _write_traffic_surface(args: argparse.Namespace, scenario: Scenario, out_path: Path, plot: bool) -> None:
     """The surface under every wheel line of a traffic scenario's vehicles, to CSV (no check plot)."""
-    from vehicle_sim.road import generate_surface, roughness_coefficient
+    from vehicle_sim.road import generate_surface
+    from vehicle_sim.road_spectrum import roughness_coefficient
 
     road = scenario.road
     if plot:
@@ -66,7 +67,7 @@ def _write_traffic_surface(args: argparse.Namespace, scenario: Scenario, out_pat
 def _plot_profile(args: argparse.Namespace, scenario: Scenario, profile, segment_m: float, plot_path: Path) -> None:
     """The check plot: the profiles, their PSD against eq 16 and their coherence against eq 19."""
     from vbi.plots import plot_road
-    from vehicle_sim.road import estimate_spectra, isotropic_coherence, roughness_coefficient, roughness_psd
+    from vehicle_sim.road_spectrum import estimate_spectra, isotropic_coherence, roughness_coefficient, roughness_psd
 
     road = scenario.road
     track_width = scenario.vehicle.track_width_m
@@ -86,12 +87,9 @@ def _plot_profile(args: argparse.Namespace, scenario: Scenario, profile, segment
 
 def command_road(args: argparse.Namespace) -> int:
     """vbi road: a seeded rough-road profile pair (eqs 16, 18-19) to CSV, with an optional check plot."""
-    from vehicle_sim.road import (
-        MIN_WELCH_SEGMENT_SAMPLES,
-        generate_profile,
-        profile_csv_station_count,
-        roughness_coefficient,
-    )
+    from vehicle_sim.road import generate_profile
+    from vehicle_sim.road_profile import profile_csv_station_count
+    from vehicle_sim.road_spectrum import MIN_WELCH_SEGMENT_SAMPLES, roughness_coefficient
 
     out_path = output_path(args.out, ".csv", "--out")
     plot_path = output_path(args.plot, ".png") if args.plot else None
