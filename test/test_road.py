@@ -174,6 +174,20 @@ def test_vbi_road_writes_csv_and_plot(tmp_path):
     assert plot.read_bytes()[:4] == b"\x89PNG"
 
 
+def test_vbi_road_seed_defaults_to_the_scenario_s(tmp_path):
+    text = PAPER_SCENARIO.read_text()
+    assert "  seed: 0\n" in text
+    scenario = tmp_path / "seeded.yaml"
+    scenario.write_text(text.replace("  seed: 0\n", "  seed: 7\n"))
+    csv = {}
+    for name, seed in (("default", ()), ("seed_7", ("--seed", "7")), ("seed_0", ("--seed", "0"))):
+        csv[name] = tmp_path / f"{name}.csv"
+        result = vbi("road", str(scenario), "--length-m", "50", *seed, "--out", str(csv[name]))
+        assert result.returncode == 0, result.stderr
+    assert csv["default"].read_bytes() == csv["seed_7"].read_bytes()
+    assert csv["default"].read_bytes() != csv["seed_0"].read_bytes()
+
+
 def test_vbi_vehicle_modes_json():
     result = vbi("vehicle-modes", str(PAPER_SCENARIO), "--json")
     modes = json.loads(result.stdout)

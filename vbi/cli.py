@@ -91,7 +91,7 @@ def build_parser() -> argparse.ArgumentParser:
         scenario="scenario YAML file (road section, vehicle trackwidth)",
     )
     road.add_argument("--length-m", type=positive("length"), required=True, help="profile length [m]")
-    road.add_argument("--seed", type=seed, default=0, help="random seed (default 0)")
+    road.add_argument("--seed", type=seed, help="road profile seed (default: the scenario's)")
     road.add_argument("--out", required=True, metavar="FILE.csv", help="output CSV")
     road.add_argument(
         "--class", dest="road_class", choices=ROAD_CLASS.choices,

@@ -39,8 +39,10 @@ def _write_surface_csv(surface, path: Path) -> None:
 
 
 def _rough_scenario(args: argparse.Namespace) -> Scenario:
-    """The scenario with a rough road of its class, or of --class."""
+    """The scenario with a rough road of its class and seed, or of --class and --seed."""
     changes = {"surface": "rough"}
+    if args.seed is not None:
+        changes["seed"] = args.seed
     if args.road_class:
         changes["roughness_class"] = args.road_class
         changes["roughness_coefficient_m_cycle"] = None
@@ -56,7 +58,7 @@ def _write_traffic_surface(args: argparse.Namespace, scenario: Scenario, out_pat
     if plot:
         raise InputError(f"--plot: shows one vehicle's two tracks; {args.scenario} has a traffic of "
                          f"{len(scenario.traffic)} vehicles (write its wheel lines with --out only)")
-    surface = generate_surface(road, args.length_m, _traffic_wheel_lines_m(scenario), seed=args.seed)
+    surface = generate_surface(road, args.length_m, _traffic_wheel_lines_m(scenario), seed=road.seed)
     _write_surface_csv(surface, out_path)
     rms = ", ".join(f"{1e3 * line.std():.2f}" for line in surface.elevation_m)
     print(f"{out_path}: {surface.x_m.size} stations every {road.sample_spacing_m:g} m, class "
@@ -81,7 +83,7 @@ def _plot_profile(args: argparse.Namespace, scenario: Scenario, profile, segment
         track_width,
         (road.cutoff_low_cycles_m, road.cutoff_high_cycles_m),
         plot_path,
-        title=f"{scenario.name}: road class {road.roughness_class}, a = {coefficient:.3g}, seed {args.seed}",
+        title=f"{scenario.name}: road class {road.roughness_class}, a = {coefficient:.3g}, seed {road.seed}",
     )
 
 
@@ -108,7 +110,7 @@ def command_road(args: argparse.Namespace) -> int:
         _write_traffic_surface(args, scenario, out_path, plot_path is not None)
         return 0
     track_width = scenario.vehicle.track_width_m
-    profile = generate_profile(road, args.length_m, track_width, seed=args.seed)
+    profile = generate_profile(road, args.length_m, track_width, seed=road.seed)
     if plot_path:
         _plot_profile(args, scenario, profile, segment_m, plot_path)
     profile.write_csv(out_path)
