@@ -1,4 +1,4 @@
-"""Throughput and memory of `vbi dataset` (vbi/datasets.py) on this machine, beside today's AF-only campaign.
+"""Throughput and memory of `vbi dataset` (vbi/study/) on this machine, beside today's AF-only campaign.
 Reports numbers; asserts nothing.
 
 Scenario msg_config/paper_three_span.yaml (7-DOF vehicle, rough road), the dataset writing 9 points x 3
@@ -140,9 +140,11 @@ def _ru_maxrss_bytes() -> int:
 
 
 def throughput(folder: Path, crossings_study: Path, pairs: int, campaign_profiles: int) -> dict:
-    from vbi.datasets import create_store, load_study, run_study
     from vbi.execution import dask_client
     from vbi.studies import run_campaign
+    from vbi.study.run import run_study
+    from vbi.study.schema import load_study
+    from vbi.study.store import create_store
     from vbi_common.scenario import load_scenario
 
     study = load_study(crossings_study)
@@ -209,7 +211,9 @@ def throughput(folder: Path, crossings_study: Path, pairs: int, campaign_profile
 
 def per_crossing(folder: Path, study_path: Path, blocks: int) -> None:
     import vbi.coupling
-    from vbi.datasets import create_store, dataset_block, load_study
+    from vbi.study.schema import load_study
+    from vbi.study.store import create_store
+    from vbi.study.task import dataset_block
 
     study = load_study(study_path)
     store = folder / "per_crossing.zarr"
@@ -252,8 +256,9 @@ def per_crossing(folder: Path, study_path: Path, blocks: int) -> None:
 
 
 def memory(folder: Path, sizes: list[int], profiles: int) -> None:
-    from vbi.datasets import load_study, run_study
     from vbi.execution import dask_client
+    from vbi.study.run import run_study
+    from vbi.study.schema import load_study
 
     print(f"\n3. memory: sampled studies of {' and '.join(f'{s:,}' for s in sizes)} crossings, fresh 2-worker "
           "cluster each", flush=True)

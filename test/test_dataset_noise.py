@@ -63,7 +63,8 @@ def store_arrays(path):
 @pytest.fixture(scope="module")
 def noisy(tmp_path_factory):
     """The study (2 speeds x 3 noise levels) run in this process."""
-    from vbi.datasets import load_study, run_study
+    from vbi.study.run import run_study
+    from vbi.study.schema import load_study
 
     folder = tmp_path_factory.mktemp("noise")
     study = load_study(write_study(folder, STUDY))
@@ -167,7 +168,9 @@ def test_the_noise_has_the_configured_bias_and_standard_deviation(noisy):
 
 
 def test_the_noise_does_not_depend_on_the_grouping_or_the_order_of_the_blocks(noisy):
-    from vbi.datasets import create_store, dataset_block, load_study
+    from vbi.study.schema import load_study
+    from vbi.study.store import create_store
+    from vbi.study.task import dataset_block
 
     study, folder, (arrays, _) = noisy
     data = yaml.safe_load(yaml.safe_dump(STUDY, sort_keys=False))
@@ -187,7 +190,9 @@ def test_without_a_noise_factor_the_scenarios_noise_applies(tmp_path, paper_scen
     import zarr
 
     from vbi.coupling import build_crossing_model, solve_crossings
-    from vbi.datasets import create_store, dataset_block, load_study
+    from vbi.study.schema import load_study
+    from vbi.study.store import create_store
+    from vbi.study.task import dataset_block
     from vbi_common.scenario import with_overrides
 
     scenario = yaml.safe_load(PAPER_SCENARIO.read_text())
@@ -222,7 +227,8 @@ def test_without_a_noise_factor_the_scenarios_noise_applies(tmp_path, paper_scen
 def test_a_noise_free_study_says_so(tmp_path):
     import zarr
 
-    from vbi.datasets import create_store, load_study
+    from vbi.study.schema import load_study
+    from vbi.study.store import create_store
 
     data = yaml.safe_load(yaml.safe_dump(STUDY, sort_keys=False))
     data["factors"]["noise"] = {"none": None, "zero": {"velocity": {"density": 0.0}}}
@@ -244,7 +250,7 @@ BAD_NOISE = [
 
 @pytest.mark.parametrize("label, levels, expected", BAD_NOISE, ids=[case[0] for case in BAD_NOISE])
 def test_bad_noise_levels_are_one_line_exit_2(tmp_path, capsys, label, levels, expected):
-    from vbi.datasets import load_study
+    from vbi.study.schema import load_study
 
     path = write_study(tmp_path, with_noise(levels))
     with pytest.raises(ScenarioError) as error:

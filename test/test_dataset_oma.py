@@ -29,11 +29,12 @@ def _example():
 
 @pytest.fixture(scope="module")
 def identified(tmp_path_factory):
-    """Two states x two speeds x two road profiles (8 crossings, 6 s tails) through vbi.datasets on 2 workers;
+    """Two states x two speeds x two road profiles (8 crossings, 6 s tails) through vbi.study on 2 workers;
     f1-f3 identified per crossing."""
     import xarray
 
-    from vbi.datasets import load_study, run_study
+    from vbi.study.run import run_study
+    from vbi.study.schema import load_study
 
     example = _example()
     folder = tmp_path_factory.mktemp("oma")

@@ -91,7 +91,7 @@ BAD_STUDIES = [
 
 @pytest.mark.parametrize("label, data, expected", BAD_STUDIES, ids=[case[0] for case in BAD_STUDIES])
 def test_bad_study_files_get_one_line_naming_the_field(tmp_path, label, data, expected):
-    from vbi.datasets import load_study
+    from vbi.study.schema import load_study
 
     path = write_study(tmp_path, data)
     with pytest.raises(ScenarioError) as error:
@@ -103,7 +103,7 @@ def test_bad_study_files_get_one_line_naming_the_field(tmp_path, label, data, ex
 
 
 def test_the_scenario_is_checked_with_its_own_message(tmp_path):
-    from vbi.datasets import load_study
+    from vbi.study.schema import load_study
 
     scenario = yaml.safe_load(PAPER_SCENARIO.read_text())
     scenario["bridge"]["poisson_ratio"] = 0.7
@@ -114,7 +114,7 @@ def test_the_scenario_is_checked_with_its_own_message(tmp_path):
 
 
 def test_a_traffic_scenario_is_refused(tmp_path):
-    from vbi.datasets import load_study
+    from vbi.study.schema import load_study
 
     traffic = PAPER_SCENARIO.parent / "three_vehicle_traffic.yaml"
     with pytest.raises(ScenarioError, match="a study needs a scenario with one vehicle"):
@@ -132,17 +132,18 @@ def test_bad_studies_exit_2_via_the_cli_and_write_nothing(tmp_path, capsys, data
 
 
 def test_the_full_factorial_order_and_the_sampled_crossings(tmp_path):
-    from vbi.datasets import load_study, study_crossings
+    from test.study_support import crossing_labels_of
+    from vbi.study.schema import load_study
 
     data = changed("factors.temperature_c", [5.0, 25.0])
     data["factors"]["state"]["healthy"] = {"temperature": {"modulus_coefficient_per_c": -0.004}}
     data["factors"]["state"]["span2_loss"]["temperature"] = {"modulus_coefficient_per_c": -0.004}
     study = load_study(write_study(tmp_path, data))
-    crossings = study_crossings(study)
+    crossings = crossing_labels_of(study)
     expected = list(itertools.product(["healthy", "span2_loss"], [5.0, 25.0], [20.0, 30.0], [3, 4]))
     assert list(zip(crossings.state_name, crossings.temperature_c, crossings.speed_m_s, crossings.seed)) == expected
     sampled = load_study(write_study(tmp_path, changed("crossings", 7), "sampled.yaml"))
-    crossings = study_crossings(sampled)
+    crossings = crossing_labels_of(sampled)
     # docs/datasets.md: row i % 1024 of one generator per 1024 crossings, each factor's level count in the order
     # state, temperature, vehicle, speed, road profile, noise level
     rows = np.random.default_rng([3, 0]).integers(0, [2, 1, 1, 2, 2, 1], (1024, 6))
@@ -150,14 +151,15 @@ def test_the_full_factorial_order_and_the_sampled_crossings(tmp_path):
         state, _, _, speed, profile, _ = rows[index]
         assert crossings.state_name[index] == ["healthy", "span2_loss"][state]
         assert crossings.speed_m_s[index] == [20.0, 30.0][speed] and crossings.seed[index] == 3 + profile
-    part = study_crossings(sampled, 3, 6)
+    part = crossing_labels_of(sampled, 3, 6)
     assert part.index.tolist() == [3, 4, 5] and part.seed.tolist() == crossings.seed[3:6].tolist()
 
 
 @pytest.fixture(scope="module")
 def stores(tmp_path_factory):
     """The small study run on 2 and on 1 local workers."""
-    from vbi.datasets import load_study, run_study
+    from vbi.study.run import run_study
+    from vbi.study.schema import load_study
 
     folder = tmp_path_factory.mktemp("dataset")
     study = load_study(write_study(folder, STUDY))
@@ -274,7 +276,7 @@ def test_one_and_two_workers_give_bit_identical_stores(stores):
 def test_resume_completes_an_interrupted_store_identically(stores, tmp_path):
     import zarr
 
-    from vbi.datasets import run_study
+    from vbi.study.run import run_study
 
     study, runs = stores
     partial = tmp_path / "partial.zarr"
@@ -306,7 +308,9 @@ def test_a_failing_crossing_is_recorded_not_a_silent_gap(tmp_path, monkeypatch):
     import zarr
 
     import vbi.coupling
-    from vbi.datasets import create_store, dataset_block, load_study
+    from vbi.study.schema import load_study
+    from vbi.study.store import create_store
+    from vbi.study.task import dataset_block
 
     study = load_study(write_study(tmp_path, STUDY))
     path = create_store(study, tmp_path / "failing.zarr")
@@ -367,7 +371,8 @@ def test_temperature_levels_have_their_own_ground_truth(tmp_path, paper_scenario
     import zarr
 
     from bridge_sim.modal import bridge_modal_model
-    from vbi.datasets import create_store, load_study
+    from vbi.study.schema import load_study
+    from vbi.study.store import create_store
     from vbi_common.scenario import with_overrides
 
     coefficients = {"healthy": -0.004, "span2_loss": -0.002}
@@ -408,7 +413,8 @@ def test_ctrl_c_keeps_what_completed_and_resume_finishes_it(tmp_path):
 
     import zarr
 
-    from vbi.datasets import load_study, run_study
+    from vbi.study.run import run_study
+    from vbi.study.schema import load_study
 
     study_path = write_study(tmp_path, changed("factors.road_profiles", 12))
     out = tmp_path / "interrupted.zarr"
@@ -444,7 +450,9 @@ def test_a_heavier_vehicle_variant_adds_its_weight_split_by_the_axle_distances(t
 
     import zarr
 
-    from vbi.datasets import _MODELS, create_store, crossing_model, dataset_block, load_study
+    from vbi.study.schema import load_study
+    from vbi.study.store import create_store
+    from vbi.study.task import _MODELS, crossing_model, dataset_block
 
     extra_kg = 2500.0
     data = changed("factors.vehicle", {"base": {}, "loaded": {"ms_kg": paper_scenario.vehicle.ms_kg + extra_kg}})
@@ -482,9 +490,9 @@ def test_a_heavier_vehicle_variant_adds_its_weight_split_by_the_axle_distances(t
         np.testing.assert_allclose(loads[loaded, 0] - loads[base, 0].astype(float), expected, atol=0.008)
         assert (np.nanmean(loads[loaded], axis=0) > np.nanmean(loads[base], axis=0)).all()
     # the per-process model cache keys on the variant
-    masses = {crossing_model(study, 0, 0, v).vehicle.mass_matrix[0, 0] for v in (0, 1)}
+    masses = {crossing_model(study, (0, 0, v)).vehicle.mass_matrix[0, 0] for v in (0, 1)}
     assert masses == {paper_scenario.vehicle.ms_kg, paper_scenario.vehicle.ms_kg + extra_kg}
-    assert {key[-1] for key in _MODELS if key[0] == study.key} == {"base", "loaded"}
+    assert {key[1][-1] for key in _MODELS if key[0] == study.key} == {0, 1}
 
 
 def test_without_a_vehicle_factor_the_scenarios_vehicle_is_the_one_level(stores, paper_scenario):
@@ -515,7 +523,7 @@ BAD_VEHICLES = [
 
 @pytest.mark.parametrize("label, variants, expected", BAD_VEHICLES, ids=[case[0] for case in BAD_VEHICLES])
 def test_bad_vehicle_variants_are_one_line_exit_2(tmp_path, capsys, label, variants, expected):
-    from vbi.datasets import load_study
+    from vbi.study.schema import load_study
 
     path = write_study(tmp_path, changed("factors.vehicle", variants))
     with pytest.raises(ScenarioError) as error:

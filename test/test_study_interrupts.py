@@ -242,7 +242,8 @@ def test_a_damaged_chunk_under_resume_is_one_line(study, tmp_path, capsys, name,
     import zarr
 
     from vbi.cli import main
-    from vbi.datasets import create_store, load_study
+    from vbi.study.schema import load_study
+    from vbi.study.store import create_store
 
     out = tmp_path / "out.zarr"
     create_store(load_study(study), out)
@@ -266,12 +267,14 @@ def test_a_store_that_cannot_be_written_gives_a_block_write_failure(study, tmp_p
     import numpy as np
     import zarr
 
-    from vbi import datasets
+    from vbi.study import task
+    from vbi.study.schema import load_study
+    from vbi.study.store import create_store
 
     out = tmp_path / "out.zarr"
-    loaded = datasets.load_study(study)
-    datasets.create_store(loaded, out)
-    arrays = datasets._store_arrays(loaded, str(out))
+    loaded = load_study(study)
+    create_store(loaded, out)
+    arrays = task._store_arrays(loaded, str(out))
 
     class Full:
         def __init__(self, array):
@@ -284,10 +287,10 @@ def test_a_store_that_cannot_be_written_gives_a_block_write_failure(study, tmp_p
         def __setitem__(self, key, value):
             raise OSError(errno.ENOSPC, "No space left on device")
 
-    monkeypatch.setitem(datasets._STORES, (str(out), loaded.key),
+    monkeypatch.setitem(task._STORES, (str(out), loaded.key),
                         {name: Full(array) for name, array in arrays.items()})
-    outcome = datasets.dataset_block(loaded, str(out), 0)
-    assert outcome == datasets.BlockWriteFailure("No space left on device (errno 28)") and len(outcome) == 0
+    outcome = task.dataset_block(loaded, str(out), 0)
+    assert outcome == task.BlockWriteFailure("No space left on device (errno 28)") and len(outcome) == 0
     assert not np.any(zarr.open_group(str(out), mode="r")["completed"][...])
 
 

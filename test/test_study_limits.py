@@ -43,7 +43,7 @@ def samples_by_hand(speed_m_s: float) -> int:
 
 
 def refused(path) -> str:
-    from vbi.datasets import load_study
+    from vbi.study.schema import load_study
 
     with pytest.raises(ScenarioError) as error:
         load_study(path)
@@ -79,7 +79,8 @@ def test_a_states_deck_temperature_other_than_the_factors_levels_is_refused(tmp_
 def test_a_states_deck_temperature_equal_to_the_only_level_runs_at_it(tmp_path):
     import zarr
 
-    from vbi.datasets import create_store, load_study
+    from vbi.study.schema import load_study
+    from vbi.study.store import create_store
 
     study = load_study(study_file(tmp_path, factors__state={"cold": COLD}, factors__temperature_c=[-10.0]))
     group = zarr.open_group(str(create_store(study, tmp_path / "s.zarr")), mode="r")
@@ -90,7 +91,8 @@ def test_a_states_deck_temperature_equal_to_the_only_level_runs_at_it(tmp_path):
 def test_without_the_factor_a_states_own_temperature_is_what_ran(tmp_path):
     import zarr
 
-    from vbi.datasets import create_store, load_study
+    from vbi.study.schema import load_study
+    from vbi.study.store import create_store
 
     study = load_study(study_file(tmp_path, factors__state={"cold": COLD, "healthy": {}}))
     group = zarr.open_group(str(create_store(study, tmp_path / "s.zarr")), mode="r")
@@ -108,7 +110,8 @@ def test_the_factor_replaces_the_scenarios_deck_temperature(tmp_path):
     truth is at each level, none at 20 degC."""
     import zarr
 
-    from vbi.datasets import create_store, load_study
+    from vbi.study.schema import load_study
+    from vbi.study.store import create_store
 
     soft = {"temperature": {"modulus_coefficient_per_c": -0.004}}
     study = load_study(study_file(tmp_path, factors__state={"soft": soft}, factors__temperature_c=[30.0, 0.0]))
@@ -130,14 +133,14 @@ def test_temperature_levels_that_give_identical_bridges_are_refused(tmp_path, st
 
 
 def test_one_level_or_a_coefficient_is_accepted(tmp_path):
-    from vbi.datasets import load_study
+    from vbi.study.schema import load_study
 
-    assert load_study(study_file(tmp_path, factors__temperature_c=[35.0])).temperature_levels == 1
+    assert load_study(study_file(tmp_path, factors__temperature_c=[35.0])).levels["temperature_c"] == (35.0,)
     scenario = yaml.safe_load(PAPER_SCENARIO.read_text())
     scenario["bridge"]["temperature"] = {"modulus_coefficient_per_c": -0.004}  # the scenario's, every state's
     (tmp_path / "warm.yaml").write_text(yaml.safe_dump(scenario))
     study = load_study(study_file(tmp_path, "two.yaml", scenario="warm.yaml", factors__temperature_c=[0.0, 40.0]))
-    assert study.temperature_levels == 2
+    assert study.levels["temperature_c"] == (0.0, 40.0)
 
 
 # --- a block's memory --------------------------------------------------------------------------------------
@@ -145,7 +148,8 @@ def test_one_level_or_a_coefficient_is_accepted(tmp_path):
 def test_the_sizes_are_the_crossings_window_and_channels(tmp_path):
     import zarr
 
-    from vbi.datasets import create_store, load_study
+    from vbi.study.schema import load_study
+    from vbi.study.store import create_store
 
     study = load_study(study_file(tmp_path, factors__speed_m_s=[2.0, 30.0], chunk_crossings=4))
     size = study.size
@@ -160,9 +164,9 @@ def test_the_sizes_are_the_crossings_window_and_channels(tmp_path):
 @pytest.fixture
 def worker_memory(monkeypatch):
     """A worker of 4 GB, whatever this machine."""
-    import vbi.study_size
+    import vbi.study.size
 
-    monkeypatch.setattr(vbi.study_size, "worker_memory_bytes", lambda: 4.0e9)
+    monkeypatch.setattr(vbi.study.size, "worker_memory_bytes", lambda: 4.0e9)
     return 4.0e9
 
 
@@ -170,7 +174,7 @@ def fitting_block(speed_m_s: float, memory_bytes: float) -> int:
     """The most crossings of a block at ``speed_m_s`` in ``memory_bytes``, by the documented rule: the worker, one
     crossing's solver working set and twice the block's float32 arrays."""
     from vbi.preflight import crossing_size
-    from vbi.study_size import WORKER_BASE_BYTES
+    from vbi.study.size import WORKER_BASE_BYTES
     from vbi_common.scenario import load_scenario
     from vehicle_sim.models import vehicle_from_config
 
@@ -194,7 +198,7 @@ def test_a_block_too_big_for_a_worker_is_refused_naming_chunk_crossings(tmp_path
 
 
 def test_the_largest_block_that_fits_is_accepted_and_one_more_refused(tmp_path, worker_memory):
-    from vbi.datasets import load_study
+    from vbi.study.schema import load_study
 
     fit = fitting_block(2.0, worker_memory)
     study = load_study(study_file(tmp_path, factors__speed_m_s=[2.0], factors__road_profiles=4096,
@@ -205,7 +209,7 @@ def test_the_largest_block_that_fits_is_accepted_and_one_more_refused(tmp_path, 
 
 
 def test_the_same_block_at_a_fast_speed_fits(tmp_path, worker_memory):
-    from vbi.datasets import load_study
+    from vbi.study.schema import load_study
 
     assert fitting_block(30.0, worker_memory) > 4096
     study = load_study(study_file(tmp_path, factors__speed_m_s=[30.0, 40.0], factors__road_profiles=4096,
@@ -214,24 +218,24 @@ def test_the_same_block_at_a_fast_speed_fits(tmp_path, worker_memory):
 
 
 def test_a_crossing_too_big_for_a_worker_names_the_speed(tmp_path, monkeypatch):
-    import vbi.study_size
+    import vbi.study.size
 
-    monkeypatch.setattr(vbi.study_size, "worker_memory_bytes", lambda: 0.3e9)
+    monkeypatch.setattr(vbi.study.size, "worker_memory_bytes", lambda: 0.3e9)
     message = refused(study_file(tmp_path, factors__speed_m_s=[0.5, 20.0], chunk_crossings=1))
     assert "factors.speed_m_s: a block of one crossing at the slowest speed, 0.5 m/s" in message, message
     assert "raise the slowest speed" in message
 
 
 def test_too_many_crossings_for_blocks_that_fit_names_crossings(tmp_path, monkeypatch):
-    import vbi.study_size
-    from vbi.study_size import MAX_BLOCKS
+    import vbi.study.size
+    from vbi.study.size import MAX_BLOCKS
 
     memory = fitting_memory = 4.0e9
     fit = fitting_block(2.0, memory)
     fitting_memory = memory - (fit - 100) * 2 * samples_by_hand(2.0) * CHANNELS * 4  # a worker for 100 crossings
     fit = fitting_block(2.0, fitting_memory)
     assert fit == 100
-    monkeypatch.setattr(vbi.study_size, "worker_memory_bytes", lambda: fitting_memory)
+    monkeypatch.setattr(vbi.study.size, "worker_memory_bytes", lambda: fitting_memory)
     message = refused(study_file(tmp_path, factors__speed_m_s=[2.0], crossings=(fit + 1) * MAX_BLOCKS,
                                  factors__road_profiles=1000))
     assert f"crossings: {(fit + 1) * MAX_BLOCKS:,} crossings need blocks of at least {fit + 1}" in message, message
@@ -243,13 +247,15 @@ def test_a_blocks_peak_memory_is_within_its_estimate(tmp_path):
     worker process itself."""
     import tracemalloc
 
-    from vbi.datasets import create_store, crossing_model, dataset_block, load_study
-    from vbi.study_size import WORKER_BASE_BYTES
+    from vbi.study.schema import load_study
+    from vbi.study.size import WORKER_BASE_BYTES
+    from vbi.study.store import create_store
+    from vbi.study.task import crossing_model, dataset_block
 
     study = load_study(study_file(tmp_path, factors__speed_m_s=[20.0], factors__road_profiles=96,
                                   chunk_crossings=96))
     path = create_store(study, tmp_path / "b.zarr")
-    crossing_model(study, 0, 0, 0)  # the model cached, as on a worker after its first block
+    crossing_model(study, (0, 0, 0))  # the model cached, as on a worker after its first block
     tracemalloc.start()
     try:
         dataset_block(study, str(path), 0)
@@ -263,8 +269,8 @@ def test_a_blocks_peak_memory_is_within_its_estimate(tmp_path):
 # --- the number of blocks and the crossings limit --------------------------------------------------------
 
 def test_at_most_max_blocks_blocks(tmp_path):
-    from vbi.datasets import load_study
-    from vbi.study_size import MAX_BLOCKS
+    from vbi.study.schema import load_study
+    from vbi.study.size import MAX_BLOCKS
 
     at = load_study(study_file(tmp_path, crossings=8 * MAX_BLOCKS, chunk_crossings=8, factors__road_profiles=100))
     assert at.block_count == MAX_BLOCKS
@@ -280,8 +286,9 @@ def test_at_most_max_blocks_blocks(tmp_path):
 
 @pytest.mark.parametrize("kind", ["sampled", "full_factorial"])
 def test_the_crossings_limit_is_accepted_and_one_more_refused(tmp_path, kind):
-    from vbi.datasets import MAX_CROSSINGS, load_study, study_crossings
-    from vbi.study_size import MAX_BLOCKS
+    from test.study_support import crossing_labels_of
+    from vbi.study.schema import MAX_CROSSINGS, load_study
+    from vbi.study.size import MAX_BLOCKS
 
     def study(count, name):
         if kind == "sampled":
@@ -291,7 +298,7 @@ def test_the_crossings_limit_is_accepted_and_one_more_refused(tmp_path, kind):
     limit = load_study(study(MAX_CROSSINGS, "limit.yaml"))
     assert limit.crossing_count == MAX_CROSSINGS and limit.block_count <= MAX_BLOCKS
     assert limit.chunk_crossings == math.ceil(MAX_CROSSINGS / MAX_BLOCKS)
-    last = study_crossings(limit, MAX_CROSSINGS - 3, MAX_CROSSINGS)
+    last = crossing_labels_of(limit, MAX_CROSSINGS - 3, MAX_CROSSINGS)
     if kind == "sampled":  # row i % 1024 of the generator of i // 1024 (docs/datasets.md)
         rows = np.random.default_rng([3, (MAX_CROSSINGS - 1) // 1024]).integers(0, [1, 1, 1, 1, 1000, 1],
                                                                                  (1024, 6))
@@ -305,16 +312,17 @@ def test_the_crossings_limit_is_accepted_and_one_more_refused(tmp_path, kind):
 
 
 def test_sampled_labels_follow_the_rule_across_generators(tmp_path):
-    from vbi.datasets import load_study, study_crossings
+    from test.study_support import crossing_labels_of
+    from vbi.study.schema import load_study
 
     study = load_study(study_file(tmp_path, crossings=3000, factors__speed_m_s=[10.0, 20.0, 30.0],
                                   factors__state={"a": {}, "b": {"thickness_m": 0.9}}))
-    whole = study_crossings(study)
+    whole = crossing_labels_of(study)
     rows = np.concatenate([np.random.default_rng([3, g]).integers(0, [2, 1, 1, 3, 2, 1], (1024, 6))
                            for g in range(3)])[:3000]
     assert whole.state_index.tolist() == rows[:, 0].tolist() and whole.seed.tolist() == (3 + rows[:, 4]).tolist()
     assert whole.speed_m_s.tolist() == np.array([10.0, 20.0, 30.0])[rows[:, 3]].tolist()
-    part = study_crossings(study, 1000, 2100)  # across two generators' rows
+    part = crossing_labels_of(study, 1000, 2100)  # across two generators' rows
     assert part.index.tolist() == list(range(1000, 2100))
     assert part.speed_m_s.tolist() == whole.speed_m_s[1000:2100].tolist()
     assert part.noise_seed.tolist() == whole.noise_seed[1000:2100].tolist()
@@ -323,15 +331,17 @@ def test_sampled_labels_follow_the_rule_across_generators(tmp_path):
 def test_the_labels_written_in_chunks_are_the_whole_studys(tmp_path, monkeypatch):
     import zarr
 
-    import vbi.datasets
-    from vbi.datasets import create_store, load_study, study_crossings
+    import vbi.study.store
+    from test.study_support import crossing_labels_of
+    from vbi.study.schema import load_study
+    from vbi.study.store import create_store
 
-    monkeypatch.setattr(vbi.datasets, "LABEL_CHUNK_CROSSINGS", 4)  # chunks of 2 blocks of 2 crossings
+    monkeypatch.setattr(vbi.study.store, "LABEL_CHUNK_CROSSINGS", 4)  # chunks of 2 blocks of 2 crossings
     study = load_study(study_file(tmp_path, crossings=11, chunk_crossings=2, factors__speed_m_s=[15.0, 20.0],
                                   factors__noise={"none": None, "low": {"seed": 4, "acceleration": {
                                       "density": 1.0e-4}}}, factors__road_profiles=5))
     group = zarr.open_group(str(create_store(study, tmp_path / "l.zarr")), mode="r")
-    whole = study_crossings(study)
+    whole = crossing_labels_of(study)
     assert group["speed_m_s"].chunks == (4,) and group["completed"].chunks == (2,)
     for name in ("state_name", "speed_m_s", "seed", "noise_name", "noise_index", "noise_seed", "vehicle_name"):
         assert group[name][...].tolist() == np.asarray(getattr(whole, name)).tolist(), name
@@ -339,7 +349,7 @@ def test_the_labels_written_in_chunks_are_the_whole_studys(tmp_path, monkeypatch
 
 
 def test_the_noise_seeds_are_numpys_seed_sequence():
-    from vbi.datasets import crossing_noise_seeds
+    from vbi.study.noise_factor import crossing_noise_seeds
 
     rng = np.random.default_rng(7)
     for study_seed in (0, 1, 2**32 - 1):
@@ -353,9 +363,9 @@ def test_the_noise_seeds_are_numpys_seed_sequence():
 # --- the store against the free space ---------------------------------------------------------------------
 
 def free_space(monkeypatch, free_bytes: float):
-    import vbi.study_size
+    import vbi.study.size
 
-    monkeypatch.setattr(vbi.study_size, "free_bytes", lambda folder: int(free_bytes))
+    monkeypatch.setattr(vbi.study.size, "free_bytes", lambda folder: int(free_bytes))
 
 
 def store_by_hand(speeds, crossings, blocks) -> float:
@@ -366,7 +376,8 @@ def store_by_hand(speeds, crossings, blocks) -> float:
 
 
 def test_a_store_beyond_the_free_space_is_refused_before_it_is_made(tmp_path, monkeypatch):
-    from vbi.datasets import create_store, load_study
+    from vbi.study.schema import load_study
+    from vbi.study.store import create_store
 
     study = load_study(study_file(tmp_path, factors__speed_m_s=[10.0, 30.0], factors__road_profiles=5,
                                   chunk_crossings=4))
@@ -385,7 +396,9 @@ def test_a_store_beyond_the_free_space_is_refused_before_it_is_made(tmp_path, mo
 def test_the_store_estimate_bounds_a_store_really_written(tmp_path):
     import os
 
-    from vbi.datasets import create_store, dataset_block, load_study
+    from vbi.study.schema import load_study
+    from vbi.study.store import create_store
+    from vbi.study.task import dataset_block
 
     study = load_study(study_file(tmp_path, factors__speed_m_s=[15.0, 30.0], factors__road_profiles=3,
                                   chunk_crossings=2))

@@ -20,8 +20,9 @@ def _print_failures(result) -> None:
 def command_dataset(args: argparse.Namespace) -> int:
     """vbi dataset: a study's labelled crossings to one Zarr store, on this machine's cores or a Dask cluster.
     Ctrl-C keeps what completed (resume with --resume) and exits 130."""
-    from vbi.datasets import check_out, load_study, run_study
     from vbi.execution import check_scheduler_address
+    from vbi.study.run import check_out, run_study
+    from vbi.study.schema import load_study
 
     check_out(args.out, args.resume)
     scheduler = check_scheduler_address(args.scheduler) if args.scheduler is not None else None

@@ -2,7 +2,7 @@
 against a worker's share of this machine, and its store against the free space of the store's folder.
 
 A block (``chunk_crossings`` crossings, one task) holds its time series, crossings x samples x channels of
-:data:`vbi.datasets.SERIES_DTYPE` (samples: the store's, those of the slowest crossing), while it solves its
+:data:`vbi.study.series.SERIES_DTYPE` (samples: the store's, those of the slowest crossing), while it solves its
 crossings one at a time with the solver's working set of one crossing at the slowest speed
 (:func:`vbi.preflight.crossing_size`). The store holds each crossing's own samples of every channel (the NaN
 padding after them the codec all but removes) and its labels.
@@ -10,6 +10,7 @@ padding after them the codec all but removes) and its labels.
 
 from __future__ import annotations
 
+import math
 import os
 import shutil
 from dataclasses import dataclass, replace
@@ -19,10 +20,11 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from vbi.execution import WORKER_BASE_BYTES
+from vbi.study.series import BLOCK_ARRAYS, SERIES, SERIES_DTYPE
 from vbi_common.errors import ScenarioError
 
 if TYPE_CHECKING:
-    from vbi.datasets import Study
+    from vbi.study.schema import Study
 
 #: Most blocks (tasks, and chunks of each array a block writes) of a study: a run reads the completion mask, one
 #: file per block, before it starts (about 0.3 ms a chunk, measured with zarr 3.1).
@@ -81,38 +83,45 @@ class StudySize:
 
 
 def study_size(study: Study) -> StudySize:
-    """The sizes of ``study`` from its bridges, vehicles and speeds alone (no model is built)."""
-    from vbi.datasets import _BLOCK_ARRAYS, SERIES, SERIES_DTYPE, _with_vehicle
+    """The sizes of a study from its crossing scenarios and speeds alone (no model is built).
+
+    Parameters
+    ----------
+    study : Study
+
+    Returns
+    -------
+    StudySize
+    """
     from vbi.preflight import crossing_size
     from vbi_common.crossing import crossing_step_count
     from vehicle_sim.models import vehicle_from_config
 
     speeds = np.asarray(study.speeds_m_s, dtype=float)
     slowest = float(speeds.min())
-    configs = [study.scenario.vehicle] if study.spec.factors.vehicle is None else \
-        [_with_vehicle(study.scenario, config, f"{study.path}: factors.vehicle.{name}").vehicle
-         for name, config in study.vehicles.items()]
-    vehicles = [vehicle_from_config(config) for config in configs]
-    longest, crossing_bytes = None, 0.0
-    for state in study.states.values():
-        for vehicle in vehicles:
-            size = crossing_size(state, slowest, vehicle.tyre_x_offsets_m)
-            crossing_bytes = max(crossing_bytes, size.memory_bytes)
-            if longest is None or size.steps > longest[0]:
-                longest = (size.steps, state, vehicle.tyre_x_offsets_m)
-    _, state, offsets = longest
+    longest, crossing_bytes, vehicles, modes = None, 0.0, [], 0
+    for key in study.model_keys():
+        scenario = study.crossing_scenario(key)
+        vehicle = vehicle_from_config(scenario.vehicle)
+        vehicles.append(vehicle)
+        modes = max(modes, scenario.bridge.modal_basis.modes)
+        size = crossing_size(scenario, slowest, vehicle.tyre_x_offsets_m)
+        crossing_bytes = max(crossing_bytes, size.memory_bytes)
+        if longest is None or size.steps > longest[0]:
+            longest = (size.steps, scenario, vehicle.tyre_x_offsets_m)
+    _, scenario, offsets = longest
     decimation = study.scenario.sensor_decimation
-    samples = np.array([crossing_step_count(state, speed, offsets) // decimation + 1 for speed in speeds])
+    samples = np.array([crossing_step_count(scenario, speed, offsets) // decimation + 1 for speed in speeds])
     widths = {"point": len(study.scenario.sensor_points), "tyre": vehicles[0].tyre_x_offsets_m.size,
               "dof": len(vehicles[0].dof_names)}
     channels = sum(widths[third] for third, _, _ in SERIES.values())
     sample_bytes = channels * np.dtype(SERIES_DTYPE).itemsize
     count = study.crossing_count
     block = min(study.chunk_crossings, count)
-    modes = max(state.bridge.modal_basis.modes for state in study.states.values())
+    bridges = math.prod(len(study.levels[factor.name]) for factor in study.factors if factor.changes == "bridge")
     store = count * (float(samples.mean()) * sample_bytes + LABEL_BYTES_PER_CROSSING) + \
-        (study.block_count * len(_BLOCK_ARRAYS) + STORE_BASE_FILES) * FILE_BYTES + \
-        len(study.bridges) * modes * (widths["point"] + 3) * 8
+        (study.block_count * len(BLOCK_ARRAYS) + STORE_BASE_FILES) * FILE_BYTES + \
+        bridges * modes * (widths["point"] + 3) * 8
     size = StudySize(slowest, int(samples.max()), channels, sample_bytes, crossing_bytes, block, 0.0, store)
     return replace(size, block_bytes=size.block_bytes_for(block))
 
