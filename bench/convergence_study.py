@@ -19,7 +19,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from bridge_sim.modal import bridge_modal_model, pair_modes  # noqa: E402
+from bridge_sim.modal import bridge_modal_model  # noqa: E402
+from bridge_sim.mode_pairing import pair_modes  # noqa: E402
 from vbi.coupling import build_crossing_model, solve_crossings  # noqa: E402
 from vbi_common.scenario import load_scenario, with_overrides, with_sections  # noqa: E402
 from vbi_common.threads import single_threaded_blas  # noqa: E402

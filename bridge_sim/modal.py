@@ -7,6 +7,7 @@
 
 Both expose the same interface: ``angular_frequencies_rad_s``, ``damping_ratios``, ``kinds`` and
 ``shapes(x, y, x_order, y_order)``, the mass-normalised Phi_k of eq 3 and its derivatives, zero off the deck.
+The damage cells are in :mod:`bridge_sim.damage`, the pairing of two states' modes in :mod:`bridge_sim.mode_pairing`.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from bridge_sim.beam_functions import (
     interval_overlap_integrals,
     overlap_integrals,
 )
+from bridge_sim.damage import softest_cell, stiffness_cells
 from vbi_common.bridge_schema import Bridge, Damping, ExplicitDamping, ModalDamping, RayleighDamping
 from vbi_common.choices import BRIDGE_MODEL
 
@@ -32,15 +34,45 @@ TORSIONAL = "torsional"
 def rayleigh_coefficients(
     omega_a: float, ratio_a: float, omega_b: float, ratio_b: float
 ) -> tuple[float, float]:
-    """alpha, beta of eq 4 such that eq 5, 2 zeta omega = alpha + beta omega^2, holds at two modes."""
+    """alpha, beta of eq 4 such that eq 5, 2 zeta omega = alpha + beta omega^2, holds at two modes.
+
+    Parameters
+    ----------
+    omega_a, omega_b : float
+        Angular frequencies of the two modes [rad/s].
+    ratio_a, ratio_b : float
+        Their damping ratios.
+
+    Returns
+    -------
+    tuple of float
+        alpha [1/s] and beta [s].
+    """
     matrix = np.array([[1.0, omega_a**2], [1.0, omega_b**2]])
     alpha, beta = np.linalg.solve(matrix, [2.0 * ratio_a * omega_a, 2.0 * ratio_b * omega_b])
     return float(alpha), float(beta)
 
 
 def modal_damping_ratios(damping: Damping, omegas: np.ndarray) -> np.ndarray:
-    """zeta_k of every mode: eq 5 with Rayleigh coefficients fitted to two modes, or the ratios given per mode
-    (explicit, modal)."""
+    """zeta_k of every mode: eq 5 with Rayleigh coefficients fitted to two modes, or the ratios given per mode.
+
+    Parameters
+    ----------
+    damping : Damping
+        The scenario's damping (rayleigh, explicit or modal).
+    omegas : numpy.ndarray
+        Angular frequencies of the modes [rad/s], in order.
+
+    Returns
+    -------
+    numpy.ndarray
+        One ratio per mode.
+
+    Raises
+    ------
+    ValueError
+        If the Rayleigh fit gives a ratio outside [0, 1) (naming the mode and the remedy).
+    """
     if isinstance(damping, ExplicitDamping):
         return np.asarray(damping.ratios[: omegas.size], dtype=float)
     if isinstance(damping, ModalDamping):
@@ -80,7 +112,20 @@ class _ModalBase:
         return (x_m >= 0.0) & (x_m <= self.length_m)
 
     def x_basis(self, x_m, x_order: int = 0) -> np.ndarray:
-        """d^p phi_i / dx^p of the longitudinal functions (multi-span beam, eq 12) at x; shape (points, I)."""
+        """d^p phi_i / dx^p of the longitudinal functions (multi-span beam, eq 12).
+
+        Parameters
+        ----------
+        x_m : array_like
+            Positions along the deck [m].
+        x_order : int
+            Derivative order p.
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape (points, I).
+        """
         x_m = np.asarray(x_m, float).ravel()
         return self.x_functions.evaluate(x_m / self.length_m, x_order) / self.length_m**x_order
 
@@ -94,7 +139,20 @@ class PlateModalModel(_ModalBase):
     coefficients: np.ndarray  # (I*J, modes), index i*J + j
 
     def shapes(self, x_m, y_m, x_order: int = 0, y_order: int = 0) -> np.ndarray:
-        """d^(p+q) Phi_k / dx^p dy^q at the points (x, y); shape (points, modes), zero off the deck."""
+        """d^(p+q) Phi_k / dx^p dy^q at the points (x, y), zero off the deck.
+
+        Parameters
+        ----------
+        x_m, y_m : array_like
+            Points on the deck [m] (broadcast together).
+        x_order, y_order : int
+            Derivative orders p, q.
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape (points, modes).
+        """
         x_m, y_m = np.broadcast_arrays(np.asarray(x_m, float).ravel(), np.asarray(y_m, float).ravel())
         phi = self.x_functions.evaluate(x_m / self.length_m, x_order) / self.length_m**x_order
         psi = self.y_functions.evaluate(y_m / self.width_m, y_order) / self.width_m**y_order
@@ -102,7 +160,18 @@ class PlateModalModel(_ModalBase):
         return (basis @ self.coefficients) * self._on_deck(x_m)[:, None]
 
     def path_coefficients(self, y_m: float) -> np.ndarray:
-        """C (I, modes) with Phi_k(x, y) = sum_i phi_i(x) C_ik along the line y (eq 12 summed over j)."""
+        """C with Phi_k(x, y) = sum_i phi_i(x) C_ik along the line y (eq 12 summed over j).
+
+        Parameters
+        ----------
+        y_m : float
+            The line's lateral position [m].
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape (I, modes).
+        """
         psi = self.y_functions.evaluate([y_m / self.width_m])[0]
         count_x = self.x_functions.count
         return np.einsum("ijk,j->ik", self.coefficients.reshape(count_x, psi.size, -1), psi)
@@ -117,7 +186,20 @@ class ContinuousBeamModalModel(_ModalBase):
     coefficients: np.ndarray  # (I, modes): mode k = sum_i phi_i C_ik (the identity for a uniform beam)
 
     def shapes(self, x_m, y_m, x_order: int = 0, y_order: int = 0) -> np.ndarray:
-        """Phi_k(x) / sqrt(m b L)-normalised beam modes, constant across the width; shape (points, modes)."""
+        """Phi_k(x) / sqrt(m b L)-normalised beam modes, constant across the width (zero for y_order > 0).
+
+        Parameters
+        ----------
+        x_m, y_m : array_like
+            Points on the deck [m] (broadcast together).
+        x_order, y_order : int
+            Derivative orders.
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape (points, modes).
+        """
         x_m, _ = np.broadcast_arrays(np.asarray(x_m, float).ravel(), np.asarray(y_m, float).ravel())
         if y_order > 0:
             return np.zeros((x_m.size, self.mode_count))
@@ -129,49 +211,19 @@ class ContinuousBeamModalModel(_ModalBase):
         return 1.0 / np.sqrt(self.mass_per_length_kg_m * self.length_m)
 
     def path_coefficients(self, y_m: float) -> np.ndarray:
-        """C (I, modes) with Phi_k(x) = sum_i phi_i(x) C_ik, normalised."""
+        """C with Phi_k(x) = sum_i phi_i(x) C_ik, normalised (the same on every line).
+
+        Parameters
+        ----------
+        y_m : float
+            The line's lateral position [m] (unused: the beam's shapes do not depend on y).
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape (I, modes).
+        """
         return self.coefficients * self._scale
-
-
-def stiffness_cells(bridge: Bridge) -> list[tuple[float, float, float, float, float]]:
-    """The deck cut by every damage region's edges into cells (x0, x1, y0, y1, factor) of one stiffness factor
-    each (overlapping regions multiply); only the cells whose factor differs from 1."""
-    regions = bridge.damage
-    if not regions:
-        return []
-    xs = np.unique([edge for region in regions for edge in region.x_m])
-    ys = np.unique([edge for region in regions for edge in region.y_m])
-    cells = []
-    for x0, x1 in zip(xs[:-1], xs[1:]):
-        for y0, y1 in zip(ys[:-1], ys[1:]):
-            x, y = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
-            factor = float(np.prod([r.stiffness_factor for r in regions
-                                    if r.x_m[0] <= x <= r.x_m[1] and r.y_m[0] <= y <= r.y_m[1]]))
-            if factor != 1.0:
-                cells.append((float(x0), float(x1), float(y0), float(y1), factor))
-    return cells
-
-
-def softest_cell(bridge: Bridge) -> tuple[float, float, str] | None:
-    """The lowest stiffness factor of a damage cell (:func:`stiffness_cells`), the contrast (that factor over the
-    highest on the deck, 1 where no region lies) and the field that gives it: the region's ``stiffness_factor``, or
-    the regions overlapping there whose factors multiply to it; None undamaged."""
-    cells = stiffness_cells(bridge)
-    if not cells:
-        return None
-    x0, x1, y0, y1, factor = min(cells, key=lambda cell: cell[4])
-    covered = sum((c[1] - c[0]) * (c[3] - c[2]) for c in cells) >= bridge.length_m * bridge.width_m * (1 - 1e-12)
-    highest = max(cell[4] for cell in cells) if covered else max(1.0, max(cell[4] for cell in cells))
-    contrast = 1.0 if factor == highest else factor / highest
-    x, y = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
-    covering = [index for index, region in enumerate(bridge.damage)
-                if region.x_m[0] <= x <= region.x_m[1] and region.y_m[0] <= y <= region.y_m[1]]
-    if len(covering) == 1:
-        return factor, contrast, f"bridge.damage[{covering[0]}].stiffness_factor = {factor:g}"
-    shown = covering if len(covering) <= 4 else [covering[0], covering[1], "...", covering[-1]]
-    return factor, contrast, (
-        f"bridge.damage[{', '.join(map(str, shown))}].stiffness_factor: {len(covering)} regions overlap on "
-        f"x [{x0:g}, {x1:g}] m, y [{y0:g}, {y1:g}] m and their factors multiply to {factor:.3g}")
 
 
 def _singular(bridge: Bridge, problem: str, otherwise: str) -> None:
@@ -187,8 +239,22 @@ def _singular(bridge: Bridge, problem: str, otherwise: str) -> None:
 
 
 def uniform_load_modal_forces(model, pressure_pa: float) -> np.ndarray:
-    """F_k = -p times the integral of Phi_k over the deck (eq 2's modal force of a uniform downward pressure p), by
-    Gauss–Legendre on every span (the basis functions are smooth within a span) and across the width."""
+    """F_k = -p times the integral of Phi_k over the deck: eq 2's modal force of a uniform downward pressure.
+
+    Gauss–Legendre on every span (the basis functions are smooth within a span) and across the width.
+
+    Parameters
+    ----------
+    model : PlateModalModel or ContinuousBeamModalModel
+        The deck's modes.
+    pressure_pa : float
+        The pressure p [Pa], downwards.
+
+    Returns
+    -------
+    numpy.ndarray
+        One force per mode [N kg^-1/2] (the shapes are mass-normalised).
+    """
     support = np.concatenate(([0.0], np.cumsum(model.x_functions.span_fractions))) * model.length_m
     count_x = model.x_functions.count + 16
     count_y = getattr(model, "y_functions", None)
@@ -209,9 +275,6 @@ def uniform_load_modal_forces(model, pressure_pa: float) -> np.ndarray:
 #: The linear model's validity bound (docs/validity.md): the deck's largest static deflection, under its own
 #: weight and a vehicle's, at most its span divided by this.
 MIN_SPAN_OVER_DEFLECTION = 100.0
-#: The lowest stiffness contrast the Ritz bases follow (docs/validity.md): a damage cell's factor over the highest
-#: on the deck; below it the bending concentrates in the soft region more than the smooth functions of eq 12 can.
-MIN_STIFFNESS_CONTRAST = 0.1
 
 
 def _plate_stiffness(e: dict, f: dict, aspect: float, nu: float) -> np.ndarray:
@@ -225,9 +288,28 @@ def _plate_stiffness(e: dict, f: dict, aspect: float, nu: float) -> np.ndarray:
 
 
 def plate_modal_model(bridge: Bridge, terms: tuple[int, int] | None = None) -> PlateModalModel:
-    """Solve eq 13 for the scenario's plate with I x J terms (default: the scenario's modal basis): D(x, y) is D
-    times the temperature's modulus factor, times each damage cell's factor on that cell (:func:`stiffness_cells`,
-    the eq 14 integrals over the cell, exact by Gauss–Legendre per piece)."""
+    """Solve eq 13 for the scenario's plate with I x J terms.
+
+    D(x, y) is D times the temperature's modulus factor, times each damage cell's factor on that cell
+    (:func:`stiffness_cells`, the eq 14 integrals over the cell, exact by Gauss–Legendre per piece).
+
+    Parameters
+    ----------
+    bridge : Bridge
+        The scenario's bridge.
+    terms : tuple of int, optional
+        (I, J); default: the scenario's modal basis.
+
+    Returns
+    -------
+    PlateModalModel
+        The lowest ``modal_basis.modes`` modes, mass-normalised (eq 3), labelled flexural or torsional.
+
+    Raises
+    ------
+    ValueError
+        If the eigenproblem has eigenvalues that are not all positive (a deck too slender, or damage too soft).
+    """
     basis = bridge.modal_basis
     count_x, count_y = terms or (basis.longitudinal_terms, basis.transverse_terms)
     length, width = bridge.length_m, bridge.width_m
@@ -277,10 +359,29 @@ DAMAGED_BEAM_TERMS_PER_MODE = 12
 
 
 def continuous_beam_modal_model(bridge: Bridge, modes: int | None = None) -> ContinuousBeamModalModel:
-    """The beam model of Table 1: omega_k = (k_k / L)^2 sqrt(EI / m b) with EI = E b h^3 / 12 (times the
-    temperature's modulus factor). With damage, EI(x) is the width average of the damage cells' factors, and the
-    modes are the Ritz solution on the uniform beam's functions, which are mass-orthonormal (M = I; K_ij = integral
-    of EI phi_i'' phi_j'', eq 14)."""
+    """The beam model of Table 1: omega_k = (k_k / L)^2 sqrt(EI / m b) with EI = E b h^3 / 12.
+
+    EI carries the temperature's modulus factor. With damage, EI(x) is the width average of the damage cells'
+    factors, and the modes are the Ritz solution on the uniform beam's functions, which are mass-orthonormal
+    (M = I; K_ij = integral of EI phi_i'' phi_j'', eq 14).
+
+    Parameters
+    ----------
+    bridge : Bridge
+        The scenario's bridge.
+    modes : int, optional
+        Modes kept; default: ``modal_basis.modes``.
+
+    Returns
+    -------
+    ContinuousBeamModalModel
+        The modes, flexural.
+
+    Raises
+    ------
+    ValueError
+        If the damaged beam's eigenproblem has eigenvalues that are not all positive.
+    """
     modes = modes or bridge.modal_basis.modes
     damping = bridge.damping
     solved = max(modes, damping.mode_a, damping.mode_b) if isinstance(damping, RayleighDamping) else modes
@@ -317,66 +418,28 @@ def continuous_beam_modal_model(bridge: Bridge, modes: int | None = None) -> Con
 def bridge_modal_model(
     bridge: Bridge, model: str = BRIDGE_MODEL.default, terms: tuple[int, int] | None = None
 ) -> PlateModalModel | ContinuousBeamModalModel:
-    """The deck's modal model by name: 'plate' (Rayleigh–Ritz, eqs 12–14) or 'beam' (Table 1)."""
+    """The deck's modal model by name: 'plate' (Rayleigh–Ritz, eqs 12–14) or 'beam' (Table 1).
+
+    Parameters
+    ----------
+    bridge : Bridge
+        The scenario's bridge.
+    model : str
+        One of :data:`vbi_common.choices.BRIDGE_MODEL`'s choices (default plate).
+    terms : tuple of int, optional
+        The plate's (I, J); default: the scenario's modal basis.
+
+    Returns
+    -------
+    PlateModalModel or ContinuousBeamModalModel
+
+    Raises
+    ------
+    ValueError
+        For another model name, or from the model's eigenproblem.
+    """
     if model == "plate":
         return plate_modal_model(bridge, terms)
     if model == "beam":
         return continuous_beam_modal_model(bridge)
     raise ValueError(f"model must be one of {', '.join(BRIDGE_MODEL.choices)}, got {model!r}")
-
-
-def modal_assurance(shapes_a: np.ndarray, shapes_b: np.ndarray) -> np.ndarray:
-    """MAC_kl = |a_k . b_l|^2 / ((a_k . a_k)(b_l . b_l)) of the columns of two shape matrices (points, modes)."""
-    cross = shapes_a.T @ shapes_b
-    return cross**2 / np.outer(np.sum(shapes_a**2, axis=0), np.sum(shapes_b**2, axis=0))
-
-
-def inspection_grid(model, points_x: int = 61, points_y: int = 11) -> tuple[np.ndarray, np.ndarray]:
-    """A dense grid over the deck (x, y flattened) on which mode shapes are compared."""
-    grid_x, grid_y = np.meshgrid(np.linspace(0.0, model.length_m, points_x), np.linspace(0.0, model.width_m, points_y))
-    return grid_x.ravel(), grid_y.ravel()
-
-
-#: A mode is seen at the sensor points when its RMS there is at least this fraction of its RMS on the dense grid;
-#: below it the points lie on its nodal lines and its MAC at the points is a ratio of round-off (not reported).
-POINT_VISIBILITY = 1e-3
-
-
-@dataclass(frozen=True)
-class ModePairing:
-    """Each mode of a state paired one-to-one with a baseline mode, maximising the total MAC on a dense grid;
-    -1 and NaN for a mode left without a partner (a baseline with fewer modes)."""
-
-    baseline_index: np.ndarray  # (modes,) 0-based, -1 unpaired
-    mac_grid: np.ndarray  # MAC of the pair on the dense grid
-    mac_points: np.ndarray  # MAC of the pair at the sensor points; NaN where either mode is not seen there
-    frequency_change: np.ndarray  # f / f_baseline - 1
-
-
-def point_visibility(model, points_x_m, points_y_m) -> np.ndarray:
-    """RMS of each mode shape at the points over its RMS on the dense grid (:func:`inspection_grid`)."""
-    at_points = model.shapes(points_x_m, points_y_m)
-    on_grid = model.shapes(*inspection_grid(model))
-    return np.sqrt(np.mean(at_points**2, axis=0) / np.mean(on_grid**2, axis=0))
-
-
-def pair_modes(model, baseline, points_x_m, points_y_m) -> ModePairing:
-    """Pair the modes of ``model`` and ``baseline`` one-to-one by their shapes on a dense grid (the assignment of
-    largest total MAC, ``scipy.optimize.linear_sum_assignment``), and report the MAC at the sensor points (NaN
-    for a mode the points do not see, :data:`POINT_VISIBILITY`) and the relative frequency change."""
-    from scipy.optimize import linear_sum_assignment
-
-    grid = inspection_grid(model)
-    mac = modal_assurance(model.shapes(*grid), baseline.shapes(*grid))
-    rows, columns = linear_sum_assignment(mac, maximize=True)
-    index = np.full(model.mode_count, -1)
-    index[rows] = columns
-    with np.errstate(invalid="ignore", divide="ignore"):
-        at_points = modal_assurance(model.shapes(points_x_m, points_y_m), baseline.shapes(points_x_m, points_y_m))
-    seen = np.outer(point_visibility(model, points_x_m, points_y_m) >= POINT_VISIBILITY,
-                    point_visibility(baseline, points_x_m, points_y_m) >= POINT_VISIBILITY)
-    mac_grid, mac_points, change = (np.full(model.mode_count, np.nan) for _ in range(3))
-    mac_grid[rows] = mac[rows, columns]
-    mac_points[rows] = np.where(seen[rows, columns], at_points[rows, columns], np.nan)
-    change[rows] = model.modal_frequencies_hz[rows] / baseline.modal_frequencies_hz[columns] - 1.0
-    return ModePairing(index, mac_grid, mac_points, change)

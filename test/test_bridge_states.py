@@ -8,7 +8,9 @@ import sys
 import numpy as np
 import pytest
 
-from bridge_sim.modal import bridge_modal_model, pair_modes, stiffness_cells
+from bridge_sim.damage import stiffness_cells
+from bridge_sim.modal import bridge_modal_model
+from bridge_sim.mode_pairing import pair_modes
 from test.conftest import PAPER_SCENARIO
 from vbi.coupling import build_crossing_model, solve_crossings
 from vbi.ground_truth import GROUND_TRUTH, RUN, SCENARIO, decoded

@@ -11,14 +11,8 @@ import numpy as np
 import pytest
 import yaml
 
-from bridge_sim.modal import (
-    POINT_VISIBILITY,
-    bridge_modal_model,
-    inspection_grid,
-    modal_assurance,
-    pair_modes,
-    point_visibility,
-)
+from bridge_sim.modal import bridge_modal_model
+from bridge_sim.mode_pairing import POINT_VISIBILITY, inspection_grid, modal_assurance, pair_modes, point_visibility
 from test.cli_support import run_cli
 from test.conftest import PAPER_SCENARIO
 from vbi_common.scenario import with_overrides

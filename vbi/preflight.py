@@ -261,9 +261,9 @@ def check_linear_validity(scenario: Scenario, modal_model, source: str, bridge_m
 
 
 def check_damage_resolution(bridge, source: str) -> None:
-    """Refuse a damage cell softer than :data:`bridge_sim.modal.MIN_STIFFNESS_CONTRAST` times the deck's stiffest
+    """Refuse a damage cell softer than :data:`bridge_sim.damage.MIN_STIFFNESS_CONTRAST` times the deck's stiffest
     part (docs/validity.md), naming the region, or the overlapping regions, that make it."""
-    from bridge_sim.modal import MIN_STIFFNESS_CONTRAST, softest_cell
+    from bridge_sim.damage import MIN_STIFFNESS_CONTRAST, softest_cell
 
     softest = softest_cell(bridge)
     if softest is not None and softest[1] < MIN_STIFFNESS_CONTRAST:

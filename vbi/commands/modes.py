@@ -30,7 +30,7 @@ def _scenario_with_terms(args: argparse.Namespace, path: str | None = None) -> S
 
 def _baseline_pairing(args: argparse.Namespace, scenario: Scenario, model):
     """The baseline scenario, its modal model and the MAC pairing of ``model``'s modes with its modes."""
-    from bridge_sim.modal import pair_modes
+    from bridge_sim.mode_pairing import pair_modes
     from vbi.ground_truth import baseline_differences
     from vbi.preflight import checked_modal_model
     from vbi_common.errors import ScenarioError
@@ -74,7 +74,7 @@ def _print_paired_table(args: argparse.Namespace, scenario: Scenario, model, bas
     """One row a mode: its frequency, damping ratio and kind beside its baseline mode's and their MAC."""
     import numpy as np
 
-    from bridge_sim.modal import POINT_VISIBILITY
+    from bridge_sim.mode_pairing import POINT_VISIBILITY
 
     print(f"{scenario.name} against {baseline_scenario.name} ({args.baseline}), modes paired one-to-one by MAC on "
           "a dense grid")
