@@ -58,8 +58,32 @@ def _check_length(length_m: float) -> None:
 def generate_profile(
     road: Road, length_m: float, track_width_m: float, seed: int | None = None, start_m: float = 0.0
 ) -> RoadProfile:
-    """A seeded pair of rough tracks of the given length (eqs 16, 18–19), stations every ``sample_spacing_m``:
-    the two-line :func:`generate_surface` with the left track at y = d and the right one at y = 0."""
+    """A seeded pair of rough tracks (eqs 16, 18–19), stations every ``sample_spacing_m``.
+
+    The two-line :func:`generate_surface` with the left track at y = d and the right one at y = 0.
+
+    Parameters
+    ----------
+    road : Road
+        The scenario's road (PSD, cut-offs, spacing, seed).
+    length_m : float
+        Length covered [m].
+    track_width_m : float
+        d [m]; 0 gives one track (both sides equal).
+    seed : int, optional
+        Default: the road's.
+    start_m : float
+        Start of the stretch [m].
+
+    Returns
+    -------
+    RoadProfile
+
+    Raises
+    ------
+    InputError
+        For a length or trackwidth that is not positive and finite, or beyond the station limits.
+    """
     _check_length(length_m)
     if not (track_width_m >= 0 and np.isfinite(track_width_m)):
         raise InputError(f"trackwidth must be zero (one track) or positive, got {track_width_m}")
@@ -71,7 +95,26 @@ def generate_profile(
 
 def road_profile(road: Road, length_m: float, track_width_m: float, start_m: float = 0.0,
                  seed: int | None = None) -> RoadProfile:
-    """The scenario's road over [start, start + length]: smooth, generated (rough) or loaded from CSV."""
+    """The scenario's road over [start, start + length]: smooth, generated (rough) or loaded from CSV.
+
+    Parameters
+    ----------
+    road : Road
+        The scenario's road.
+    length_m, track_width_m, start_m : float
+        Length, trackwidth d and start [m].
+    seed : int, optional
+        Default: the road's.
+
+    Returns
+    -------
+    RoadProfile
+
+    Raises
+    ------
+    InputError
+        As :func:`generate_profile` and :func:`~vehicle_sim.road_profile.load_profile_csv`.
+    """
     if road.surface == "smooth":
         return smooth_profile(start_m, length_m, road.sample_spacing_m)
     if road.surface == "csv":
@@ -106,7 +149,22 @@ class RoadSurface:
         return int(self.lines_y_m.size)
 
     def line_index(self, y_m: float) -> int:
-        """The line at lateral position ``y_m`` (within :data:`LINE_TOLERANCE_M`)."""
+        """The line at lateral position ``y_m``.
+
+        Parameters
+        ----------
+        y_m : float
+            Lateral position [m].
+
+        Returns
+        -------
+        int
+
+        Raises
+        ------
+        InputError
+            If no line lies within :data:`LINE_TOLERANCE_M`.
+        """
         distance = np.abs(self.lines_y_m - y_m)
         index = int(np.argmin(distance))
         if not distance[index] <= LINE_TOLERANCE_M:
@@ -122,7 +180,20 @@ class RoadSurface:
         return line
 
     def elevation(self, x_m, line: int) -> np.ndarray:
-        """r(x) on one line, linear between stations; zero outside the surface."""
+        """r(x) on one line, linear between stations; zero outside the surface.
+
+        Parameters
+        ----------
+        x_m : array_like
+            Positions [m].
+        line : int
+            The line's index.
+
+        Returns
+        -------
+        numpy.ndarray
+            Elevation [m], up.
+        """
         return np.interp(x_m, self.x_m, self.elevation_m[self._check_line(line)], left=0.0, right=0.0)
 
     @cached_property
@@ -132,7 +203,20 @@ class RoadSurface:
         return np.gradient(self.elevation_m, self.x_m, axis=1)
 
     def slope(self, x_m, line: int) -> np.ndarray:
-        """dr/dx on one line (central differences, linear between stations): the convective input V dr/dx."""
+        """dr/dx on one line (central differences, linear between stations): the convective input V dr/dx.
+
+        Parameters
+        ----------
+        x_m : array_like
+            Positions [m].
+        line : int
+            The line's index.
+
+        Returns
+        -------
+        numpy.ndarray
+            Slope [m/m].
+        """
         return np.interp(x_m, self.x_m, self._gradients[self._check_line(line)], left=0.0, right=0.0)
 
 
@@ -195,17 +279,43 @@ def _coherence_factor(frequency_cycles_m: np.ndarray, lines_y_m: np.ndarray) -> 
 
 
 def tile_stations(road: Road) -> int:
-    """Stations n of a tile of the synthesis: the least power of two of at least
-    :data:`TILE_LONGEST_WAVELENGTHS` / (gamma_0 dx), within :data:`TILE_STATIONS_RANGE` (2^15, 655 m, at the
-    defaults)."""
+    """Stations n of a tile of the synthesis.
+
+    The least power of two of at least :data:`TILE_LONGEST_WAVELENGTHS` / (gamma_0 dx), within
+    :data:`TILE_STATIONS_RANGE` (2^15, 655 m, at the defaults).
+
+    Parameters
+    ----------
+    road : Road
+        The scenario's road (gamma_0, dx).
+
+    Returns
+    -------
+    int
+    """
     wanted = TILE_LONGEST_WAVELENGTHS / (road.cutoff_low_cycles_m * road.sample_spacing_m)
     low, high = TILE_STATIONS_RANGE
     return int(np.clip(2.0 ** np.ceil(np.log2(max(wanted, 1.0))), low, high))
 
 
 def grid_stations(start_m: float, length_m: float, spacing_m: float) -> np.ndarray:
-    """Indices j of the road grid x = j dx covering [start, start + length]: the first at or before the start, the
-    last at or after the end; InputError beyond :data:`MAX_ROAD_STATIONS` before anything is allocated."""
+    """Indices j of the road grid x = j dx covering [start, start + length].
+
+    Parameters
+    ----------
+    start_m, length_m, spacing_m : float
+        Start, length and dx [m].
+
+    Returns
+    -------
+    numpy.ndarray
+        From the first index at or before the start to the last at or after the end.
+
+    Raises
+    ------
+    InputError
+        Beyond :data:`MAX_ROAD_STATIONS`, before anything is allocated.
+    """
     station_count(length_m, spacing_m)
     first = int(np.floor(start_m / spacing_m + 1e-9))
     last = max(int(np.ceil((start_m + length_m) / spacing_m - 1e-9)), first + 1)
@@ -283,10 +393,33 @@ def _tile(spectrum: tuple, seed: int, tile: int, lines_y_m: np.ndarray) -> np.nd
 def generate_surface(
     road: Road, length_m: float, lines_y_m, seed: int | None = None, start_m: float = 0.0
 ) -> RoadSurface:
-    """The seed's Gaussian surface (eqs 16, 18–19) read along wheel lines at lateral positions ``lines_y_m`` (m),
-    at the stations x = j ``sample_spacing_m`` covering [start, start + length]: the sum over tiles of the module
-    docstring, each tile (:func:`_tile_elevation`) weighted by sin(pi u / n) at its station u. The same seed, road
-    and lines give the same elevation at a station whatever the stretch asked for."""
+    """The seed's Gaussian surface (eqs 16, 18–19) read along wheel lines, at the stations x = j ``sample_spacing_m``.
+
+    The sum over tiles of the module docstring, each tile (:func:`_tile_elevation`) weighted by sin(pi u / n) at its
+    station u. The same seed, road and lines give the same elevation at a station whatever the stretch asked for.
+
+    Parameters
+    ----------
+    road : Road
+        The scenario's road (PSD, cut-offs, spacing, seed).
+    length_m : float
+        Length covered [m].
+    lines_y_m : array_like
+        Lateral positions of the wheel lines [m].
+    seed : int, optional
+        Default: the road's.
+    start_m : float
+        Start of the stretch [m].
+
+    Returns
+    -------
+    RoadSurface
+
+    Raises
+    ------
+    InputError
+        For a length that is not positive and finite, bad lines, or beyond the station and sample limits.
+    """
     _check_length(length_m)
     spacing = road.sample_spacing_m
     stations = grid_stations(start_m, length_m, spacing)
@@ -310,14 +443,48 @@ def generate_surface(
 
 
 def smooth_surface(start_m: float, length_m: float, spacing_m: float, lines_y_m) -> RoadSurface:
-    """A flat surface (zero elevation) on the given wheel lines."""
+    """A flat surface (zero elevation) on the given wheel lines.
+
+    Parameters
+    ----------
+    start_m, length_m, spacing_m : float
+        First station, length and station spacing [m].
+    lines_y_m : array_like
+        Lateral positions of the wheel lines [m].
+
+    Returns
+    -------
+    RoadSurface
+
+    Raises
+    ------
+    InputError
+        For bad lines or beyond the station and sample limits.
+    """
     x = start_m + spacing_m * np.arange(station_count(length_m, spacing_m))
     lines = _wheel_lines(lines_y_m, x.size)
     return RoadSurface(x, lines, np.zeros((lines.size, x.size)))
 
 
 def surface_from_profile(profile: RoadProfile, left_y_m: float, right_y_m: float) -> RoadSurface:
-    """The two tracks of a profile (generated or measured) as a two-line surface, the left track at ``left_y_m``."""
+    """The two tracks of a profile (generated or measured) as a two-line surface.
+
+    Parameters
+    ----------
+    profile : RoadProfile
+        The tracks.
+    left_y_m, right_y_m : float
+        Lateral positions of the left and right tracks [m].
+
+    Returns
+    -------
+    RoadSurface
+
+    Raises
+    ------
+    InputError
+        Unless both are finite and the left lies above the right.
+    """
     if not (np.isfinite(left_y_m) and np.isfinite(right_y_m) and left_y_m - right_y_m > LINE_TOLERANCE_M):
         raise InputError(
             f"left_y_m must be finite and above right_y_m, got left_y_m = {left_y_m}, right_y_m = {right_y_m}"

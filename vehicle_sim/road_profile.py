@@ -45,7 +45,20 @@ class RoadProfile:
         return self.left_m if side == "left" else self.right_m
 
     def elevation(self, x_m, side: str) -> np.ndarray:
-        """r(x) on one track, linear between stations; zero outside the profile."""
+        """r(x) on one track, linear between stations; zero outside the profile.
+
+        Parameters
+        ----------
+        x_m : array_like
+            Positions [m].
+        side : str
+            ``left`` or ``right``.
+
+        Returns
+        -------
+        numpy.ndarray
+            Elevation [m], up.
+        """
         return np.interp(x_m, self.x_m, self.track(side), left=0.0, right=0.0)
 
     @cached_property
@@ -55,12 +68,36 @@ class RoadProfile:
         return {side: np.gradient(self.track(side), self.x_m) for side in ("left", "right")}
 
     def slope(self, x_m, side: str) -> np.ndarray:
-        """dr/dx on one track (central differences, linear between stations): the convective input V dr/dx."""
+        """dr/dx on one track (central differences, linear between stations): the convective input V dr/dx.
+
+        Parameters
+        ----------
+        x_m : array_like
+            Positions [m].
+        side : str
+            ``left`` or ``right``.
+
+        Returns
+        -------
+        numpy.ndarray
+            Slope [m/m].
+        """
         return np.interp(x_m, self.x_m, self._gradients[side], left=0.0, right=0.0)
 
     def write_csv(self, path: Path) -> None:
-        """Columns x_m,left_m,right_m; written atomically; InputError beyond :data:`MAX_PROFILE_CSV_STATIONS`
-        (a file :func:`load_profile_csv` would refuse), before anything is written."""
+        """Write the columns x_m,left_m,right_m atomically.
+
+        Parameters
+        ----------
+        path : pathlib.Path
+            The CSV file.
+
+        Raises
+        ------
+        InputError
+            Beyond :data:`MAX_PROFILE_CSV_STATIONS` (a file :func:`load_profile_csv` would refuse), before anything is
+            written.
+        """
         if self.x_m.size > MAX_PROFILE_CSV_STATIONS:
             raise InputError(f"{path}: a road profile CSV holds at most {MAX_PROFILE_CSV_STATIONS:,} stations (road."
                              f"profile_csv reads at most {MAX_PROFILE_CSV_BYTES // 2**20} MiB), got {self.x_m.size:,}")
@@ -75,8 +112,28 @@ class RoadProfile:
 
 def station_count(length_m: float, spacing_m: float, option: str = "road length", limit: int = MAX_ROAD_STATIONS,
                   why: str = "") -> int:
-    """Stations of a profile covering ``length_m`` every ``spacing_m`` (both ends included); InputError naming
-    ``option`` (and ``why``) beyond ``limit`` (:data:`MAX_ROAD_STATIONS`), before anything is allocated."""
+    """Stations of a profile covering ``length_m`` every ``spacing_m`` (both ends included), checked before allocation.
+
+    Parameters
+    ----------
+    length_m, spacing_m : float
+        Length and station spacing [m].
+    option : str
+        What the error names.
+    limit : int
+        Most stations allowed (:data:`MAX_ROAD_STATIONS`).
+    why : str
+        Appended to the error.
+
+    Returns
+    -------
+    int
+
+    Raises
+    ------
+    InputError
+        Beyond ``limit``.
+    """
     stations = np.ceil(length_m / spacing_m) + 1
     if not stations <= limit:
         raise InputError(
@@ -87,22 +144,71 @@ def station_count(length_m: float, spacing_m: float, option: str = "road length"
 
 
 def profile_csv_station_count(length_m: float, spacing_m: float, option: str) -> int:
-    """:func:`station_count` within :data:`MAX_ROAD_STATIONS` and then :data:`MAX_PROFILE_CSV_STATIONS`: a profile
-    whose CSV reads back."""
+    """:func:`station_count` within :data:`MAX_ROAD_STATIONS` and then :data:`MAX_PROFILE_CSV_STATIONS`.
+
+    Parameters
+    ----------
+    length_m, spacing_m : float
+        Length and station spacing [m].
+    option : str
+        What the error names.
+
+    Returns
+    -------
+    int
+        Stations of a profile whose CSV reads back.
+
+    Raises
+    ------
+    InputError
+        Beyond either limit.
+    """
     station_count(length_m, spacing_m, option)
     return station_count(length_m, spacing_m, option, MAX_PROFILE_CSV_STATIONS,
                          f" in a profile CSV (road.profile_csv reads at most {MAX_PROFILE_CSV_BYTES // 2**20} MiB)")
 
 
 def smooth_profile(start_m: float, length_m: float, spacing_m: float) -> RoadProfile:
+    """A flat profile (zero elevation on both tracks).
+
+    Parameters
+    ----------
+    start_m, length_m, spacing_m : float
+        First station, length and station spacing [m].
+
+    Returns
+    -------
+    RoadProfile
+
+    Raises
+    ------
+    InputError
+        Beyond :data:`MAX_ROAD_STATIONS`.
+    """
     x = start_m + spacing_m * np.arange(station_count(length_m, spacing_m))
     return RoadProfile(x, np.zeros_like(x), np.zeros_like(x))
 
 
 def load_profile_csv(path: str | Path) -> RoadProfile:
-    """A measured profile: CSV with header x_m,left_m,right_m, x strictly increasing and evenly spaced (steps
-    equal within :data:`PROFILE_CSV_STEP_TOLERANCE` of the step and the rounding of 9 digits of x); a regular file
-    of at most :data:`MAX_PROFILE_CSV_BYTES`."""
+    """A measured profile from a CSV file with header x_m,left_m,right_m.
+
+    x must be strictly increasing and evenly spaced (steps equal within :data:`PROFILE_CSV_STEP_TOLERANCE` of the
+    step and the rounding of 9 digits of x); the file a regular file of at most :data:`MAX_PROFILE_CSV_BYTES`.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The CSV file.
+
+    Returns
+    -------
+    RoadProfile
+
+    Raises
+    ------
+    InputError
+        Naming the file and what is wrong (size, header, numbers, spacing).
+    """
     path = Path(path)
     content = read_input_file(path, MAX_PROFILE_CSV_BYTES, "road profile CSV (road.profile_csv)", InputError)
     try:

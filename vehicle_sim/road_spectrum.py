@@ -33,7 +33,18 @@ MIN_WELCH_SEGMENT_SAMPLES = 64
 
 
 def roughness_coefficient(road: Road) -> float:
-    """The coefficient a of eq 16 for the scenario's road (explicit value, paper class or ISO class)."""
+    """The coefficient a of eq 16 for the scenario's road.
+
+    Parameters
+    ----------
+    road : Road
+        The scenario's road: its ``roughness_coefficient_m_cycle`` if given, else its class's (the paper's or ISO 8608).
+
+    Returns
+    -------
+    float
+        a [m^2 cycles/m].
+    """
     if road.roughness_coefficient_m_cycle is not None:
         return road.roughness_coefficient_m_cycle
     if road.roughness_class in PAPER_CLASS_COEFFICIENTS:
@@ -42,7 +53,22 @@ def roughness_coefficient(road: Road) -> float:
 
 
 def roughness_psd(frequency_cycles_m, coefficient: float, cutoff_low: float, cutoff_high: float) -> np.ndarray:
-    """S(gamma) of eq 16 (one-sided, m^2 per cycle/m)."""
+    """S(gamma) of eq 16, one-sided: a gamma^-2 between the cut-offs, else 0.
+
+    Parameters
+    ----------
+    frequency_cycles_m : array_like
+        Spatial frequencies gamma [cycles/m].
+    coefficient : float
+        a [m^2 cycles/m].
+    cutoff_low, cutoff_high : float
+        gamma_0 and gamma_J [cycles/m].
+
+    Returns
+    -------
+    numpy.ndarray
+        S [m^2 per cycle/m].
+    """
     gamma = np.asarray(frequency_cycles_m, dtype=float)
     inside = (gamma > cutoff_low) & (gamma < cutoff_high)
     with np.errstate(divide="ignore"):
@@ -50,7 +76,20 @@ def roughness_psd(frequency_cycles_m, coefficient: float, cutoff_low: float, cut
 
 
 def isotropic_coherence(frequency_cycles_m, track_width_m: float) -> np.ndarray:
-    """chi(gamma) of eq 19 in closed form: b K1(b) with b = 2 pi gamma d (1 at gamma = 0)."""
+    """chi(gamma) of eq 19 in closed form: b K1(b) with b = 2 pi gamma d (1 at gamma = 0).
+
+    Parameters
+    ----------
+    frequency_cycles_m : array_like
+        Spatial frequencies gamma [cycles/m].
+    track_width_m : float
+        Distance d between the two lines [m].
+
+    Returns
+    -------
+    numpy.ndarray
+        chi in [0, 1].
+    """
     import scipy.special
 
     b = 2.0 * np.pi * np.asarray(frequency_cycles_m, dtype=float) * track_width_m
@@ -60,7 +99,20 @@ def isotropic_coherence(frequency_cycles_m, track_width_m: float) -> np.ndarray:
 
 
 def isotropic_coherence_integral(frequency_cycles_m: float, track_width_m: float) -> float:
-    """chi(gamma) of eq 19 by direct quadrature of the Fourier integral (QUADPACK's QAWF)."""
+    """chi(gamma) of eq 19 by direct quadrature of the Fourier integral (QUADPACK's QAWF): the closed form's check.
+
+    Parameters
+    ----------
+    frequency_cycles_m : float
+        Spatial frequency gamma [cycles/m].
+    track_width_m : float
+        Distance d between the two lines [m].
+
+    Returns
+    -------
+    float
+        chi in [0, 1].
+    """
     b = 2.0 * np.pi * frequency_cycles_m * track_width_m
     if b == 0:
         return 1.0
@@ -71,7 +123,25 @@ def isotropic_coherence_integral(frequency_cycles_m: float, track_width_m: float
 
 
 def estimate_spectra(profiles: list[RoadProfile], segment_m: float = 80.0) -> dict[str, np.ndarray]:
-    """Welch estimates averaged over profiles: PSD of each track and the coherence |S_lr| / sqrt(S_ll S_rr)."""
+    """Welch estimates averaged over profiles: PSD of each track and the coherence |S_lr| / sqrt(S_ll S_rr).
+
+    Parameters
+    ----------
+    profiles : list of RoadProfile
+        Profiles with one station spacing.
+    segment_m : float
+        Length of a Welch segment [m] (rounded to a power of two of stations).
+
+    Returns
+    -------
+    dict
+        ``frequency_cycles_m``, ``left_psd``, ``right_psd`` [m^2 per cycle/m] and ``coherence``.
+
+    Raises
+    ------
+    InputError
+        If a segment holds fewer than :data:`MIN_WELCH_SEGMENT_SAMPLES` stations.
+    """
     import scipy.signal
 
     spacing = profiles[0].spacing_m
