@@ -1,7 +1,7 @@
 """Topic names, message types, QoS and the lockstep key, read once from ``msg_config/topics.yaml``.
 
-No ROS import here: the nodes turn these plain descriptions into rclpy objects, the recorder writes them into
-the MCAP channel metadata, and tests read them to know what to expect.
+One concern, the suite's topic conventions; no ROS import here: the nodes turn these plain descriptions into rclpy
+objects, the recorder writes them into the MCAP channel metadata, and tests read them to know what to expect.
 """
 
 from __future__ import annotations
