@@ -13,7 +13,17 @@ import os
 import signal
 import sys
 
-from vbi.commands.arguments import add_execution_options, int_in, positive, seed, speed, terms, window_steps
+from vbi.commands.arguments import (
+    MAX_SUBSCRIBERS,
+    ROAD_SURFACES,
+    add_execution_options,
+    int_in,
+    positive,
+    seed,
+    speed,
+    terms,
+    window_steps,
+)
 from vbi.commands.campaign import command_campaign
 from vbi.commands.dataset import command_dataset
 from vbi.commands.modes import command_modes, command_vehicle_modes
@@ -44,7 +54,7 @@ def _add_crossing_options(command: argparse.ArgumentParser, window_help: str) ->
     """--speed-m-s, --road, --seed and --window-steps of the commands that run one crossing (simulate, run)."""
     command.add_argument("--speed-m-s", type=speed, help="vehicle speed V [m/s] (one vehicle; a traffic scenario "
                          "gives its own)")
-    command.add_argument("--road", choices=("smooth", "rough"), help="road surface (default: the scenario's)")
+    command.add_argument("--road", choices=ROAD_SURFACES, help="road surface (default: the scenario's)")
     command.add_argument("--seed", type=seed, help="road profile seed (default: the scenario's)")
     command.add_argument("--window-steps", type=window_steps, help=window_help)
 
@@ -123,11 +133,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     campaign.add_argument("--speeds-m-s", default="10:45:1.25",
                           help="start:stop:step (stop included) or a,b,c; at most 10,000 speeds")
-    campaign.add_argument("--road", choices=("smooth", "rough"), help="road surface (default: the scenario's)")
+    campaign.add_argument("--road", choices=ROAD_SURFACES, help="road surface (default: the scenario's)")
     campaign.add_argument("--profiles", type=int, default=20, help="road profiles on a rough road (default 20)")
     campaign.add_argument("--seed", type=seed, help="seed of the first profile (default: the scenario's)")
     campaign.add_argument("--vehicle-damping-scale", type=float, default=VEHICLE_DAMPING_SCALE.default,
-                          help="factor on every vehicle damper (Figure 15(c) uses 0.1)")
+                          help=f"{VEHICLE_DAMPING_SCALE.description} (Figure 15(c) uses 0.1)")
     campaign.add_argument("--out", required=True, metavar="DIR", help="output folder")
     add_execution_options(campaign, "(default: this machine's cores)", "the cores, one process below 300 crossings")
     campaign.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -167,7 +177,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="0: as fast as possible; 1: wall-clock pace")
     run.add_argument("--step-timeout-s", type=positive("timeout"), default=default("bridge_node", "step_timeout_s"),
                      help="lost-peer timeout (default %(default)g s)")
-    run.add_argument("--wait-for-subscribers", type=int_in(1, 100),
+    run.add_argument("--wait-for-subscribers", type=int_in(1, MAX_SUBSCRIBERS),
                      default=run_node("bridge_node").fixed["wait_for_subscribers"], metavar="N",
                      help="start when every sensor topic has N subscribers (1: the recorder; more for live "
                      "subscribers of your own)")

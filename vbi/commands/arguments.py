@@ -89,15 +89,21 @@ window_steps = non_negative_int
 _SPEED = NODE_PARAMETERS["vehicle_node"]["speed_m_s"]
 #: A vehicle speed within the vehicle node's range.
 speed = positive("speed", (_SPEED.low, _SPEED.high), " m/s")
+_ROAD = NODE_PARAMETERS["vehicle_node"]["road"]
+#: The road surfaces --road chooses from: the vehicle node's, but for its default (the scenario's surface).
+ROAD_SURFACES = tuple(choice for choice in _ROAD.choices if choice != _ROAD.default)
+#: Most subscribers --wait-for-subscribers waits for: the bridge node's range.
+MAX_SUBSCRIBERS = NODE_PARAMETERS["bridge_node"]["wait_for_subscribers"].high
 
 
 def add_execution_options(parser: argparse.ArgumentParser, scheduler_help: str, workers_default: str) -> None:
     """--scheduler, --scheduler-timeout-s and --workers of the commands on the execution layer (vbi.execution)."""
-    from vbi.execution import MAX_WORKERS_PER_CPU
+    from vbi.execution import MAX_WORKERS_PER_CPU, SCHEDULER_TIMEOUT_S
 
     parser.add_argument("--scheduler", metavar="tcp://HOST:PORT",
                         help=f"run on this Dask scheduler's workers {scheduler_help}")
-    parser.add_argument("--scheduler-timeout-s", type=positive("timeout", (0.1, 600.0), " s"), default=10.0,
+    parser.add_argument("--scheduler-timeout-s", type=positive("timeout", (0.1, 600.0), " s"),
+                        default=SCHEDULER_TIMEOUT_S,
                         help="how long to wait for --scheduler to answer and have a worker (default %(default)g s)")
     parser.add_argument("--workers", type=workers, metavar="N",
                         help=f"local worker processes, at most {MAX_WORKERS_PER_CPU} per CPU (default: "

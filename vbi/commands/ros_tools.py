@@ -13,13 +13,16 @@ from vbi_common.scenario import with_overrides
 
 
 def _run_request(args: argparse.Namespace, vehicles: tuple[str, ...]):
-    """The :class:`vbi.ros.run.RunRequest` of the command's options (-1: the scenario's seed and window)."""
+    """The :class:`vbi.ros.run.RunRequest` of the command's options (an option left out: the node's default, the
+    scenario's)."""
     from vbi.ros.run import RunRequest
+    from vbi.ros.run_nodes import default
 
     return RunRequest(
         scenario=Path(args.scenario).resolve(), speed_m_s=args.speed_m_s, bag=Path(args.bag).resolve(),
-        vehicles=vehicles, road=args.road or "scenario", seed=-1 if args.seed is None else args.seed,
-        window_steps=-1 if args.window_steps is None else args.window_steps,
+        vehicles=vehicles, road=args.road or default("vehicle_node", "road"),
+        seed=default("vehicle_node", "seed") if args.seed is None else args.seed,
+        window_steps=default("bridge_node", "window_steps") if args.window_steps is None else args.window_steps,
         real_time_factor=args.real_time_factor, step_timeout_s=args.step_timeout_s,
         extra_parameters={
             "bridge_node": {"wait_for_subscribers": args.wait_for_subscribers, "low_latency": args.low_latency},
