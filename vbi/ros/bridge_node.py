@@ -19,25 +19,27 @@ if __name__ == "__main__":  # before the heavy imports: a signal during start-up
 import sys
 import time
 import uuid
-from collections import deque
 
 import numpy as np
-from geometry_msgs.msg import TwistStamped, Vector3Stamped
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import String
 
-from bridge_sim.response import BridgeHalf, point_response
-from vbi.coupling import build_crossing_model, static_envelope
+from bridge_sim.response import point_response
+from vbi.bridge_run import BridgeRun, plan_bridge_run, run_statistics
+from vbi.coupling import build_crossing_model
 from vbi.ground_truth import modal_ground_truth
-from vbi.measurement import PointSensors, point_maxima, points_table
-from vbi.protocol import BridgeSession, Finish, ProtocolError, check_hello, crossing_windows
-from vbi.ros.batch_serializer import PUBLISH_SLICE_STEPS, BatchSerializer, CommittedBatch, publish_samples
+from vbi.measurement import points_table
+from vbi.protocol import BridgeSession, Finish, ProtocolError, check_hello
+from vbi.ros.batch_serializer import PUBLISH_SLICE_STEPS, BatchSerializer, publish_samples
 from vbi.ros.common import (
     BUSY,
     RECORDER_DISCOVERY_S,
     NodeFailure,
+    PublishQueue,
     VbiNode,
+    awaited_subscribers,
+    message_class,
     resolve_config_path,
     ros_qos,
     run_node,
@@ -49,14 +51,24 @@ from vbi.ros.parameters import declare_from_table
 from vbi_common.choices import SENSOR_QUANTITIES
 from vbi_common.constants import GRAVITY_M_S2
 from vbi_common.conventions import load_conventions
-from vbi_common.crossing import plan_traffic
 from vbi_common.errors import VbiError
 from vbi_common.node_parameters import check_suite_points
 from vbi_common.scenario import Road, load_scenario, with_overrides
 
-#: Message type and varying field of each sensor quantity (vertical, z up).
-SENSOR_MESSAGES = {"displacement": (Vector3Stamped, "vector.z"), "velocity": (TwistStamped, "twist.linear.z"),
-                   "acceleration": (Imu, "linear_acceleration.z")}
+#: The varying field of each sensor message type of msg_config/topics.yaml (vertical, z up).
+SENSOR_FIELDS = {"geometry_msgs/msg/Vector3Stamped": "vector.z", "geometry_msgs/msg/TwistStamped": "twist.linear.z",
+                 "sensor_msgs/msg/Imu": "linear_acceleration.z"}
+
+
+def sensor_template(type_name: str, frame_id: str):
+    """A sensor message of type ``type_name`` with its frame id; an Imu has no orientation or rate (an
+    accelerometer)."""
+    template = message_class(type_name)()
+    template.header.frame_id = frame_id
+    if isinstance(template, Imu):
+        template.orientation_covariance[0] = -1.0
+        template.angular_velocity_covariance[0] = -1.0
+    return template
 
 
 class BridgeNode(VbiNode):
@@ -64,6 +76,43 @@ class BridgeNode(VbiNode):
 
     def __init__(self):
         super().__init__("bridge_node")
+        self._declare_parameters()
+        scenario = load_scenario(resolve_config_path(self.scenario_path))
+        check_suite_points(len(scenario.sensor_points), self.scenario_path)
+        self.scenario_hash = scenario.content_hash()
+        self.scenario = scenario if self.window_steps < 0 else \
+            with_overrides(scenario, solver={"window_steps": self.window_steps})
+        self.crossing_model = build_crossing_model(self.scenario, self.bridge_model)
+        self.model = self.crossing_model.modal_model
+        self.points = self.scenario.sensor_points
+        self.vehicle_names = [entry.name for entry in self.scenario.vehicles(1.0)]
+        self.tyre_names = {name: [tyre.name for tyre in vehicle.tyres]
+                           for name, vehicle in zip(self.vehicle_names, self.crossing_model.vehicles)}
+        self.run_id = self.expected_run_id or uuid.uuid4().hex[:12]
+        self.conventions = load_conventions()
+        self._create_lockstep_topics()
+        self._create_sensor_streams()
+        self.queue = PublishQueue(self._commit_rows, self._publish_rows, PUBLISH_SLICE_STEPS)
+        self.published: dict[str, int] = {}
+        self.recorder_topics: set[str] | None = None  # what a running recorder announced it records
+        self.awaited: list | None = []  # (publisher, subscribers) to wait for before accepting the run
+        self.active: BridgeRun | None = None
+        self.clock: MessageClock | None = None
+        self.wall_start: float | None = None  # the wall time of t = 0 when paced (real_time_factor)
+        self.hellos: dict = {}
+        self.road: dict | None = None  # the run's road record (handshake.run_road), fixed by the first valid hello
+        self.rejected: dict[str, str] = {}  # vehicle -> the reason its last hello was rejected
+        self.state = "waiting"
+        self.done = False
+        self.created = self.last_message = self.last_heartbeat = self.last_hello = time.monotonic()
+        self.heartbeats = 0
+        self.lockstep_started = self.lockstep_wall_s = None
+        if self.scenario.traffic is not None:
+            self._plan({})
+        self._announce()
+
+    def _declare_parameters(self) -> None:
+        """The node's parameters (docs/nodes.md), in the order of the table."""
         self.scenario_path = declare_from_table(self, "bridge_node", "scenario")
         self.bridge_model = declare_from_table(self, "bridge_node", "bridge_model")
         self.real_time_factor = declare_from_table(self, "bridge_node", "real_time_factor")
@@ -77,20 +126,9 @@ class BridgeNode(VbiNode):
         self.expected_run_id = declare_from_table(self, "bridge_node", "run_id")
         self.window_steps = declare_from_table(self, "bridge_node", "window_steps")
         self.window_parts = declare_from_table(self, "bridge_node", "window_parts")
-        scenario = load_scenario(resolve_config_path(self.scenario_path))
-        check_suite_points(len(scenario.sensor_points), self.scenario_path)
-        self.scenario_hash = scenario.content_hash()
-        self.scenario = scenario if self.window_steps < 0 else \
-            with_overrides(scenario, solver={"window_steps": self.window_steps})
-        self.crossing_model = build_crossing_model(self.scenario, self.bridge_model)
-        self.model = self.crossing_model.modal_model
-        self.points = self.scenario.sensor_points
-        self.point_shapes = self.crossing_model.point_shapes
-        self.vehicle_names = [entry.name for entry in self.scenario.vehicles(1.0)]
-        self.tyre_names = {name: [tyre.name for tyre in vehicle.tyres]
-                           for name, vehicle in zip(self.vehicle_names, self.crossing_model.vehicles)}
-        self.run_id = self.expected_run_id or uuid.uuid4().hex[:12]
-        self.conventions = load_conventions()
+
+    def _create_lockstep_topics(self) -> None:
+        """The status topic, each vehicle's deflection, road and loads topics, /clock."""
         lockstep = self.conventions.lockstep
         qos = lambda spec: ros_qos(self.conventions.qos(spec))  # noqa: E731
         self.status_pub = self.create_publisher(String, lockstep.status.topic, qos(lockstep.status))
@@ -106,37 +144,22 @@ class BridgeNode(VbiNode):
                 JointState, spec.topic, lambda raw, vehicle=name: self.on_loads(vehicle, raw), qos(spec), raw=True)
         self.clock_pub = self.create_publisher(Clock, self.conventions.clock.topic, qos(self.conventions.clock))
         self.clock_serializer = BatchSerializer.for_template(Clock(), [], stamp="clock")
+
+    def _create_sensor_streams(self) -> None:
+        """(publisher, topic, serializer) per (point id, quantity), the message types of msg_config/topics.yaml."""
         self.sensor_streams = {}
         for point in self.points:
             for quantity in SENSOR_QUANTITIES:
                 spec = self.conventions.sensor(point.id, quantity)
-                kind, field = SENSOR_MESSAGES[quantity]
-                template = kind()
-                template.header.frame_id = f"p{point.id}"
-                if kind is Imu:
-                    template.orientation_covariance[0] = -1.0  # no orientation or rate: an accelerometer
-                    template.angular_velocity_covariance[0] = -1.0
+                template = sensor_template(spec.type, f"p{point.id}")
                 self.sensor_streams[(point.id, quantity)] = (
-                    self.create_publisher(kind, spec.topic, qos(spec)), spec.topic,
-                    BatchSerializer.for_template(template, [field]),
-                )
-        self.sensor_pubs = [publisher for publisher, _, _ in self.sensor_streams.values()]
-        self.published: dict[str, int] = {}
-        self.recorder_topics: set[str] | None = None  # what a running recorder announced it records
-        self.awaited: list | None = []  # (publisher, subscribers) to wait for before accepting the run
-        self.session: BridgeSession | None = None
-        self.active: dict | None = None
-        self.hellos: dict = {}
-        self.road: dict | None = None  # the run's road record (handshake.run_road), fixed by the first valid hello
-        self.rejected: dict[str, str] = {}  # vehicle -> the reason its last hello was rejected
-        self.state = "waiting"
-        self.done = False
-        self.created = self.last_message = self.last_heartbeat = self.last_hello = time.monotonic()
-        self.heartbeats = 0
-        self.lockstep_started = self.lockstep_wall_s = None
-        if self.scenario.traffic is not None:
-            self._plan({})
-        self._announce()
+                    self.create_publisher(type(template), spec.topic, ros_qos(self.conventions.qos(spec))),
+                    spec.topic, BatchSerializer.for_template(template, [SENSOR_FIELDS[spec.type]]))
+
+    @property
+    def session(self) -> BridgeSession | None:
+        """The protocol's session of the run, once planned."""
+        return self.active.session if self.active is not None else None
 
     # --- handshake -------------------------------------------------------------------------------------
     def _announce(self, state: str | None = None, **extra) -> None:
@@ -145,7 +168,7 @@ class BridgeNode(VbiNode):
         joined = sorted(self.session.joined) if self.session is not None else []
         planned = {}
         if self.active is not None:
-            plan = self.active["plan"]
+            plan = self.active.plan
             planned = {"time_step_s": self.scenario.solver.time_step_s, "start_time_s": plan.start_time_s,
                        "step_count": plan.step_count, "deck_length_m": self.scenario.bridge.length_m,
                        "traffic": traffic_records(plan)}
@@ -191,9 +214,9 @@ class BridgeNode(VbiNode):
             road = hello_road(hello.vehicle, status.get("road"), self.scenario.road, self.road)
             if self.session is None:
                 self._plan(status)
-            elif self.scenario.traffic is None and status.get("speed_m_s") != self.active["speed_m_s"]:
+            elif self.scenario.traffic is None and status.get("speed_m_s") != self.active.speed_m_s:
                 raise ProtocolError(f"vehicle {hello.vehicle!r} gives speed_m_s {status.get('speed_m_s')!r}, the run "
-                                    f"was planned at {self.active['speed_m_s']:g} m/s")
+                                    f"was planned at {self.active.speed_m_s:g} m/s")
             if self.road is None:
                 self._publish_road(road)
             if hello.initial_loads_n is not None:
@@ -215,7 +238,7 @@ class BridgeNode(VbiNode):
         """Fix the run's road and publish each vehicle's road message on its latched road topic
         (:func:`vbi.ros.handshake.run_road`)."""
         try:
-            messages, self.road = run_road(self.run_id, road, self.active["plan"], self.tyre_names,
+            messages, self.road = run_road(self.run_id, road, self.active.plan, self.tyre_names,
                                            self.conventions.lockstep.road.topic)
         except VbiError as error:
             raise NodeFailure(f"the run's road: {error}") from None
@@ -235,33 +258,19 @@ class BridgeNode(VbiNode):
         self._announce(state="rejected", vehicle=vehicle, instance=instance, reason=reason)
 
     def _plan(self, hello: dict) -> None:
-        """The session of the run: the traffic's kinematics (a single vehicle at the speed of its hello), the
-        windows, the static envelope of the AF."""
-        scenario = self.scenario
+        """The run (:func:`vbi.bridge_run.plan_bridge_run`): the traffic's kinematics (a single vehicle at the
+        speed of its hello), the windows, the session, the sensors, the static envelope of the AF."""
         speed = None
-        if scenario.traffic is None:
+        if self.scenario.traffic is None:
             speed = hello_speed_m_s(hello.get("vehicle"), hello.get("speed_m_s"))
-        motions = self.crossing_model.motions(speed)
-        plan = plan_traffic(scenario, motions)
-        tyre_x = plan.tyre_x_m()[None]
-        windows = crossing_windows(tyre_x, scenario.solver.window_steps, scenario.bridge.length_m)
-        self.active = {
-            "plan": plan, "windows": windows, "clock": MessageClock(plan.start_time_s, scenario.solver.time_step_s),
-            "tyre_names": self.tyre_names,
-            "committed": CommittedBatch(), "pending": deque(), "static": static_envelope(self.crossing_model, motions),
-            "sensors": PointSensors.for_run(scenario, plan.own_step_count, plan.step_count,
-                                            self.gravity_in_acceleration),
-            "wall_start": None, "answered": False, "speed_m_s": speed,
-        }
-        self.session = BridgeSession(
-            self.run_id, self.scenario_hash, BridgeHalf(self.crossing_model.bridge_system, 1, tyre_x), tyre_x,
-            plan.tyre_speed_m_s(), [motion.name for motion in motions], plan.tyre_slices, windows,
-            scenario.solver.tolerance, scenario.solver.max_iterations,
-            on_commit=lambda window, start, stop, solution: self.active["committed"].add(
-                (window, solution), stop - start + (window == 0)), window_parts=self.window_parts,
-            deck_length_m=scenario.bridge.length_m, tyre_names=self.tyre_names)
-        self.get_logger().info(f"run {self.run_id}: {plan.step_count} steps, {len(windows)} window(s), "
-                               f"{len(motions)} vehicle(s)")
+        self.active = plan_bridge_run(
+            self.crossing_model, speed, self.run_id, self.scenario_hash, self.tyre_names, self.window_parts,
+            self.gravity_in_acceleration, on_commit=lambda window, start, stop, solution: self.queue.add(
+                (window, start, stop, solution), stop - start + (window == 0)))
+        plan = self.active.plan
+        self.clock = MessageClock(plan.start_time_s, plan.time_step_s)
+        self.get_logger().info(f"run {self.run_id}: {plan.step_count} steps, {len(self.active.windows)} window(s), "
+                               f"{len(plan.vehicles)} vehicle(s)")
 
     def _lockstep_matched(self) -> bool:
         """Every vehicle's deflection topic has its subscriber and its loads topic its publisher."""
@@ -273,23 +282,11 @@ class BridgeNode(VbiNode):
         started (a recorder started just before it may not be discovered yet)."""
         if self.wait_for_subscribers < 0 and self.recorder_topics is None and now - self.created < RECORDER_DISCOVERY_S:
             return
-        self.awaited, waiting = self._awaited_subscribers()
-        self.get_logger().info(waiting)
-
-    def _awaited_subscribers(self) -> tuple[list, str]:
-        """The (publisher, subscriber count) pairs to wait for before the run starts, and a line saying so:
-        wait_for_subscribers per sensor topic and one on /clock; with -1, one on each topic a running recorder
-        announced, none without one."""
         streams = [(publisher, topic) for publisher, topic, _ in self.sensor_streams.values()]
         streams.append((self.clock_pub, self.conventions.clock.topic))
-        if self.wait_for_subscribers >= 0:
-            count = self.wait_for_subscribers
-            awaited = [(p, count if p is not self.clock_pub else min(count, 1)) for p, _ in streams] if count else []
-            return awaited, f"waiting for {count} subscriber(s) per stream" if count else "not waiting for subscribers"
-        if self.recorder_topics is None:
-            return [], "no recorder: not waiting"
-        awaited = [(publisher, 1) for publisher, topic in streams if topic in self.recorder_topics]
-        return awaited, f"waiting for the recorder's subscriptions ({len(awaited)} topics)"
+        self.awaited, waiting = awaited_subscribers(streams, self.wait_for_subscribers, self.recorder_topics,
+                                                    at_most_one=self.clock_pub)
+        self.get_logger().info(waiting)
 
     def _subscribers_ready(self) -> bool:
         """Every awaited publisher has its subscribers."""
@@ -300,8 +297,7 @@ class BridgeNode(VbiNode):
         self.lockstep_started = time.monotonic()
         self.state = "accepted"
         self._announce(recorder=self.recorder_topics is not None, window_steps=self.scenario.solver.window_steps,
-                       speed_m_s=self.active["speed_m_s"],
-                       tyre_names=self.active["tyre_names"], gravity_m_s2=GRAVITY_M_S2,
+                       speed_m_s=self.active.speed_m_s, tyre_names=self.tyre_names, gravity_m_s2=GRAVITY_M_S2,
                        bridge_acceleration_includes_gravity=self.gravity_in_acceleration,
                        ground_truth=modal_ground_truth(self.model, self.points, self.bridge_model))
         self._send(self.session.start())
@@ -310,7 +306,7 @@ class BridgeNode(VbiNode):
         session = self.session
         if session is None or session.state == "joining":
             return self.drop("unexpected_window_or_iteration")
-        tyres = len(self.active["tyre_names"][vehicle])
+        tyres = len(self.tyre_names[vehicle])
         message, reason = decode_message(raw, vehicle, tyres, ("loads",))
         if message is None:
             return self.drop(reason)
@@ -319,55 +315,44 @@ class BridgeNode(VbiNode):
         if sum(session.dropped.values()) > dropped or not (outgoing or session.state == "running"):
             return None
         self.last_message = time.monotonic()
-        self.active["answered"] = True
+        self.active.answered = True
         self._send(outgoing)
 
     def _send(self, messages: list) -> None:
         """Publish the session's messages; the committed samples are published after a window's commit, while the
         vehicles compute the next window."""
-        run = self.active
         for message in messages:
-            names = run["tyre_names"][message.vehicle]
-            self.deflection_pubs[message.vehicle].publish(encode_message(message, names, run["clock"]))
+            names = self.tyre_names[message.vehicle]
+            self.deflection_pubs[message.vehicle].publish(encode_message(message, names, self.clock))
         self._publish_committed()
         if messages and isinstance(messages[-1], Finish):
             self._finish()
 
     def _publish_committed(self, force: bool = False) -> bool:
-        """Publish committed samples: the windows not yet published once the batch is due
-        (:class:`CommittedBatch`), or when ``force``d, or paced to the wall clock; at most
-        :data:`PUBLISH_SLICE_STEPS` steps per call unless ``force``d, so that the lockstep's next message is
-        handled between slices. Returns whether samples are still pending."""
-        batch, pending = self.active["committed"], self.active["pending"]
-        if batch.items and (force or batch.due() or self.real_time_factor > 0):
-            for window, result in batch.take():
-                start, stop = self.active["windows"][window]
-                first = 0 if window == 0 else 1
-                pending.append((np.arange(start + first, stop + 1), result.modal_states[0, first:],
-                                result.modal_forces[0, first:]))
-        budget = None if force else PUBLISH_SLICE_STEPS
-        while pending and (budget is None or budget > 0):
-            samples, states, forces = pending[0]
-            count = samples.size if budget is None else min(samples.size, budget)
-            self._publish_samples(samples[:count], states[:count], forces[:count])
-            if count == samples.size:
-                pending.popleft()
-            else:
-                pending[0] = (samples[count:], states[count:], forces[count:])
-            if budget is not None:
-                budget -= count
-        return bool(pending)
+        """Publish committed samples (:class:`PublishQueue`): once the batch is due, or when ``force``d, or paced to
+        the wall clock. Returns whether samples are still pending."""
+        return self.queue.publish(force=force, eager=self.real_time_factor > 0)
 
-    def _publish_samples(self, samples: np.ndarray, modal_states: np.ndarray, modal_forces: np.ndarray) -> None:
-        """Committed samples at the sensor rate: every point's displacement, velocity and acceleration (noise
-        added if configured), then /clock, sample by sample."""
-        run = self.active
+    @staticmethod
+    def _commit_rows(commits: list) -> list[dict]:
+        """The new samples of committed windows (window, start, stop, solution): a window's first sample is the
+        previous window's last."""
+        rows = []
+        for window, start, stop, solution in commits:
+            first = 0 if window == 0 else 1
+            rows.append({"samples": np.arange(start + first, stop + 1), "states": solution.modal_states[0, first:],
+                         "forces": solution.modal_forces[0, first:]})
+        return rows
+
+    def _publish_rows(self, rows: dict) -> None:
+        """Committed samples at the sensor rate (:meth:`vbi.measurement.PointSensors.observe`): every point's
+        displacement, velocity and acceleration, then /clock, sample by sample."""
         self._heartbeat()
-        response = point_response(self.model, modal_states, modal_forces, self.point_shapes)
-        measured = run["sensors"].observe(samples, response)
+        response = point_response(self.model, rows["states"], rows["forces"], self.crossing_model.point_shapes)
+        measured = self.active.sensors.observe(rows["samples"], response)
         if measured.samples.size == 0:
             return
-        times = run["clock"].stamp_ns(measured.samples)
+        times = self.clock.stamp_ns(measured.samples)
         measured.check_finite(times[0] / 1e9)
         streams = []
         for key, values in measured.values.items():
@@ -394,11 +379,10 @@ class BridgeNode(VbiNode):
         self._heartbeat()
         if self.real_time_factor <= 0:
             return
-        run = self.active
         now = time.monotonic()
-        if run["wall_start"] is None:
-            run["wall_start"] = now - time_ns / 1e9 / self.real_time_factor
-        delay = run["wall_start"] + time_ns / 1e9 / self.real_time_factor - now
+        if self.wall_start is None:
+            self.wall_start = now - time_ns / 1e9 / self.real_time_factor
+        delay = self.wall_start + time_ns / 1e9 / self.real_time_factor - now
         if delay > 0:
             time.sleep(delay)
         self.last_message = time.monotonic()
@@ -407,7 +391,7 @@ class BridgeNode(VbiNode):
         self.lockstep_wall_s = time.monotonic() - self.lockstep_started
         self._publish_committed(force=True)
         self.state = "finished"
-        self._announce(published=self.published, dropped=self._dropped(), statistics=self._statistics())
+        self._announce(published=self.published, dropped=self.dropped_with(self.session), statistics=self._statistics())
         if not self.flush_publishers(self.final_flush_s()):
             self.get_logger().warning("some subscribers did not acknowledge every sample before the timeout")
         summary = self.summary()
@@ -421,27 +405,14 @@ class BridgeNode(VbiNode):
         self.done = True
 
     def _statistics(self) -> dict:
-        statistics = self.session.statistics if self.session is not None else None
-        return {"windows": statistics.windows if statistics else 0,
-                "iterations": statistics.iterations if statistics else 0,
-                "max_window_iterations": statistics.max_window_iterations if statistics else 0,
-                "residual": statistics.max_residual if statistics else 0.0,
-                "superseded": statistics.superseded if statistics else 0,
-                "lockstep_wall_s": self.lockstep_wall_s}
+        return run_statistics(self.session.statistics if self.session is not None else None, self.lockstep_wall_s)
 
     def summary(self) -> dict:
-        run = self.active or {}
-        points = point_maxima(self.points, run["static"], run["sensors"].max_deflection_m) if run else []
-        return {"node": "bridge", "state": self.state, "run_id": self.run_id, "speed_m_s": run.get("speed_m_s"),
-                "vehicles": self.vehicle_names, "points": points, "published": self.published,
-                "dropped": self._dropped(), "statistics": self._statistics()}
-
-    def _dropped(self) -> dict:
-        """Lockstep messages not used: those the codec refused and those the session refused, by reason."""
-        dropped = dict(self.dropped)
-        for reason, count in (self.session.dropped if self.session is not None else {}).items():
-            dropped[reason] = dropped.get(reason, 0) + count
-        return dropped
+        run = self.active
+        return {"node": "bridge", "state": self.state, "run_id": self.run_id,
+                "speed_m_s": run.speed_m_s if run is not None else None, "vehicles": self.vehicle_names,
+                "points": run.points(self.points) if run is not None else [], "published": self.published,
+                "dropped": self.dropped_with(self.session), "statistics": self._statistics()}
 
     # --- main loop -------------------------------------------------------------------------------------
     def run(self) -> int:
@@ -479,7 +450,7 @@ class BridgeNode(VbiNode):
             self._heartbeat()
         if self.state != "accepted" or self.done:
             return True if self.done else None
-        limit = self.step_timeout_s if self.active["answered"] else self.startup_timeout_s
+        limit = self.step_timeout_s if self.active.answered else self.startup_timeout_s
         if now - self.last_message > limit:
             raise NodeFailure(
                 f"lost the vehicle node of {', '.join(self.session.missing)}: no answer for {limit:g} s "
@@ -495,7 +466,7 @@ class BridgeNode(VbiNode):
         if self.active is not None:
             self._publish_committed(force=True)
         self.state = "interrupted"
-        self._announce(reason=f"signal {number}", published=self.published, dropped=self._dropped())
+        self._announce(reason=f"signal {number}", published=self.published, dropped=self.dropped_with(self.session))
         self.flush_publishers(self.flush_budget_s(2.0))
         write_summary(self.summary_path, self.summary())
         return super().interrupted(number)
@@ -504,7 +475,7 @@ class BridgeNode(VbiNode):
         if self.active is not None:
             self._publish_committed(force=True)
         self.state = "failed"
-        self._announce(reason=reason, published=self.published, dropped=self._dropped())
+        self._announce(reason=reason, published=self.published, dropped=self.dropped_with(self.session))
         write_summary(self.summary_path, {**self.summary(), "reason": reason})
         self.flush_publishers(self.flush_budget_s(1.0))
         return 1

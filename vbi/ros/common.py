@@ -12,6 +12,8 @@ import os
 import signal
 import sys
 import time
+from collections import deque
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
 import rclpy
@@ -31,6 +33,7 @@ from rclpy.qos import (
 )
 from rclpy.signals import SignalHandlerOptions
 
+from vbi.ros.batch_serializer import CommittedBatch
 from vbi.ros.latency import CpuLatencyRequest, pin_process
 from vbi.ros.ros_env import DOMAIN_ID_RANGE, STOP_SIGNALS, fastdds_profile, record_stop_signal
 from vbi_common.conventions import QosProfile as QosSpec, config_dir
@@ -127,6 +130,74 @@ def write_summary(path: str, summary: dict) -> None:
         return
     with atomic_output(Path(path)) as temporary:
         temporary.write_text(json.dumps(summary, indent=1))
+
+
+def awaited_subscribers(streams: list[tuple], wait_for_subscribers: int, recorder_topics: set[str] | None,
+                        at_most_one=None) -> tuple[list, str]:
+    """The (publisher, subscriber count) pairs a node waits for before it publishes its streams, and a line saying
+    so: ``wait_for_subscribers`` per stream (at most one on the publisher ``at_most_one``, the bridge's /clock);
+    with -1, one on each stream a running recorder announced (``recorder_topics``), none without one.
+
+    Parameters
+    ----------
+    streams : list of (publisher, topic)
+        The node's streams.
+    wait_for_subscribers : int
+        The node's parameter: subscribers per stream, -1 for the recorder's.
+    recorder_topics : set of str or None
+        What a running recorder announced it records; None if no recorder was seen.
+    at_most_one : Publisher, optional
+        A publisher waited for by at most one subscriber.
+
+    Returns
+    -------
+    tuple of (list, str)
+        The pairs and the log line.
+    """
+    if wait_for_subscribers >= 0:
+        count = wait_for_subscribers
+        awaited = [(publisher, min(count, 1) if publisher is at_most_one else count)
+                   for publisher, _ in streams] if count else []
+        return awaited, f"waiting for {count} subscriber(s) per stream" if count else "not waiting for subscribers"
+    if recorder_topics is None:
+        return [], "no recorder: not waiting"
+    awaited = [(publisher, 1) for publisher, topic in streams if topic in recorder_topics]
+    return awaited, f"waiting for the recorder's subscriptions ({len(awaited)} topics)"
+
+
+class PublishQueue:
+    """Committed samples on their way to a node's streams: gathered into batches (:class:`CommittedBatch`), turned
+    into rows when a batch is due (``rows(commits)``: a list of mappings of equally long arrays), and published
+    (``publish(rows)``) in slices of at most ``slice_rows`` rows per call, so that the lockstep's next message is
+    handled between slices."""
+
+    def __init__(self, rows: Callable[[list], Iterable[dict]], publish: Callable[[dict], None], slice_rows: int):
+        self.batch = CommittedBatch()
+        self.pending: deque[dict] = deque()
+        self._rows, self._publish, self.slice_rows = rows, publish, slice_rows
+
+    def add(self, commit, steps: int) -> None:
+        """Queue a commit of ``steps`` solver steps."""
+        self.batch.add(commit, steps)
+
+    def publish(self, force: bool = False, eager: bool = False) -> bool:
+        """Publish the rows of the batch once it is due (or ``eager``, or ``force``d), at most ``slice_rows`` rows
+        unless ``force``d (then everything). Returns whether rows are still pending."""
+        if self.batch.items and (force or eager or self.batch.due()):
+            self.pending.extend(self._rows(self.batch.take()))
+        budget = None if force else self.slice_rows
+        while self.pending and (budget is None or budget > 0):
+            rows = self.pending[0]
+            size = len(next(iter(rows.values())))
+            count = size if budget is None else min(size, budget)
+            self._publish({name: values[:count] for name, values in rows.items()})
+            if count == size:
+                self.pending.popleft()
+            else:
+                self.pending[0] = {name: values[count:] for name, values in rows.items()}
+            if budget is not None:
+                budget -= count
+        return bool(self.pending)
 
 
 class NodeInterrupted(VbiError, RuntimeError):
@@ -236,6 +307,14 @@ class VbiNode(Node):
     def drop(self, reason: str) -> None:
         """Count a lockstep message that was not used (another run, unexpected window or iteration, bad arrays)."""
         self.dropped[reason] = self.dropped.get(reason, 0) + 1
+
+    def dropped_with(self, protocol) -> dict[str, int]:
+        """Lockstep messages not used, by reason: those the codec refused (:meth:`drop`) and those the protocol's
+        session or client ``protocol`` (None before the run) refused."""
+        dropped = dict(self.dropped)
+        for reason, count in (protocol.dropped if protocol is not None else {}).items():
+            dropped[reason] = dropped.get(reason, 0) + count
+        return dropped
 
     def check_stop(self) -> None:
         """NodeInterrupted after SIGINT/SIGTERM; ExternalShutdownException if the context was shut down."""

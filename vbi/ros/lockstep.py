@@ -39,10 +39,6 @@ def _aligned(offset: int, size: int) -> int:
     return offset + (-(offset - 4)) % size
 
 
-def _string_size(offset: int, text: bytes) -> int:
-    return _aligned(offset, 4) + 4 + len(text) + 1
-
-
 @lru_cache(maxsize=64)
 def _window_layout(frame_id_size: int, names: tuple[str, ...], size: int) -> tuple[bytes, int, tuple[int, ...]]:
     """A window message's bytes with everything but the stamp, frame id and array values written, the frame

@@ -26,7 +26,15 @@ from std_msgs.msg import String
 
 from vbi.protocol import VehicleClient
 from vbi.ros.batch_serializer import PUBLISH_SLICE_STEPS, BatchSerializer, CommittedBatch, publish_samples
-from vbi.ros.common import NodeFailure, VbiNode, resolve_config_path, ros_qos, run_node, write_summary
+from vbi.ros.common import (
+    NodeFailure,
+    VbiNode,
+    awaited_subscribers,
+    resolve_config_path,
+    ros_qos,
+    run_node,
+    write_summary,
+)
 from vbi.ros.lockstep import MessageClock, decode_message, decode_status, encode_message, hello_status, status_message
 from vbi.ros.parameters import declare_from_table
 from vbi_common.constants import GRAVITY_M_S2
@@ -227,20 +235,6 @@ class VehicleNode(VbiNode):
         status = self.bridge_state or {}
         return self.name in status.get("joined", []) or status.get("state") in ("accepted", "finished")
 
-    def _awaited_subscribers(self) -> tuple[list, str]:
-        """The (publisher, subscriber count) pairs to wait for before publishing, and a line saying so:
-        wait_for_subscribers per stream; with -1, one on each stream a running recorder announced, none without
-        one."""
-        streams = [(publisher, topic) for publisher, topic, _ in self.streams.values()]
-        if self.wait_for_subscribers >= 0:
-            count = self.wait_for_subscribers
-            awaited = [(publisher, count) for publisher, _ in streams] if count else []
-            return awaited, f"waiting for {count} subscriber(s) per stream" if count else "not waiting for subscribers"
-        if self.recorder_topics is None:
-            return [], "no recorder: not waiting"
-        awaited = [(publisher, 1) for publisher, topic in streams if topic in self.recorder_topics]
-        return awaited, f"waiting for the recorder's subscriptions ({len(awaited)} topics)"
-
     def run(self) -> int:
         wall_start = time.monotonic()
         self.spin_until(lambda: self.client is not None, self.startup_timeout_s, "the bridge node's status")
@@ -285,7 +279,7 @@ class VehicleNode(VbiNode):
         self.state = "finished"
         self.status_pub.publish(status_message(node="vehicle", vehicle=self.name, state="finished",
                                                run_id=self.client.run_id, published=self.published,
-                                               dropped=self._dropped()))
+                                               dropped=self.dropped_with(self.client)))
         if not self.flush_publishers(self.final_flush_s(), skip=(self.loads_pub,)):
             self.get_logger().warning("some subscribers did not acknowledge every sample before the timeout")
         self.wait_until_recorded(f"vehicle/{self.name}", self.step_timeout_s)
@@ -298,7 +292,8 @@ class VehicleNode(VbiNode):
         return 0
 
     def _wait_for_stream_subscribers(self) -> None:
-        awaited, waiting = self._awaited_subscribers()
+        streams = [(publisher, topic) for publisher, topic, _ in self.streams.values()]
+        awaited, waiting = awaited_subscribers(streams, self.wait_for_subscribers, self.recorder_topics)
         self.get_logger().info(waiting)
         self.spin_until(lambda: all(p.get_subscription_count() >= count for p, count in awaited),
                         self.startup_timeout_s, "the stream subscribers")
@@ -308,18 +303,13 @@ class VehicleNode(VbiNode):
         """Progress that restarts the wait: every lockstep message, and the bridge's heartbeats."""
         return self.last_message, self.bridge_progress()
 
-    def _dropped(self) -> dict:
-        dropped = dict(self.dropped)
-        for reason, count in (self.client.dropped if self.client else {}).items():
-            dropped[reason] = dropped.get(reason, 0) + count
-        return dropped
-
     def summary(self) -> dict:
         client = self.client
         return {
             "node": "vehicle", "vehicle": self.name, "state": self.state, "run_id": client.run_id if client else None,
             "speed_m_s": self.motion.speed_m_s, "windows": client.windows_committed if client else None,
-            "published": self.published, "dropped": self._dropped(), "stream_publish_s": self.stream_publish_s,
+            "published": self.published, "dropped": self.dropped_with(client),
+            "stream_publish_s": self.stream_publish_s,
             "contact_loss": self.contact_loss,
         }
 
@@ -328,7 +318,7 @@ class VehicleNode(VbiNode):
         self.state = state
         self.status_pub.publish(status_message(node="vehicle", vehicle=self.name, state=state,
                                                run_id=self.client.run_id if self.client else None, reason=reason,
-                                               published=self.published, dropped=self._dropped()))
+                                               published=self.published, dropped=self.dropped_with(self.client)))
 
     def interrupted(self, number: int) -> int:
         self._final_status("interrupted", f"signal {number}")
