@@ -13,6 +13,7 @@ from vbi.measurement import (
     NonFiniteMeasurement,
     PointSensors,
     SensorSamples,
+    VehicleSamples,
     point_maxima,
     points_table,
     sensor_rows,
@@ -111,3 +112,27 @@ def test_the_points_table_as_written_by_hand():
         "point      x_m     y_m  static_mm  dynamic_mm       AF",
         "    5    12.50    1.00     1.0000      1.1000   1.1000",
     ]
+
+
+def test_a_vehicles_streams_from_its_commits():
+    """Two windows' new samples of a vehicle with a body heave z and pitch theta and one tyre: the sensor-rate
+    rows in order, the body Imu a + g with no roll rate, the DOFs q, q', q'' and the tyre's u, u', N = -P."""
+    from types import SimpleNamespace
+
+    def commit(samples):
+        k = samples.astype(float)[:, None]
+        return SimpleNamespace(samples=samples, states=np.hstack([k, 2 * k, 3 * k, 4 * k]),
+                               accelerations=np.hstack([5 * k, 6 * k]), contact_displacement_m=7 * k,
+                               contact_velocity_m_s=8 * k, tyre_loads_n=-9 * k)
+
+    taken = VehicleSamples.of_commits([commit(np.arange(0, 7)), commit(np.arange(7, 15))], 12, 3)
+    assert taken.samples.tolist() == [0, 3, 6, 9, 12]
+    values = taken.stream_values(["body", "dofs", "tyre_loads"], ("z", "theta"))
+    k = np.array([0.0, 3, 6, 9, 12])
+    np.testing.assert_array_equal(values["body"], np.column_stack([5 * k + G, 0 * k, 4 * k]))
+    np.testing.assert_array_equal(values["dofs"], np.column_stack([k, 2 * k, 3 * k, 4 * k, 5 * k, 6 * k]))
+    np.testing.assert_array_equal(values["tyre_loads"], np.column_stack([7 * k, 8 * k, 9 * k]))
+    broken = commit(np.arange(0, 7))
+    broken.accelerations[3, 0] = np.inf
+    with pytest.raises(NonFiniteMeasurement, match="non-finite vehicle response from sample 0"):
+        VehicleSamples.of_commits([broken], 12, 3)

@@ -20,6 +20,7 @@ import numpy as np
 
 from vbi_common.choices import SENSOR_QUANTITIES
 from vbi_common.constants import GRAVITY_M_S2
+from vbi_common.conventions import IMU_STREAM_DOFS
 from vbi_common.errors import VbiError
 from vbi_common.sensor_noise import sensor_noise
 
@@ -205,6 +206,90 @@ class PointSensors:
                     measured = measured + self.acceleration_offset_m_s2
                 values[(point_id, quantity)] = measured
         return SensorSamples(samples[rows], values)
+
+
+@dataclass
+class VehicleSamples:
+    """A vehicle's committed samples at the sensor rate: ``samples`` (solver step indices), its states [q, q']
+    (samples, 2n) and q'' (samples, n), the contact input u = w + r and u' under each tyre (samples, tyres, eq 15)
+    and the tyre loads N = -P (samples, tyres; positive downwards, eq 8)."""
+
+    samples: np.ndarray
+    states: np.ndarray
+    accelerations: np.ndarray
+    contact_displacement_m: np.ndarray
+    contact_velocity_m_s: np.ndarray
+    tyre_loads_n: np.ndarray
+
+    @classmethod
+    def of_commits(cls, commits: Sequence, own_step_count: int, decimation: int) -> VehicleSamples:
+        """The sensor-rate samples (:func:`sensor_rows`) of a vehicle's commits, in order.
+
+        Parameters
+        ----------
+        commits : sequence of vbi.protocol.VehicleCommit
+            Each with ``samples``, ``states``, ``accelerations``, ``contact_displacement_m``,
+            ``contact_velocity_m_s`` and ``tyre_loads_n`` (P, positive upwards), the new samples of a window.
+        own_step_count, decimation : int
+            As for :func:`sensor_rows`.
+
+        Returns
+        -------
+        VehicleSamples
+
+        Raises
+        ------
+        NonFiniteMeasurement
+            If any value is NaN or infinite.
+        """
+        parts = [[] for _ in range(6)]
+        for commit in commits:
+            rows = sensor_rows(commit.samples, own_step_count, decimation)
+            for part, values in zip(parts, (commit.samples, commit.states, commit.accelerations,
+                                            commit.contact_displacement_m, commit.contact_velocity_m_s,
+                                            -commit.tyre_loads_n)):
+                part.append(values[rows])
+        taken = cls(*(np.concatenate(part) for part in parts))
+        if taken.samples.size and not all(np.all(np.isfinite(values)) for values in (
+                taken.states, taken.accelerations, taken.contact_displacement_m, taken.contact_velocity_m_s,
+                taken.tyre_loads_n)):
+            raise NonFiniteMeasurement(f"non-finite vehicle response from sample {taken.samples[0]}; nothing of it "
+                                       "was published")
+        return taken
+
+    def stream_values(self, streams: Sequence[str], dof_names: Sequence[str]) -> dict[str, np.ndarray]:
+        """The values of a vehicle's streams (:func:`vbi_common.conventions.vehicle_streams`), (samples, fields)
+        each: an Imu stream's vertical acceleration a + g and its roll and pitch rates (0 for a DOF the vehicle
+        lacks), the DOFs' q, q', q'', the tyres' u, u' and N.
+
+        Parameters
+        ----------
+        streams : sequence of str
+            Stream names.
+        dof_names : sequence of str
+            The vehicle's DOFs, in its model's order.
+
+        Returns
+        -------
+        dict
+            Per stream, the values in the order of its message fields.
+        """
+        n, names = len(dof_names), list(dof_names)
+        zeros = np.zeros(self.samples.size)
+        values = {}
+        for stream in streams:
+            if stream in IMU_STREAM_DOFS:
+                heave, roll, pitch = IMU_STREAM_DOFS[stream]
+                values[stream] = np.column_stack([
+                    self.accelerations[:, names.index(heave)] + GRAVITY_M_S2,
+                    self.states[:, n + names.index(roll)] if roll in names else zeros,
+                    self.states[:, n + names.index(pitch)] if pitch in names else zeros,
+                ])
+            elif stream == "dofs":
+                values[stream] = np.hstack([self.states[:, :n], self.states[:, n:], self.accelerations])
+            else:
+                values[stream] = np.hstack([self.contact_displacement_m, self.contact_velocity_m_s, self.tyre_loads_n])
+        return values
 
 
 def point_maxima(points: Sequence[SensorPoint], static_m: Sequence[float], dynamic_m: Sequence[float]) -> list[dict]:

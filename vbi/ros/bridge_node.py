@@ -31,7 +31,7 @@ from vbi.coupling import build_crossing_model
 from vbi.ground_truth import modal_ground_truth
 from vbi.measurement import points_table
 from vbi.protocol import BridgeSession, Finish, ProtocolError, check_hello
-from vbi.ros.batch_serializer import PUBLISH_SLICE_STEPS, BatchSerializer, publish_samples
+from vbi.ros.batch_serializer import PUBLISH_SLICE_STEPS
 from vbi.ros.common import (
     BUSY,
     RECORDER_DISCOVERY_S,
@@ -48,6 +48,7 @@ from vbi.ros.common import (
 from vbi.ros.handshake import hello_road, hello_speed_m_s, run_road, traffic_records
 from vbi.ros.lockstep import MessageClock, decode_hello, decode_message, decode_status, encode_message, status_message
 from vbi.ros.parameters import declare_from_table
+from vbi.ros.streams import SampleStreams
 from vbi_common.choices import SENSOR_QUANTITIES
 from vbi_common.constants import GRAVITY_M_S2
 from vbi_common.conventions import load_conventions
@@ -142,19 +143,18 @@ class BridgeNode(VbiNode):
             spec = self.conventions.lockstep_topic("loads", name)
             self.loads_subs[name] = self.create_subscription(
                 JointState, spec.topic, lambda raw, vehicle=name: self.on_loads(vehicle, raw), qos(spec), raw=True)
-        self.clock_pub = self.create_publisher(Clock, self.conventions.clock.topic, qos(self.conventions.clock))
-        self.clock_serializer = BatchSerializer.for_template(Clock(), [], stamp="clock")
 
     def _create_sensor_streams(self) -> None:
-        """(publisher, topic, serializer) per (point id, quantity), the message types of msg_config/topics.yaml."""
-        self.sensor_streams = {}
+        """A stream per (point id, quantity), the message types of msg_config/topics.yaml, then /clock."""
+        qos = lambda spec: ros_qos(self.conventions.qos(spec))  # noqa: E731
+        self.streams = SampleStreams(self)
         for point in self.points:
             for quantity in SENSOR_QUANTITIES:
                 spec = self.conventions.sensor(point.id, quantity)
-                template = sensor_template(spec.type, f"p{point.id}")
-                self.sensor_streams[(point.id, quantity)] = (
-                    self.create_publisher(type(template), spec.topic, ros_qos(self.conventions.qos(spec))),
-                    spec.topic, BatchSerializer.for_template(template, [SENSOR_FIELDS[spec.type]]))
+                self.streams.add((point.id, quantity), sensor_template(spec.type, f"p{point.id}"),
+                                 [SENSOR_FIELDS[spec.type]], spec.topic, qos(spec))
+        self.streams.add("clock", Clock(), [], self.conventions.clock.topic, qos(self.conventions.clock), stamp="clock")
+        self.clock_pub = self.streams.streams["clock"][0]
 
     @property
     def session(self) -> BridgeSession | None:
@@ -282,10 +282,8 @@ class BridgeNode(VbiNode):
         started (a recorder started just before it may not be discovered yet)."""
         if self.wait_for_subscribers < 0 and self.recorder_topics is None and now - self.created < RECORDER_DISCOVERY_S:
             return
-        streams = [(publisher, topic) for publisher, topic, _ in self.sensor_streams.values()]
-        streams.append((self.clock_pub, self.conventions.clock.topic))
-        self.awaited, waiting = awaited_subscribers(streams, self.wait_for_subscribers, self.recorder_topics,
-                                                    at_most_one=self.clock_pub)
+        self.awaited, waiting = awaited_subscribers(self.streams.topics(), self.wait_for_subscribers,
+                                                    self.recorder_topics, at_most_one=self.clock_pub)
         self.get_logger().info(waiting)
 
     def _subscribers_ready(self) -> bool:
@@ -354,13 +352,8 @@ class BridgeNode(VbiNode):
             return
         times = self.clock.stamp_ns(measured.samples)
         measured.check_finite(times[0] / 1e9)
-        streams = []
-        for key, values in measured.values.items():
-            self._heartbeat()
-            publisher, topic, serializer = self.sensor_streams[key]
-            streams.append((publisher, topic, serializer.serialize(times, values)))
-        streams.append((self.clock_pub, self.conventions.clock.topic, self.clock_serializer.serialize(times, [])))
-        publish_samples(streams, self.published, lambda sample: self._pace(int(times[sample])))
+        self.streams.publish(times, lambda key: measured.values.get(key, []), self.published,
+                             before_sample=lambda sample: self._pace(int(times[sample])), before_stream=self._heartbeat)
         self.last_message = time.monotonic()
 
     def _heartbeat(self) -> None:
