@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 
 from test.conftest import PAPER_SCENARIO
+from vbi.bridge_run import hello_road, hello_speed_m_s, traffic_records
 from vbi.coupling import build_crossing_model
 from vbi.protocol import ProtocolError
-from vbi.ros.handshake import hello_road, hello_speed_m_s, run_road, traffic_records
+from vbi.ros.handshake import run_road
 from vbi.ros.lockstep import RawJointState
 from vbi_common.crossing import plan_traffic
 from vbi_common.scenario import load_scenario, with_overrides

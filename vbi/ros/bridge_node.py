@@ -26,11 +26,11 @@ from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import String
 
 from bridge_sim.response import point_response
-from vbi.bridge_run import BridgeRun, plan_bridge_run, run_statistics
+from vbi.bridge_run import BridgeHandshake, BridgeRun, plan_bridge_run, run_statistics, traffic_records
 from vbi.coupling import build_crossing_model
 from vbi.ground_truth import modal_ground_truth
 from vbi.measurement import points_table
-from vbi.protocol import BridgeSession, Finish, ProtocolError, check_hello
+from vbi.protocol import BridgeSession, Finish, ProtocolError
 from vbi.ros.batch_serializer import PUBLISH_SLICE_STEPS
 from vbi.ros.common import (
     BUSY,
@@ -45,7 +45,7 @@ from vbi.ros.common import (
     run_node,
     write_summary,
 )
-from vbi.ros.handshake import hello_road, hello_speed_m_s, run_road, traffic_records
+from vbi.ros.handshake import run_road
 from vbi.ros.lockstep import MessageClock, decode_hello, decode_message, decode_status, encode_message, status_message
 from vbi.ros.parameters import declare_from_table
 from vbi.ros.streams import SampleStreams
@@ -97,19 +97,17 @@ class BridgeNode(VbiNode):
         self.published: dict[str, int] = {}
         self.recorder_topics: set[str] | None = None  # what a running recorder announced it records
         self.awaited: list | None = []  # (publisher, subscribers) to wait for before accepting the run
-        self.active: BridgeRun | None = None
+        self.handshake = BridgeHandshake(self.scenario, self.scenario_hash, self.vehicle_names, self.tyre_names,
+                                         self._plan, self._publish_road)
         self.clock: MessageClock | None = None
         self.wall_start: float | None = None  # the wall time of t = 0 when paced (real_time_factor)
-        self.hellos: dict = {}
-        self.road: dict | None = None  # the run's road record (handshake.run_road), fixed by the first valid hello
-        self.rejected: dict[str, str] = {}  # vehicle -> the reason its last hello was rejected
         self.state = "waiting"
         self.done = False
         self.created = self.last_message = self.last_heartbeat = self.last_hello = time.monotonic()
         self.heartbeats = 0
         self.lockstep_started = self.lockstep_wall_s = None
         if self.scenario.traffic is not None:
-            self._plan({})
+            self.handshake.plan_traffic()
         self._announce()
 
     def _declare_parameters(self) -> None:
@@ -157,6 +155,11 @@ class BridgeNode(VbiNode):
         self.clock_pub = self.streams.streams["clock"][0]
 
     @property
+    def active(self) -> BridgeRun | None:
+        """The run, once planned (:class:`vbi.bridge_run.BridgeHandshake`)."""
+        return self.handshake.run
+
+    @property
     def session(self) -> BridgeSession | None:
         """The protocol's session of the run, once planned."""
         return self.active.session if self.active is not None else None
@@ -172,8 +175,8 @@ class BridgeNode(VbiNode):
             planned = {"time_step_s": self.scenario.solver.time_step_s, "start_time_s": plan.start_time_s,
                        "step_count": plan.step_count, "deck_length_m": self.scenario.bridge.length_m,
                        "traffic": traffic_records(plan)}
-        if self.road is not None:
-            planned["road"] = self.road
+        if self.handshake.road is not None:
+            planned["road"] = self.handshake.road
         self.status_pub.publish(status_message(
             node="bridge", state=state or self.state, run_id=self.run_id, scenario_hash=self.scenario_hash,
             vehicles=self.vehicle_names, joined=joined, step_timeout_s=self.step_timeout_s,
@@ -205,28 +208,14 @@ class BridgeNode(VbiNode):
         hello = decode_hello(status, self.scenario_hash)
         if hello is None or hello.run_id != self.run_id:
             return self.drop("malformed" if hello is None else "other_run")
-        if hello.vehicle not in self.vehicle_names:
-            return self.drop("unknown_vehicle")
-        if self.session is not None and hello.vehicle in self.session.joined:
-            return None
         try:
-            check_hello(hello, self.scenario_hash, tuple(self.tyre_names[hello.vehicle]))
-            road = hello_road(hello.vehicle, status.get("road"), self.scenario.road, self.road)
-            if self.session is None:
-                self._plan(status)
-            elif self.scenario.traffic is None and status.get("speed_m_s") != self.active.speed_m_s:
-                raise ProtocolError(f"vehicle {hello.vehicle!r} gives speed_m_s {status.get('speed_m_s')!r}, the run "
-                                    f"was planned at {self.active.speed_m_s:g} m/s")
-            if self.road is None:
-                self._publish_road(road)
-            if hello.initial_loads_n is not None:
-                self.session.join(hello)
+            outcome = self.handshake.admit(hello, status)
         except ProtocolError as error:
             return self._reject(hello.vehicle, str(error), status.get("instance"))
-        self.rejected.pop(hello.vehicle, None)
-        if hello.initial_loads_n is None:
-            return self._announce()  # a plan request: the timing and the road are in this status
-        self.hellos[hello.vehicle] = status
+        if outcome == "unknown_vehicle":
+            return self.drop(outcome)
+        if outcome != "joined":
+            return self._announce() if outcome == "plan_request" else None  # a plan request: timing and road
         self.get_logger().info(f"vehicle {hello.vehicle!r} joined ({len(self.session.joined)} of "
                                f"{len(self.vehicle_names)})")
         self._announce()
@@ -234,43 +223,39 @@ class BridgeNode(VbiNode):
             self.state = "preparing"
             self.awaited = None  # decided in the main loop (_decide_wait)
 
-    def _publish_road(self, road: Road) -> None:
-        """Fix the run's road and publish each vehicle's road message on its latched road topic
-        (:func:`vbi.ros.handshake.run_road`)."""
+    def _publish_road(self, road: Road) -> dict:
+        """Publish each vehicle's road message of the run's road on its latched road topic
+        (:func:`vbi.ros.handshake.run_road`); the road's record."""
         try:
-            messages, self.road = run_road(self.run_id, road, self.active.plan, self.tyre_names,
-                                           self.conventions.lockstep.road.topic)
+            messages, record = run_road(self.run_id, road, self.active.plan, self.tyre_names,
+                                        self.conventions.lockstep.road.topic)
         except VbiError as error:
             raise NodeFailure(f"the run's road: {error}") from None
         for name, message in messages.items():
             self.road_pubs[name].publish(message)
-        self.get_logger().info(f"road: {road.surface}, seed {road.seed}, {self.road['station_count']} stations from "
-                               f"x = {self.road['x_m'][0]:g} to {self.road['x_m'][1]:g} m")
+        self.get_logger().info(f"road: {road.surface}, seed {road.seed}, {record['station_count']} stations from "
+                               f"x = {record['x_m'][0]:g} to {record['x_m'][1]:g} m")
+        return record
 
     def _reject(self, vehicle: str, reason: str, instance) -> None:
         """Refuse a vehicle's hello in a status naming it and echoing the hello's ``instance`` (a rejection stays
         in the status topic's history: a later vehicle of that name must not take it for its own); the run goes
         on waiting (startup_timeout_s)."""
         self.drop("rejected_hello")
-        if self.rejected.get(vehicle) != reason:
+        if self.handshake.reject(vehicle, reason):
             self.get_logger().warning(f"rejected a hello: {reason}")
-        self.rejected[vehicle] = reason
         self._announce(state="rejected", vehicle=vehicle, instance=instance, reason=reason)
 
-    def _plan(self, hello: dict) -> None:
-        """The run (:func:`vbi.bridge_run.plan_bridge_run`): the traffic's kinematics (a single vehicle at the
-        speed of its hello), the windows, the session, the sensors, the static envelope of the AF."""
-        speed = None
-        if self.scenario.traffic is None:
-            speed = hello_speed_m_s(hello.get("vehicle"), hello.get("speed_m_s"))
-        self.active = plan_bridge_run(
-            self.crossing_model, speed, self.run_id, self.scenario_hash, self.tyre_names, self.window_parts,
+    def _plan(self, speed_m_s: float | None) -> BridgeRun:
+        """The run (:func:`vbi.bridge_run.plan_bridge_run`) and its clock."""
+        run = plan_bridge_run(
+            self.crossing_model, speed_m_s, self.run_id, self.scenario_hash, self.tyre_names, self.window_parts,
             self.gravity_in_acceleration, on_commit=lambda window, start, stop, solution: self.queue.add(
                 (window, start, stop, solution), stop - start + (window == 0)))
-        plan = self.active.plan
-        self.clock = MessageClock(plan.start_time_s, plan.time_step_s)
-        self.get_logger().info(f"run {self.run_id}: {plan.step_count} steps, {len(self.active.windows)} window(s), "
-                               f"{len(plan.vehicles)} vehicle(s)")
+        self.clock = MessageClock(run.plan.start_time_s, run.plan.time_step_s)
+        self.get_logger().info(f"run {self.run_id}: {run.plan.step_count} steps, {len(run.windows)} window(s), "
+                               f"{len(run.plan.vehicles)} vehicle(s)")
+        return run
 
     def _lockstep_matched(self) -> bool:
         """Every vehicle's deflection topic has its subscriber and its loads topic its publisher."""
