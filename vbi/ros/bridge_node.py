@@ -440,20 +440,21 @@ class BridgeNode(VbiNode):
         while time.monotonic() < end:
             self.spin_executor.spin_once(timeout_sec=0.05)
 
-    def interrupted(self, number: int) -> int:
+    def _final_status(self, state: str, reason: str) -> None:
+        """Publish what was committed, then the final status of an interrupted or failed run."""
         if self.active is not None:
             self._publish_committed(force=True)
-        self.state = "interrupted"
-        self._announce(reason=f"signal {number}", published=self.published, dropped=self.dropped_with(self.session))
+        self.state = state
+        self._announce(reason=reason, published=self.published, dropped=self.dropped_with(self.session))
+
+    def interrupted(self, number: int) -> int:
+        self._final_status("interrupted", f"signal {number}")
         self.flush_publishers(self.flush_budget_s(2.0))
         write_summary(self.summary_path, self.summary())
         return super().interrupted(number)
 
     def failed(self, reason: str) -> int:
-        if self.active is not None:
-            self._publish_committed(force=True)
-        self.state = "failed"
-        self._announce(reason=reason, published=self.published, dropped=self.dropped_with(self.session))
+        self._final_status("failed", reason)
         write_summary(self.summary_path, {**self.summary(), "reason": reason})
         self.flush_publishers(self.flush_budget_s(1.0))
         return 1
