@@ -43,6 +43,7 @@ from vbi.ros.common import (
     resolve_config_path,
     ros_qos,
     run_node,
+    subscribers_ready,
     write_summary,
 )
 from vbi.ros.handshake import run_road
@@ -127,7 +128,7 @@ class BridgeNode(VbiNode):
         self.window_parts = declare_from_table(self, "bridge_node", "window_parts")
 
     def _create_lockstep_topics(self) -> None:
-        """The status topic, each vehicle's deflection, road and loads topics, /clock."""
+        """The status topic, each vehicle's deflection, road and loads topics."""
         lockstep = self.conventions.lockstep
         qos = lambda spec: ros_qos(self.conventions.qos(spec))  # noqa: E731
         self.status_pub = self.create_publisher(String, lockstep.status.topic, qos(lockstep.status))
@@ -213,7 +214,7 @@ class BridgeNode(VbiNode):
         except ProtocolError as error:
             return self._reject(hello.vehicle, str(error), status.get("instance"))
         if outcome == "unknown_vehicle":
-            return self.drop(outcome)
+            return self.drop("unknown_vehicle")
         if outcome != "joined":
             return self._announce() if outcome == "plan_request" else None  # a plan request: timing and road
         self.get_logger().info(f"vehicle {hello.vehicle!r} joined ({len(self.session.joined)} of "
@@ -270,10 +271,6 @@ class BridgeNode(VbiNode):
         self.awaited, waiting = awaited_subscribers(self.streams.topics(), self.wait_for_subscribers,
                                                     self.recorder_topics, at_most_one=self.clock_pub)
         self.get_logger().info(waiting)
-
-    def _subscribers_ready(self) -> bool:
-        """Every awaited publisher has its subscribers."""
-        return all(publisher.get_subscription_count() >= count for publisher, count in self.awaited)
 
     # --- lockstep --------------------------------------------------------------------------------------
     def _start(self) -> None:
@@ -415,7 +412,7 @@ class BridgeNode(VbiNode):
             self.next_log = now + 5.0
         if self.state == "preparing" and self.awaited is None:
             self._decide_wait(now)
-        if self.state == "preparing" and self.awaited is not None and self._subscribers_ready() and \
+        if self.state == "preparing" and self.awaited is not None and subscribers_ready(self.awaited) and \
                 self._lockstep_matched():
             self.last_message = now
             self._start()

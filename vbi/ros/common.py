@@ -165,6 +165,11 @@ def awaited_subscribers(streams: list[tuple], wait_for_subscribers: int, recorde
     return awaited, f"waiting for the recorder's subscriptions ({len(awaited)} topics)"
 
 
+def subscribers_ready(awaited: list[tuple]) -> bool:
+    """Every awaited publisher has its subscribers (:func:`awaited_subscribers`)."""
+    return all(publisher.get_subscription_count() >= count for publisher, count in awaited)
+
+
 class PublishQueue:
     """Committed samples on their way to a node's streams: gathered into batches (:class:`CommittedBatch`), turned
     into rows when a batch is due (``rows(commits)``: a list of mappings of equally long arrays), and published
