@@ -12,7 +12,7 @@ from vbi_common.errors import InputError
 from vbi_common.scenario import with_overrides
 
 
-def _run_request(args: argparse.Namespace, vehicles: tuple[str, ...]):
+def run_request(args: argparse.Namespace, vehicles: tuple[str, ...]):
     """The :class:`vbi.ros.run.RunRequest` of the command's options (an option left out: the node's default, the
     scenario's)."""
     from vbi.ros.run import RunRequest
@@ -65,7 +65,7 @@ def command_run(args: argparse.Namespace) -> int:
     if args.window_steps is not None:
         scenario = with_overrides(scenario, solver={"window_steps": args.window_steps})
     vehicles = tuple(entry.name for entry in scenario.vehicles(speeds[0]))
-    request = _run_request(args, vehicles)
+    request = run_request(args, vehicles)
     validate(request)
     check_suite_points(len(scenario.sensor_points), args.scenario)
     crossing.warn_lane_conflicts(checked_crossing_model(scenario, args.scenario, speeds), args.scenario)
