@@ -9,10 +9,19 @@ from bridge_sim.modal import bridge_modal_model
 from test.conftest import ROOT
 from vbi.cli import build_parser
 from vbi_common.bridge_schema import Bridge
-from vbi_common.choices import BRIDGE_MODEL, CHOICES, DAMPING_KIND, ROAD_CLASS, VEHICLE_DAMPING_SCALE
+from vbi_common.choices import (
+    BRIDGE_MODEL,
+    CHOICES,
+    DAMPING_KIND,
+    INTEGRATION_METHOD,
+    ROAD_CLASS,
+    ROAD_SURFACE,
+    VEHICLE_DAMPING_SCALE,
+)
 from vbi_common.errors import InputError, ScenarioError
 from vbi_common.node_parameters import NODE_PARAMETERS
 from vbi_common.scenario import Road, Scenario, load_scenario, parse_scenario
+from vehicle_sim.integrators import VehicleIntegrator
 from vehicle_sim.models import vehicle_from_config
 from vehicle_sim.road_spectrum import roughness_coefficient
 
@@ -67,3 +76,18 @@ def test_the_nodes_and_the_cli_take_the_rows():
     road_class = next(action for action in commands["road"]._actions if action.dest == "road_class")
     assert tuple(model.choices) == ("plate", "beam") and model.default == "plate"
     assert tuple(road_class.choices) == ("good", "ordinary", "damaged", *"ABCDEFGH")
+
+
+def test_the_road_surfaces_and_the_integrators_are_the_rows():
+    assert Road().surface == "smooth" == ROAD_SURFACE.default
+    assert set(ROAD_SURFACE.choices) == {"smooth", "rough", "csv"}
+    assert NODE_PARAMETERS["vehicle_node"]["road"].choices == ("scenario", "smooth", "rough")
+    assert NODE_PARAMETERS["vehicle_node"]["integration_method"] is INTEGRATION_METHOD
+    commands = build_parser()._subparsers._group_actions[0].choices
+    road = next(action for action in commands["simulate"]._actions if action.dest == "road")
+    assert tuple(road.choices) == ("smooth", "rough")
+    vehicle = vehicle_from_config(load_scenario(PAPER).vehicle)
+    for method in INTEGRATION_METHOD.choices:
+        assert VehicleIntegrator(vehicle, 1e-3, method).method == method
+    with pytest.raises(ValueError, match="exact"):
+        VehicleIntegrator(vehicle, 1e-3, "euler")

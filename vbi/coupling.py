@@ -23,7 +23,7 @@ from bridge_sim.response import (
     static_deflection_history,
 )
 from vbi.protocol import BridgeSession, VehicleClient, crossing_windows, run_in_process
-from vbi_common.choices import BRIDGE_MODEL
+from vbi_common.choices import BRIDGE_MODEL, INTEGRATION_METHOD
 from vbi_common.crossing import TrafficPlan, VehicleMotion, check_time_step, plan_traffic, vehicle_motion
 from vbi_common.errors import InputError
 from vbi_common.lti import apply_matrix
@@ -147,7 +147,7 @@ def build_crossing_model(
     scenario: Scenario,
     bridge_model: str = BRIDGE_MODEL.default,
     damping_scale: float = 1.0,
-    integration_method: str = "exact",
+    integration_method: str = INTEGRATION_METHOD.default,
     extra_points: list[SensorPoint] | None = None,
 ) -> CrossingModel:
     """Modal model, vehicles, sensor point shapes and the bridge system on the tyres' lines for a scenario."""

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vbi_common.bridge_schema import Temperature
-from vbi_common.choices import BRIDGE_MODEL
+from vbi_common.choices import BRIDGE_MODEL, INTEGRATION_METHOD
 from vbi_common.crossing import crossing_step_count
 from vbi_common.errors import InputError, ScenarioError
 from vbi_common.scenario import Scenario, with_overrides
@@ -292,7 +292,7 @@ def checked_modal_model(scenario: Scenario, source: str, bridge_model: str = BRI
 
 
 def checked_crossing_model(scenario: Scenario, source: str, speeds_m_s, bridge_model: str = BRIDGE_MODEL.default,
-                           damping_scale: float = 1.0, integration_method: str = "exact",
+                           damping_scale: float = 1.0, integration_method: str = INTEGRATION_METHOD.default,
                            speed_option: str = "--speed-m-s"):
     """:func:`vbi.coupling.build_crossing_model` after the size check of the slowest of ``speeds_m_s``; every
     failure (sizes, the time step against the modes, a singular model) a ScenarioError naming the file."""

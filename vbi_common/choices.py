@@ -65,9 +65,16 @@ DAMPING_KIND = Parameter("damping_kind", "rayleigh", "the deck's damping: raylei
 SENSOR_QUANTITY = Parameter("quantity", "acceleration", "what a virtual sensor point reads (vertical)",
                             choices=("displacement", "velocity", "acceleration"))
 VEHICLE_DAMPING_SCALE = Parameter("vehicle_damping_scale", 1.0, "factor on every vehicle damper", 0.0, 10.0)
+INTEGRATION_METHOD = Parameter("integration_method", "exact", "vehicle integrator: exact or rk4",
+                               choices=("exact", "rk4"))
+ROAD_SURFACE = Parameter("surface", "smooth", "road surface: smooth, rough (eq 16) or csv (a measured profile)",
+                         choices=("smooth", "rough", "csv"))
+#: The surfaces a command line or a node may choose over the scenario's (a CSV profile is the scenario's to name).
+GENERATED_ROAD_SURFACES = ROAD_SURFACE.choices[:2]
 
 #: Every row above, by name.
 CHOICES: dict[str, Parameter] = {row.name: row for row in
-                                 (BRIDGE_MODEL, ROAD_CLASS, DAMPING_KIND, SENSOR_QUANTITY, VEHICLE_DAMPING_SCALE)}
+                                 (BRIDGE_MODEL, ROAD_CLASS, DAMPING_KIND, SENSOR_QUANTITY, VEHICLE_DAMPING_SCALE,
+                                  INTEGRATION_METHOD, ROAD_SURFACE)}
 #: Every sensor point reads these three, in this order (topics, noise streams, dataset channels).
 SENSOR_QUANTITIES = SENSOR_QUANTITY.choices

@@ -7,7 +7,13 @@ every value it will pass with :func:`check_parameter` before any process starts,
 
 from __future__ import annotations
 
-from vbi_common.choices import BRIDGE_MODEL, VEHICLE_DAMPING_SCALE, Parameter
+from vbi_common.choices import (
+    BRIDGE_MODEL,
+    GENERATED_ROAD_SURFACES,
+    INTEGRATION_METHOD,
+    VEHICLE_DAMPING_SCALE,
+    Parameter,
+)
 from vbi_common.errors import InputError
 from vbi_common.scenario_limits import MAX_SEED, MAX_SPEED_M_S, MIN_SPEED_M_S
 
@@ -54,14 +60,14 @@ NODE_PARAMETERS: dict[str, dict[str, Parameter]] = {
         Parameter("speed_m_s", 20.0, "vehicle speed V [m/s] (a scenario with one vehicle; traffic gives its own)",
                       MIN_SPEED_M_S, MAX_SPEED_M_S),
         Parameter("road", "scenario", "road surface: scenario, smooth or rough",
-                      choices=("scenario", "smooth", "rough")),
+                      choices=("scenario", *GENERATED_ROAD_SURFACES)),
         Parameter("seed", -1, "road seed (-1: the scenario's)", -1, MAX_SEED),
         Parameter("run_id", "", "join only the bridge of this run (empty: the bridge's run)"),
         Parameter("step_timeout_s", 10.0, "longest wait for the bridge node's answer", 0.05, 3600.0),
         Parameter("low_latency", True, LOW_LATENCY),
         _CPU,
         Parameter("startup_timeout_s", 60.0, "longest wait for the bridge node to appear", 0.1, 3600.0),
-        Parameter("integration_method", "exact", "vehicle integrator: exact or rk4", choices=("exact", "rk4")),
+        INTEGRATION_METHOD,
         VEHICLE_DAMPING_SCALE,
         _REAL_TIME,
         _SUMMARY,

@@ -20,7 +20,7 @@ from typing import Literal, get_args
 from pydantic import Field, ValidationError, field_validator, model_validator
 
 from vbi_common.bridge_schema import Bridge, Damping
-from vbi_common.choices import ROAD_CLASS
+from vbi_common.choices import ROAD_CLASS, ROAD_SURFACE
 from vbi_common.errors import ScenarioError
 from vbi_common.input_files import read_yaml_file
 from vbi_common.scenario_limits import (
@@ -81,7 +81,7 @@ class Road(Strict):
     to Figure 13 (gamma_0 = 0.015, gamma_J = 10 cycles/m).
     """
 
-    surface: Literal["smooth", "rough", "csv"] = "smooth"
+    surface: Literal[ROAD_SURFACE.choices] = ROAD_SURFACE.default
     roughness_class: Literal[ROAD_CLASS.choices] = ROAD_CLASS.default
     roughness_coefficient_m_cycle: PositiveFloat | None = None
     cutoff_low_cycles_m: PositiveFloat = 0.015

@@ -16,10 +16,9 @@ from functools import cached_property
 
 import numpy as np
 
+from vbi_common.choices import INTEGRATION_METHOD
 from vbi_common.lti import DiscreteLTI, Trajectory, apply_matrix, join_consecutive
 from vehicle_sim.vehicle import LinearVehicle
-
-METHODS = ("exact", "rk4")
 
 
 class VehicleResponse:
@@ -87,9 +86,9 @@ def _as_batch(array: np.ndarray) -> np.ndarray:
 class VehicleIntegrator:
     """Integrates one vehicle at a fixed time step; the discretisation is computed once and reused."""
 
-    def __init__(self, vehicle: LinearVehicle, time_step_s: float, method: str = "exact"):
-        if method not in METHODS:
-            raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    def __init__(self, vehicle: LinearVehicle, time_step_s: float, method: str = INTEGRATION_METHOD.default):
+        if method not in INTEGRATION_METHOD.choices:
+            raise ValueError(f"method must be one of {INTEGRATION_METHOD.choices}, got {method!r}")
         if not (time_step_s > 0 and np.isfinite(time_step_s)):
             raise ValueError(f"time step must be positive and finite, got {time_step_s}")
         self.vehicle = vehicle
