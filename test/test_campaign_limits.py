@@ -13,6 +13,7 @@ import tracemalloc
 import numpy as np
 import pytest
 
+import vbi.study.campaign
 from test.cli_support import run_cli, run_vbi
 from test.conftest import PAPER_SCENARIO
 from vbi import studies
@@ -60,7 +61,7 @@ def test_memory_stays_flat_over_the_crossings(small_scenario, monkeypatch):
         traced.append(tracemalloc.get_traced_memory()[0])
         return solve_crossings(*args, **kwargs)
 
-    monkeypatch.setattr(studies, "solve_crossings", measured)
+    monkeypatch.setattr(vbi.study.campaign, "solve_crossings", measured)
     tracemalloc.start()
     try:
         result = studies.run_campaign(small_scenario, np.array([25.0]), 24, 0, "rough", workers=1, progress=False)
@@ -82,7 +83,7 @@ def test_largest_campaign_starts_at_once(small_scenario, monkeypatch, tmp_path):
             raise KeyboardInterrupt
         return solve_crossings(*args, **kwargs)
 
-    monkeypatch.setattr(studies, "solve_crossings", interrupted_at_fourth)
+    monkeypatch.setattr(vbi.study.campaign, "solve_crossings", interrupted_at_fourth)
     speeds = np.linspace(20.0, 30.0, studies.MAX_SPEEDS)
     profiles = studies.MAX_CROSSINGS // studies.MAX_SPEEDS
     tracemalloc.start()

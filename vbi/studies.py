@@ -2,21 +2,20 @@
 campaign over road profiles (Figure 16), run on the execution layer of :mod:`vbi.execution` (a local Dask
 cluster on this machine's cores, or a Dask cluster given by its scheduler).
 
-A campaign streams: each crossing's road is generated in the task that solves it, a few tasks per worker are in
-flight, and each finished crossing goes straight to af.csv and to running statistics (in task order, so the
-output does not depend on the workers), so memory stays flat in the number of crossings and the first crossing
-starts after a set-up independent of their number."""
+A campaign is a study over (road profile, speed) with an AF reducer (:mod:`vbi.study.campaign`). It streams: each
+crossing's road is generated in the task that solves it, a few tasks per worker are in flight, and each finished
+crossing goes straight to af.csv and to running statistics (in design order, so the output does not depend on
+the workers), so memory stays flat in the number of crossings and the first crossing starts after a set-up
+independent of their number."""
 
 from __future__ import annotations
 
 import contextlib
 import csv
-import hashlib
 import json
 import multiprocessing
 import multiprocessing.pool
 import os
-import pickle
 import signal
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -24,15 +23,15 @@ from pathlib import Path
 
 import numpy as np
 
-from vbi.coupling import CrossingModel, build_crossing_model, solve_crossings
+from vbi.coupling import build_crossing_model
 from vbi.execution import check_workers, sigint_deferred
+from vbi.study.campaign import AfReducer, CampaignDesign, RunningAfStatistics, crossing_outcomes
+from vbi.study.motion_factors import road_seeds
 from vbi_common.choices import BRIDGE_MODEL
 from vbi_common.errors import InputError
 from vbi_common.files import atomic_output
 from vbi_common.node_parameters import NODE_PARAMETERS
 from vbi_common.scenario import Scenario
-from vbi_common.scenario_limits import MAX_SEED
-from vbi_common.threads import single_threaded_blas
 
 #: Most speeds of a campaign: summary.json and the plots hold every speed (a step of 0.0035 m/s over the
 #: paper's 10-45 m/s is just beyond it).
@@ -46,8 +45,23 @@ MIN_POOL_CROSSINGS = 300
 
 
 def parse_speed_range(text: str) -> np.ndarray:
-    """'start:stop:step' in m/s, stop included (10:45:1.25 gives the paper's 29 speeds), or 'a,b,c'; at most
-    :data:`MAX_SPEEDS` speeds."""
+    """The speeds of ``--speeds-m-s``.
+
+    Parameters
+    ----------
+    text : str
+        'start:stop:step' in m/s, stop included (10:45:1.25 gives the paper's 29 speeds), or 'a,b,c'.
+
+    Returns
+    -------
+    numpy.ndarray
+        At most :data:`MAX_SPEEDS` speeds, each within the vehicle node's speed range.
+
+    Raises
+    ------
+    InputError
+        A malformed, empty, too long or out-of-range list, naming ``--speeds-m-s``.
+    """
     try:
         if ":" in text:
             start, stop, step = (float(part) for part in text.split(":"))
@@ -76,113 +90,45 @@ def parse_speed_range(text: str) -> np.ndarray:
 
 
 def speed_parameter(speeds_m_s: np.ndarray, span_length_m: float, first_frequency_hz: float) -> np.ndarray:
-    """sigma = V / (2 l f_1) of eq 20."""
+    """The speed parameter sigma = V / (2 l f_1) of eq 20.
+
+    Parameters
+    ----------
+    speeds_m_s : numpy.ndarray
+        V.
+    span_length_m : float
+        l, the first span's length.
+    first_frequency_hz : float
+        f_1, the bridge's first natural frequency.
+
+    Returns
+    -------
+    numpy.ndarray
+    """
     return np.asarray(speeds_m_s) / (2.0 * span_length_m * first_frequency_hz)
-
-
-#: The one-BLAS-thread limit of this process while it solves crossings (a worker's, for its life).
-_BLAS_LIMIT = None
-
-
-def _solve_crossing(model: CrossingModel, seed: int, speed: float, surface: str) -> tuple[np.ndarray, int, bool]:
-    """The task: AF per point, iterations and whether a tyre lost contact, of one (road seed, speed) crossing, on
-    one BLAS thread; its road and histories are dropped here. Single crossings keep the arrays cache-sized,
-    about twice as fast per step as one batch of all profiles."""
-    global _BLAS_LIMIT
-    if _BLAS_LIMIT is None:  # a worker (this process sets it around its own crossings)
-        _BLAS_LIMIT = single_threaded_blas()
-    result = solve_crossings(model, [speed], seeds=[seed], road_surface=surface)[0]
-    return result.amplification_factors, result.iterations, result.contact_loss is not None
-
-
-class _CampaignTasks:
-    """The (seed, speed, surface) of every crossing, profile by profile, made on demand (a sequence of
-    ``len(seeds) * len(speeds)`` without holding them)."""
-
-    def __init__(self, seeds: range, speeds: np.ndarray, surface: str):
-        self.seeds, self.speeds, self.surface = seeds, speeds, surface
-
-    def __len__(self) -> int:
-        return len(self.seeds) * self.speeds.size
-
-    def __getitem__(self, index):
-        if isinstance(index, slice):
-            return [self[number] for number in range(*index.indices(len(self)))]
-        if not 0 <= index < len(self):
-            raise IndexError(index)
-        profile, speed_index = divmod(index, self.speeds.size)
-        return self.seeds[profile], float(self.speeds[speed_index]), self.surface
-
-
-def _crossing_outcomes(model: CrossingModel, tasks: _CampaignTasks, client=None, progress: bool = False,
-                       where: str = "") -> Iterator[tuple[np.ndarray, int, bool]]:
-    """:func:`_solve_crossing` of each task (seed, speed, surface), in task order: in this process without a
-    ``client``, else on its Dask cluster by :func:`vbi.execution.run_tasks` (the model sent to the workers once;
-    at most a few tasks per worker in flight; results that finish ahead of an earlier task wait for it, a few at
-    a time). The task keys name the model, the crossings and ``where`` (the output). Closing the iteration cancels
-    what is pending."""
-    global _BLAS_LIMIT
-    if client is None:
-        with single_threaded_blas() as limit:
-            _BLAS_LIMIT = limit
-            try:
-                for task in tasks:
-                    yield _solve_crossing(model, *task)
-            finally:
-                _BLAS_LIMIT = None
-        return
-    from vbi.execution import run_tasks
-
-    shared = client.scatter(model, broadcast=True, hash=False)
-    # campaigns of other inputs or into other folders on one cluster never share a task
-    digest = hashlib.sha256(pickle.dumps((model, tasks, where))).hexdigest()[:12]
-    arguments = ((shared, *task) for task in tasks)
-    keys = (f"vbi-campaign-{digest}-crossing-{number}" for number in range(len(tasks)))
-    waiting: dict[int, tuple] = {}
-    following = 0
-    try:
-        for number, outcome in run_tasks(_solve_crossing, arguments, keys, progress=progress, total=len(tasks),
-                                         description="campaign", unit="crossing", client=client):
-            waiting[number] = outcome
-            while following in waiting:
-                yield waiting.pop(following)
-                following += 1
-    finally:
-        shared.release()
-
-
-class RunningAfStatistics:
-    """min, mean, max and std of AF over profiles per (speed, point), one crossing at a time (Welford)."""
-
-    def __init__(self, speed_count: int, point_count: int):
-        self.counts = np.zeros(speed_count, dtype=int)
-        self.mean = np.zeros((speed_count, point_count))
-        self.squared_deviations = np.zeros((speed_count, point_count))
-        self.min = np.full((speed_count, point_count), np.inf)
-        self.max = np.full((speed_count, point_count), -np.inf)
-
-    def add(self, speed_index: int, amplification_factors: np.ndarray) -> None:
-        """One crossing's AF per point at one speed."""
-        self.counts[speed_index] += 1
-        delta = amplification_factors - self.mean[speed_index]
-        self.mean[speed_index] += delta / self.counts[speed_index]
-        self.squared_deviations[speed_index] += delta * (amplification_factors - self.mean[speed_index])
-        np.minimum(self.min[speed_index], amplification_factors, out=self.min[speed_index])
-        np.maximum(self.max[speed_index], amplification_factors, out=self.max[speed_index])
-
-    def as_dict(self) -> dict[str, np.ndarray]:
-        """(speeds, points) each; NaN at speeds without a crossing."""
-        solved = (self.counts > 0)[:, None]
-        with np.errstate(invalid="ignore", divide="ignore"):
-            std = np.sqrt(self.squared_deviations / self.counts[:, None])
-        return {name: np.where(solved, values, np.nan)
-                for name, values in (("min", self.min), ("mean", self.mean), ("max", self.max), ("std", std))}
 
 
 @dataclass
 class CampaignResult:
     """Statistics of the AF of a campaign's crossings and what produced them (the AF of every crossing is in
-    af.csv, not in memory), and per speed the crossings in which a tyre left the road."""
+    af.csv, not in memory), and per speed the crossings in which a tyre left the road.
+
+    Attributes
+    ----------
+    speeds_m_s : numpy.ndarray
+    seeds : range
+        The road profiles' seeds.
+    point_ids : list of int
+    running_statistics : RunningAfStatistics
+        AF over profiles per (speed, point).
+    contact_losses : numpy.ndarray
+        Per speed, the crossings in which a tyre left the road.
+    road_surface : str
+    damping_scale, first_frequency_hz, span_length_m : float
+    iterations, crossings : int
+        Of the crossings solved.
+    af_csv : pathlib.Path or None
+    """
 
     speeds_m_s: np.ndarray
     seeds: range
@@ -213,12 +159,34 @@ class CampaignResult:
 
 
 def campaign_seeds(profiles: int, seed: int, road_surface: str, speed_count: int) -> range:
-    """The road seeds of a campaign (one on a smooth road), refused beyond :data:`MAX_CROSSINGS` crossings."""
+    """The road seeds of a campaign (one on a smooth road), as a study's (:func:`~vbi.study.motion_factors.road_seeds`).
+
+    Parameters
+    ----------
+    profiles : int
+        Road profiles (``--profiles``).
+    seed : int
+        The first profile's seed (``--seed``).
+    road_surface : str
+        ``smooth`` (one profile) or ``rough``.
+    speed_count : int
+        The number of speeds.
+
+    Returns
+    -------
+    range
+
+    Raises
+    ------
+    InputError
+        Fewer than one profile, a last seed above the largest, or more than :data:`MAX_CROSSINGS` crossings.
+    """
     if profiles < 1:
         raise InputError(f"--profiles must be at least 1, got {profiles}")
-    seeds = range(seed, seed + profiles) if road_surface == "rough" else range(seed, seed + 1)
-    if seeds[-1] > MAX_SEED:
-        raise InputError(f"--seed: the last profile's seed {seeds[-1]:,} (seed + profiles - 1) is above {MAX_SEED:,}")
+    try:
+        seeds = road_seeds(seed, profiles if road_surface == "rough" else 1, "profiles")
+    except ValueError as error:
+        raise InputError(f"--seed: {error}") from None
     crossings = len(seeds) * speed_count
     if crossings > MAX_CROSSINGS:
         raise InputError(f"--profiles: {len(seeds):,} profile(s) x {speed_count:,} speeds is {crossings:,} crossings, "
@@ -226,88 +194,99 @@ def campaign_seeds(profiles: int, seed: int, road_surface: str, speed_count: int
     return seeds
 
 
-def run_campaign(
-    scenario: Scenario,
-    speeds_m_s: np.ndarray,
-    profiles: int,
-    seed: int,
-    road_surface: str,
-    damping_scale: float = 1.0,
-    workers: int | None = None,
-    progress: bool = True,
-    af_csv: Path | None = None,
-    scheduler: str | None = None,
-    client=None,
-    scheduler_timeout_s: float | None = None,
-) -> CampaignResult:
-    """Every (profile, speed) crossing, profile by profile, on the execution layer (:mod:`vbi.execution`): on the
-    Dask cluster at ``scheduler`` (which must answer within ``scheduler_timeout_s``; ``workers`` is then
-    ignored) or of ``client`` (a connected Client), else on a local cluster of ``workers`` processes (default:
-    the cores), or in this process for ``workers=1`` or, by default, fewer than :data:`MIN_POOL_CROSSINGS`
-    crossings. Each finished crossing's AF is written to ``af_csv`` at once, in task order (replaced atomically
-    at the end). Ctrl-C cancels the pending crossings and returns those finished so far (``complete`` False),
-    their rows in ``af_csv``."""
+def _checked_options(workers: int | None, scheduler: str | None) -> str | None:
+    """``workers`` checked (:func:`vbi.execution.check_workers`) and ``scheduler`` as an address."""
+    from vbi.execution import check_scheduler_address
+
+    if workers is not None:
+        check_workers(workers)
+    return None if scheduler is None else check_scheduler_address(scheduler)
+
+
+def _campaign_client(stack: contextlib.ExitStack, total: int, workers: int | None, scheduler: str | None, client,
+                     scheduler_timeout_s: float | None):
+    """The client a campaign runs on (None: in this process), reached before any work: ``client``, the cluster at
+    ``scheduler``, or a local one of ``workers`` (default: the cores, or none below :data:`MIN_POOL_CROSSINGS`)."""
+    if client is not None:
+        return client
+    if scheduler is None:
+        workers = workers or (1 if total < MIN_POOL_CROSSINGS else min(os.cpu_count() or 1, total))
+    if scheduler is None and workers == 1:
+        return None
+    from vbi.execution import SCHEDULER_TIMEOUT_S, dask_client
+
+    return stack.enter_context(dask_client(scheduler, workers, scheduler_timeout_s or SCHEDULER_TIMEOUT_S))
+
+
+def _af_rows(stack: contextlib.ExitStack, af_csv: Path | None):
+    """af.csv opened (replaced atomically when ``stack`` closes) with its header written: (writer, file)."""
+    if af_csv is None:
+        return None, None
+    af_csv.parent.mkdir(parents=True, exist_ok=True)
+    handle = stack.enter_context(open(stack.enter_context(atomic_output(af_csv)), "w", newline=""))
+    rows = csv.writer(handle)
+    rows.writerow(["profile", "speed_m_s", "point", "amplification_factor"])
+    return rows, handle
+
+
+def run_campaign(scenario: Scenario, speeds_m_s: np.ndarray, profiles: int, seed: int, road_surface: str,
+                 damping_scale: float = 1.0, workers: int | None = None, progress: bool = True,
+                 af_csv: Path | None = None, scheduler: str | None = None, client=None,
+                 scheduler_timeout_s: float | None = None) -> CampaignResult:
+    """Every (profile, speed) crossing of the campaign's design (:class:`CampaignDesign`), reduced to AF
+    statistics (:class:`AfReducer`), on the execution layer (:mod:`vbi.execution`).
+
+    On the Dask cluster at ``scheduler`` (``workers`` then ignored) or of ``client``, else on a local cluster of
+    ``workers`` processes (default: the cores), or in this process for ``workers=1`` or, by default, fewer than
+    :data:`MIN_POOL_CROSSINGS` crossings. Each finished crossing's AF is written to ``af_csv`` at once, in design
+    order (replaced atomically at the end). Ctrl-C cancels the pending crossings and returns those finished so
+    far (``complete`` False), their rows in ``af_csv``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        One vehicle's scenario.
+    speeds_m_s : numpy.ndarray
+    profiles, seed : int
+        Road profiles and the first one's seed (:func:`campaign_seeds`); ``road_surface`` smooth or rough.
+    damping_scale : float
+        The vehicle's damping scale.
+    workers, progress, af_csv, scheduler, client, scheduler_timeout_s
+        Local worker processes, a progress bar on stderr, the AF of every crossing's points, a Dask scheduler's
+        address (answering within ``scheduler_timeout_s``) or a connected client.
+
+    Returns
+    -------
+    CampaignResult
+
+    Raises
+    ------
+    InputError
+        Bad ``--profiles``, ``--seed``, ``--workers`` or ``--scheduler``.
+    """
     from tqdm import tqdm
 
     speeds = np.asarray(speeds_m_s, dtype=float)
-    seeds = campaign_seeds(profiles, seed, road_surface, speeds.size)
-    total = len(seeds) * speeds.size
-    if workers is not None:
-        check_workers(workers)
-    if scheduler is not None:
-        from vbi.execution import check_scheduler_address
-
-        scheduler = check_scheduler_address(scheduler)
-    if client is None and scheduler is None:
-        workers = workers or (1 if total < MIN_POOL_CROSSINGS else min(os.cpu_count() or 1, total))
-    iterations = crossings = 0
+    design = CampaignDesign(campaign_seeds(profiles, seed, road_surface, speeds.size), speeds, road_surface)
+    scheduler = _checked_options(workers, scheduler)
     with contextlib.ExitStack() as stack:
-        if client is None and (scheduler is not None or workers > 1):  # reach the cluster before any work
-            from vbi.execution import SCHEDULER_TIMEOUT_S, dask_client
-
-            client = stack.enter_context(dask_client(scheduler, workers, scheduler_timeout_s or SCHEDULER_TIMEOUT_S))
+        client = _campaign_client(stack, len(design), workers, scheduler, client, scheduler_timeout_s)
         model = build_crossing_model(scenario, BRIDGE_MODEL.default, damping_scale)
-        point_ids = [point.id for point in model.points]
-        statistics = RunningAfStatistics(speeds.size, len(point_ids))
-        contact_losses = np.zeros(speeds.size, dtype=int)
-        if af_csv is not None:
-            af_csv.parent.mkdir(parents=True, exist_ok=True)
-        rows = None
-        if af_csv is not None:
-            handle = stack.enter_context(open(stack.enter_context(atomic_output(af_csv)), "w", newline=""))
-            rows = csv.writer(handle)
-            rows.writerow(["profile", "speed_m_s", "point", "amplification_factor"])
-        bar = stack.enter_context(tqdm(total=total, unit="crossing", desc="campaign", disable=not progress))
-        tasks = _CampaignTasks(seeds, speeds, road_surface)
+        reducer = AfReducer(design, [point.id for point in model.points], *_af_rows(stack, af_csv))
+        bar = stack.enter_context(tqdm(total=len(design), unit="crossing", desc="campaign", disable=not progress))
         where = "" if af_csv is None else str(af_csv.resolve())
-        outcomes = stack.enter_context(contextlib.closing(_crossing_outcomes(model, tasks, client, where=where)))
+        outcomes = stack.enter_context(contextlib.closing(crossing_outcomes(model, design, client, where=where)))
         with contextlib.suppress(KeyboardInterrupt):  # Ctrl-C: keep the crossings finished so far
-            for (profile, speed_index), (values, count, lost) in zip(np.ndindex(len(seeds), speeds.size), outcomes):
+            for (key, _), outcome in zip(design.crossings(), outcomes):
                 with sigint_deferred():
-                    statistics.add(speed_index, values)
-                    contact_losses[speed_index] += lost
-                    if rows is not None:
-                        speed = f"{speeds[speed_index]:.6g}"
-                        rows.writerows([seeds[profile], speed, point, f"{value:.9g}"]
-                                       for point, value in zip(point_ids, values))
-                        handle.flush()
-                    iterations += count
-                    crossings += 1
+                    reducer.add(key, outcome)
                     bar.update()
     return CampaignResult(
-        speeds_m_s=speeds,
-        seeds=seeds,
-        point_ids=point_ids,
-        running_statistics=statistics,
-        contact_losses=contact_losses,
-        road_surface=road_surface,
-        damping_scale=damping_scale,
+        speeds_m_s=speeds, seeds=design.seeds, point_ids=reducer.point_ids, running_statistics=reducer.statistics,
+        contact_losses=reducer.contact_losses, road_surface=road_surface, damping_scale=damping_scale,
         first_frequency_hz=float(model.modal_model.modal_frequencies_hz[0]),
-        span_length_m=float(scenario.bridge.span_lengths_m[0]),
-        iterations=iterations,
-        crossings=crossings,
-        af_csv=af_csv,
-    )
+        span_length_m=float(scenario.bridge.span_lengths_m[0]), iterations=reducer.iterations,
+        crossings=reducer.crossings, af_csv=af_csv)
 
 
 def _plot_worker_start() -> None:
@@ -325,7 +304,17 @@ def _draw(name: str, result: CampaignResult, path: Path, title: str) -> None:
 
 @contextlib.contextmanager
 def plot_workers(count: int = 2) -> Iterator[multiprocessing.pool.Pool]:
-    """Processes that import matplotlib at once and draw a campaign's figures side by side; terminated on exit."""
+    """Processes that import matplotlib at once and draw a campaign's figures side by side; terminated on exit.
+
+    Parameters
+    ----------
+    count : int
+        The processes.
+
+    Yields
+    ------
+    multiprocessing.pool.Pool
+    """
     with sigint_deferred():  # the pool's processes never see Ctrl-C
         pool = multiprocessing.get_context("fork").Pool(count, initializer=_plot_worker_start)
     with pool:
@@ -334,14 +323,47 @@ def plot_workers(count: int = 2) -> Iterator[multiprocessing.pool.Pool]:
 
 def write_campaign(result: CampaignResult, out_dir: Path, scenario_name: str,
                    plotters: multiprocessing.pool.Pool | None = None) -> list[Path]:
-    """summary.json (of the finished crossings) and, for a complete campaign, the plots into out_dir (drawn by
-    ``plotters`` if given, else here), each file written atomically; returns them after the af.csv that
-    :func:`run_campaign` wrote."""
+    """summary.json (of the finished crossings) and, for a complete campaign, the plots, each written atomically.
+
+    Parameters
+    ----------
+    result : CampaignResult
+    out_dir : pathlib.Path
+        The folder (made if missing).
+    scenario_name : str
+        The figures' title and summary.json's ``scenario``.
+    plotters : multiprocessing.pool.Pool, optional
+        :func:`plot_workers` that draw the figures side by side (else drawn here).
+
+    Returns
+    -------
+    list of pathlib.Path
+        The af.csv :func:`run_campaign` wrote, then the files written here.
+    """
     out_dir.mkdir(parents=True, exist_ok=True)
     written = [] if result.af_csv is None else [result.af_csv]
+    path = out_dir / "summary.json"
+    with atomic_output(path) as temporary:
+        temporary.write_text(json.dumps(_summary(result, scenario_name), indent=1))
+    written.append(path)
+    if not result.complete:
+        return written
+    figures = {"plot_af_vs_speed": out_dir / "af_vs_speed.png", "plot_af_statistics": out_dir / "af_statistics.png"}
+    if plotters is None:
+        for name, path in figures.items():
+            _draw(name, result, path, scenario_name)
+    else:
+        drawing = [plotters.apply_async(_draw, (name, result, path, scenario_name)) for name, path in figures.items()]
+        for figure in drawing:
+            figure.get()
+    return written + list(figures.values())
+
+
+def _summary(result: CampaignResult, scenario_name: str) -> dict:
+    """summary.json's document: the campaign and, per speed with a crossing, the AF statistics per point."""
     stats = result.statistics()
     counts = result.running_statistics.counts
-    summary = {
+    return {
         "scenario": scenario_name,
         "road": result.road_surface,
         "profiles": len(result.seeds) if result.road_surface == "rough" else 0,
@@ -370,18 +392,3 @@ def write_campaign(result: CampaignResult, out_dir: Path, scenario_name: str,
             if counts[s_index]
         ],
     }
-    path = out_dir / "summary.json"
-    with atomic_output(path) as temporary:
-        temporary.write_text(json.dumps(summary, indent=1))
-    written.append(path)
-    if not result.complete:
-        return written
-    figures = {"plot_af_vs_speed": out_dir / "af_vs_speed.png", "plot_af_statistics": out_dir / "af_statistics.png"}
-    if plotters is None:
-        for name, path in figures.items():
-            _draw(name, result, path, scenario_name)
-    else:
-        drawing = [plotters.apply_async(_draw, (name, result, path, scenario_name)) for name, path in figures.items()]
-        for figure in drawing:
-            figure.get()
-    return written + list(figures.values())

@@ -46,6 +46,34 @@ class SpeedFactor(Factor):
         return {"speed_m_s": (np.asarray(levels, dtype=float)[crossings.levels[self.name]], "m/s", None)}
 
 
+def road_seeds(seed: int, profiles: int, field: str = "road_profiles") -> range:
+    """The seeds of ``profiles`` road profiles from ``seed``: ``seed`` to ``seed + profiles - 1`` (a study's and a
+    campaign's).
+
+    Parameters
+    ----------
+    seed : int
+        The first profile's seed.
+    profiles : int
+        How many profiles.
+    field : str
+        The name of ``profiles`` in the message.
+
+    Returns
+    -------
+    range
+
+    Raises
+    ------
+    ValueError
+        The last seed is above :data:`MAX_SEED` (the message names it and ``field``).
+    """
+    last_seed = seed + profiles - 1
+    if last_seed > MAX_SEED:
+        raise ValueError(f"the last profile's seed {last_seed:,} (seed + {field} - 1) is above {MAX_SEED:,}")
+    return range(seed, seed + profiles)
+
+
 class RoadProfilesFactor(Factor):
     """``road_profiles``: the number of rough road profiles, of seeds ``seed`` to ``seed + road_profiles - 1``
     (each level is its seed; required)."""
@@ -59,11 +87,10 @@ class RoadProfilesFactor(Factor):
         return value
 
     def parse(self, value: int, context: StudyContext) -> tuple:
-        last_seed = context.seed + value - 1
-        if last_seed > MAX_SEED:
-            raise ScenarioError(f"{context.source}: factors.road_profiles: the last profile's seed {last_seed:,} "
-                                f"(seed + road_profiles - 1) is above {MAX_SEED:,}")
-        return range(context.seed, context.seed + value)
+        try:
+            return road_seeds(context.seed, value)
+        except ValueError as error:
+            raise ScenarioError(f"{context.source}: factors.road_profiles: {error}") from None
 
     def apply(self, run: CrossingRun, level: int, labels) -> CrossingRun:
         return run.with_changes(road_seed=int(level))
