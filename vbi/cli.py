@@ -15,7 +15,6 @@ import sys
 
 from vbi.commands.arguments import (
     MAX_SUBSCRIBERS,
-    ROAD_SURFACES,
     add_execution_options,
     int_in,
     positive,
@@ -30,7 +29,7 @@ from vbi.commands.modes import command_modes, command_vehicle_modes
 from vbi.commands.road import command_road
 from vbi.commands.ros_tools import command_bag_repair, command_export, command_run
 from vbi.commands.simulate import command_simulate
-from vbi_common.choices import BRIDGE_MODEL, ROAD_CLASS, VEHICLE_DAMPING_SCALE
+from vbi_common.choices import BRIDGE_MODEL, GENERATED_ROAD_SURFACES, ROAD_CLASS, VEHICLE_DAMPING_SCALE
 from vbi_common.errors import VbiError
 
 if multiprocessing.current_process().name != "MainProcess":
@@ -54,7 +53,7 @@ def _add_crossing_options(command: argparse.ArgumentParser, window_help: str) ->
     """--speed-m-s, --road, --seed and --window-steps of the commands that run one crossing (simulate, run)."""
     command.add_argument("--speed-m-s", type=speed, help="vehicle speed V [m/s] (one vehicle; a traffic scenario "
                          "gives its own)")
-    command.add_argument("--road", choices=ROAD_SURFACES, help="road surface (default: the scenario's)")
+    command.add_argument("--road", choices=GENERATED_ROAD_SURFACES, help="road surface (default: the scenario's)")
     command.add_argument("--seed", type=seed, help="road profile seed (default: the scenario's)")
     command.add_argument("--window-steps", type=window_steps, help=window_help)
 
@@ -133,7 +132,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     campaign.add_argument("--speeds-m-s", default="10:45:1.25",
                           help="start:stop:step (stop included) or a,b,c; at most 10,000 speeds")
-    campaign.add_argument("--road", choices=ROAD_SURFACES, help="road surface (default: the scenario's)")
+    campaign.add_argument("--road", choices=GENERATED_ROAD_SURFACES, help="road surface (default: the scenario's)")
     campaign.add_argument("--profiles", type=int, default=20, help="road profiles on a rough road (default 20)")
     campaign.add_argument("--seed", type=seed, help="seed of the first profile (default: the scenario's)")
     campaign.add_argument("--vehicle-damping-scale", type=float, default=VEHICLE_DAMPING_SCALE.default,

@@ -89,9 +89,6 @@ window_steps = non_negative_int
 _SPEED = NODE_PARAMETERS["vehicle_node"]["speed_m_s"]
 #: A vehicle speed within the vehicle node's range.
 speed = positive("speed", (_SPEED.low, _SPEED.high), " m/s")
-_ROAD = NODE_PARAMETERS["vehicle_node"]["road"]
-#: The road surfaces --road chooses from: the vehicle node's, but for its default (the scenario's surface).
-ROAD_SURFACES = tuple(choice for choice in _ROAD.choices if choice != _ROAD.default)
 #: Most subscribers --wait-for-subscribers waits for: the bridge node's range.
 MAX_SUBSCRIBERS = NODE_PARAMETERS["bridge_node"]["wait_for_subscribers"].high
 

@@ -7,7 +7,7 @@ import sys
 
 from vbi.commands.arguments import note_ignored_workers
 from vbi.commands.outputs import output_folder
-from vbi_common.choices import VEHICLE_DAMPING_SCALE
+from vbi_common.choices import GENERATED_ROAD_SURFACES, VEHICLE_DAMPING_SCALE
 from vbi_common.errors import InputError
 from vbi_common.scenario import Scenario, load_scenario
 
@@ -20,7 +20,7 @@ def _campaign_scenario(args: argparse.Namespace) -> tuple[Scenario, str]:
                          f"traffic: of {len(scenario.traffic)} vehicles at their own speeds (vbi simulate or vbi run "
                          "solves it)")
     road = args.road or scenario.road.surface
-    if road == "csv":
+    if road not in GENERATED_ROAD_SURFACES:
         raise InputError("--road: a campaign needs smooth or rough roads (the scenario's road is a CSV profile)")
     return scenario, road
 
