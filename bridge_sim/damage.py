@@ -43,12 +43,7 @@ def stiffness_cells(bridge: Bridge) -> list[tuple[float, float, float, float, fl
 
 
 def softest_cell(bridge: Bridge) -> tuple[float, float, str] | None:
-    """The lowest stiffness factor of a damage cell (:func:`stiffness_cells`), its contrast and the field giving it.
-
-    Parameters
-    ----------
-    bridge : Bridge
-        The scenario's bridge.
+    """The lowest stiffness factor of a damage cell of ``bridge`` (:func:`stiffness_cells`), its contrast and its field.
 
     Returns
     -------

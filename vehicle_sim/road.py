@@ -60,24 +60,18 @@ def generate_profile(
 ) -> RoadProfile:
     """A seeded pair of rough tracks (eqs 16, 18–19), stations every ``sample_spacing_m``.
 
-    The two-line :func:`generate_surface` with the left track at y = d and the right one at y = 0.
+    The two-line :func:`generate_surface` with the left track at y = d and the right one at y = 0; ``road``,
+    ``length_m``, ``seed`` and ``start_m`` are those of :func:`generate_surface`.
 
     Parameters
     ----------
-    road : Road
-        The scenario's road (PSD, cut-offs, spacing, seed).
-    length_m : float
-        Length covered [m].
     track_width_m : float
         d [m]; 0 gives one track (both sides equal).
-    seed : int, optional
-        Default: the road's.
-    start_m : float
-        Start of the stretch [m].
 
     Returns
     -------
     RoadProfile
+        The left track (y = d) and the right one (y = 0).
 
     Raises
     ------
@@ -109,6 +103,7 @@ def road_profile(road: Road, length_m: float, track_width_m: float, start_m: flo
     Returns
     -------
     RoadProfile
+        Both tracks over the stretch (a CSV profile: the file's stations).
 
     Raises
     ------
@@ -159,6 +154,7 @@ class RoadSurface:
         Returns
         -------
         int
+            The index of the line in ``lines_y_m``.
 
         Raises
         ------
@@ -205,17 +201,7 @@ class RoadSurface:
     def slope(self, x_m, line: int) -> np.ndarray:
         """dr/dx on one line (central differences, linear between stations): the convective input V dr/dx.
 
-        Parameters
-        ----------
-        x_m : array_like
-            Positions [m].
-        line : int
-            The line's index.
-
-        Returns
-        -------
-        numpy.ndarray
-            Slope [m/m].
+        The parameters are those of :meth:`elevation`; the slope is in m/m.
         """
         return np.interp(x_m, self.x_m, self._gradients[self._check_line(line)], left=0.0, right=0.0)
 
@@ -414,6 +400,7 @@ def generate_surface(
     Returns
     -------
     RoadSurface
+        The lines' elevations at the stations covering the stretch.
 
     Raises
     ------
@@ -455,6 +442,7 @@ def smooth_surface(start_m: float, length_m: float, spacing_m: float, lines_y_m)
     Returns
     -------
     RoadSurface
+        Zero on every line.
 
     Raises
     ------
@@ -479,6 +467,7 @@ def surface_from_profile(profile: RoadProfile, left_y_m: float, right_y_m: float
     Returns
     -------
     RoadSurface
+        The left track as line 0, the right one as line 1.
 
     Raises
     ------

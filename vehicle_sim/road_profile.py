@@ -70,17 +70,7 @@ class RoadProfile:
     def slope(self, x_m, side: str) -> np.ndarray:
         """dr/dx on one track (central differences, linear between stations): the convective input V dr/dx.
 
-        Parameters
-        ----------
-        x_m : array_like
-            Positions [m].
-        side : str
-            ``left`` or ``right``.
-
-        Returns
-        -------
-        numpy.ndarray
-            Slope [m/m].
+        The parameters are those of :meth:`elevation`; the slope is in m/m.
         """
         return np.interp(x_m, self.x_m, self._gradients[side], left=0.0, right=0.0)
 
@@ -128,6 +118,7 @@ def station_count(length_m: float, spacing_m: float, option: str = "road length"
     Returns
     -------
     int
+        The stations, both ends included.
 
     Raises
     ------
@@ -144,14 +135,8 @@ def station_count(length_m: float, spacing_m: float, option: str = "road length"
 
 
 def profile_csv_station_count(length_m: float, spacing_m: float, option: str) -> int:
-    """:func:`station_count` within :data:`MAX_ROAD_STATIONS` and then :data:`MAX_PROFILE_CSV_STATIONS`.
-
-    Parameters
-    ----------
-    length_m, spacing_m : float
-        Length and station spacing [m].
-    option : str
-        What the error names.
+    """:func:`station_count` (its ``length_m``, ``spacing_m`` and ``option``) within :data:`MAX_ROAD_STATIONS` and then
+    :data:`MAX_PROFILE_CSV_STATIONS`.
 
     Returns
     -------
@@ -169,21 +154,8 @@ def profile_csv_station_count(length_m: float, spacing_m: float, option: str) ->
 
 
 def smooth_profile(start_m: float, length_m: float, spacing_m: float) -> RoadProfile:
-    """A flat profile (zero elevation on both tracks).
-
-    Parameters
-    ----------
-    start_m, length_m, spacing_m : float
-        First station, length and station spacing [m].
-
-    Returns
-    -------
-    RoadProfile
-
-    Raises
-    ------
-    InputError
-        Beyond :data:`MAX_ROAD_STATIONS`.
+    """A flat profile (zero elevation on both tracks) of the stations every ``spacing_m`` [m] over ``length_m`` [m]
+    from ``start_m`` [m]; InputError beyond :data:`MAX_ROAD_STATIONS`.
     """
     x = start_m + spacing_m * np.arange(station_count(length_m, spacing_m))
     return RoadProfile(x, np.zeros_like(x), np.zeros_like(x))
@@ -203,6 +175,7 @@ def load_profile_csv(path: str | Path) -> RoadProfile:
     Returns
     -------
     RoadProfile
+        The measured tracks, at the file's stations.
 
     Raises
     ------

@@ -101,17 +101,7 @@ def isotropic_coherence(frequency_cycles_m, track_width_m: float) -> np.ndarray:
 def isotropic_coherence_integral(frequency_cycles_m: float, track_width_m: float) -> float:
     """chi(gamma) of eq 19 by direct quadrature of the Fourier integral (QUADPACK's QAWF): the closed form's check.
 
-    Parameters
-    ----------
-    frequency_cycles_m : float
-        Spatial frequency gamma [cycles/m].
-    track_width_m : float
-        Distance d between the two lines [m].
-
-    Returns
-    -------
-    float
-        chi in [0, 1].
+    The parameters and the result are those of :func:`isotropic_coherence`, for one frequency.
     """
     b = 2.0 * np.pi * frequency_cycles_m * track_width_m
     if b == 0:
