@@ -117,7 +117,7 @@ def build_parser() -> argparse.ArgumentParser:
                           "0 = whole crossing)")
     simulate.add_argument("--model", choices=BRIDGE_MODEL.choices, default=BRIDGE_MODEL.default,
                           help=f"bridge model (default {BRIDGE_MODEL.default})")
-    simulate.add_argument("--point", type=int, default=2, help="sensor point for --plot (default 2)")
+    simulate.add_argument("--point", type=int, default=2, help="sensor point for --plot (default %(default)s)")
     simulate.add_argument("--json", action="store_true", help="print JSON instead of a table")
     simulate.add_argument("--plot", metavar="FILE.png", help="time histories and mode contributions (Figure 11)")
 
@@ -133,7 +133,8 @@ def build_parser() -> argparse.ArgumentParser:
     campaign.add_argument("--speeds-m-s", default="10:45:1.25",
                           help="start:stop:step (stop included) or a,b,c; at most 10,000 speeds")
     campaign.add_argument("--road", choices=GENERATED_ROAD_SURFACES, help="road surface (default: the scenario's)")
-    campaign.add_argument("--profiles", type=int, default=20, help="road profiles on a rough road (default 20)")
+    campaign.add_argument("--profiles", type=int, default=20,
+                          help="road profiles on a rough road (default %(default)s)")
     campaign.add_argument("--seed", type=seed, help="seed of the first profile (default: the scenario's)")
     campaign.add_argument("--vehicle-damping-scale", type=float, default=VEHICLE_DAMPING_SCALE.default,
                           help=f"{VEHICLE_DAMPING_SCALE.description} (Figure 15(c) uses 0.1)")
