@@ -2,7 +2,7 @@
 
 from glob import glob
 
-from setuptools import setup
+from setuptools import find_packages, setup
 
 PACKAGE = "vbi"
 
@@ -12,7 +12,7 @@ setup(
     description="Vehicle–bridge interaction simulator (Marchesiello et al., 1999) as ROS 2 nodes",
     license="Apache-2.0",
     python_requires=">=3.10",
-    packages=["vbi", "vbi.ros", "vbi_common", "bridge_sim", "vehicle_sim"],
+    packages=find_packages(include=["vbi", "vbi.*", "vbi_common", "bridge_sim", "vehicle_sim"]),
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),

@@ -47,4 +47,9 @@ def test_colcon_build_installs_a_package_whose_nodes_record_a_complete_log(ros_e
                                'as m; print(m.__file__)"'], capture_output=True, text=True, cwd=run_dir,
                                env={**ros_environment, "PYTHONPATH": ""})
     assert imported.stdout.startswith(f"{install}/vbi/lib/python"), imported  # the installed code, not the checkout
+    every_package = subprocess.run(["bash", "-c", f'. "{install}/setup.sh" && "{sys.executable}" -c "import '
+                                    'vbi.commands.dataset, vbi.study.run as m; print(m.__file__)"'],
+                                   capture_output=True, text=True, cwd=run_dir,
+                                   env={**ros_environment, "PYTHONPATH": ""})
+    assert every_package.stdout.startswith(f"{install}/vbi/lib/python"), every_package  # the subpackages installed
     assert "waiting for the recorder's subscriptions" in logs["bridge_node"]
