@@ -29,6 +29,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from vbi_common.choices import SENSOR_QUANTITY
+
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / "msg_config" / "paper_three_span.yaml"
 STATES = {
@@ -226,7 +228,7 @@ def main(argv: list[str] | None = None) -> int:
                         "4 speeds x 5 profiles = 20 crossings per state)")
     parser.add_argument("--tail", type=float, default=6.0, help="free-vibration tail in s (default 6)")
     parser.add_argument("--workers", type=int, default=2, help="vbi dataset --workers (default 2)")
-    parser.add_argument("--variable", choices=["acceleration", "velocity", "displacement"], default="acceleration",
+    parser.add_argument("--variable", choices=SENSOR_QUANTITY.choices, default=SENSOR_QUANTITY.default,
                         help="channels handed to SSI (default acceleration)")
     parser.add_argument("--block-rows", type=int, default=20, help="SSI block rows i (default 20)")
     parser.add_argument("--max-order", type=int, default=60, help="highest SSI model order (default 60)")
