@@ -287,6 +287,14 @@ def _plate_stiffness(e: dict, f: dict, aspect: float, nu: float) -> np.ndarray:
     )
 
 
+def _plate_mode_kinds(vectors: np.ndarray, y_functions: FreeFreeBeamFunctions) -> tuple[str, ...]:
+    """Torsional where more than half a mode's Ritz coefficients' energy lies on the antisymmetric y-functions."""
+    antisymmetric = ~y_functions.is_symmetric()
+    energy = vectors.reshape(-1, y_functions.count, vectors.shape[1]) ** 2
+    torsional_share = energy[:, antisymmetric, :].sum(axis=(0, 1)) / energy.sum(axis=(0, 1))
+    return tuple(TORSIONAL if share > 0.5 else FLEXURAL for share in torsional_share)
+
+
 def plate_modal_model(bridge: Bridge, terms: tuple[int, int] | None = None) -> PlateModalModel:
     """Solve eq 13 for the scenario's plate with I x J terms.
 
@@ -338,20 +346,10 @@ def plate_modal_model(bridge: Bridge, terms: tuple[int, int] | None = None) -> P
     density = bridge.mass_per_area_kg_m2
     omegas = np.sqrt(eigenvalues * rigidity / (density * length**4))
     coefficients = vectors / np.sqrt(density * length * width)
-    antisymmetric = ~y_functions.is_symmetric()
-    energy = vectors.reshape(count_x, count_y, modes) ** 2
-    torsional_share = energy[:, antisymmetric, :].sum(axis=(0, 1)) / energy.sum(axis=(0, 1))
-    kinds = tuple(TORSIONAL if share > 0.5 else FLEXURAL for share in torsional_share)
-    return PlateModalModel(
-        length_m=length,
-        width_m=width,
-        angular_frequencies_rad_s=omegas,
-        damping_ratios=modal_damping_ratios(bridge.damping, omegas),
-        kinds=kinds,
-        x_functions=x_functions,
-        y_functions=y_functions,
-        coefficients=coefficients,
-    )
+    return PlateModalModel(length_m=length, width_m=width, angular_frequencies_rad_s=omegas,
+                           damping_ratios=modal_damping_ratios(bridge.damping, omegas),
+                           kinds=_plate_mode_kinds(vectors, y_functions), x_functions=x_functions,
+                           y_functions=y_functions, coefficients=coefficients)
 
 
 #: Beam functions per mode of the Ritz basis of a damaged beam (a local loss needs many more than it has modes).
