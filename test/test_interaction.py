@@ -155,13 +155,13 @@ def test_the_solvers_run_with_one_blas_thread_and_restore_the_callers_limit(pape
     import vbi.coupling
 
     inside = []
-    solve_batch = vbi.coupling._solve_batch
+    solve_event = vbi.coupling._solve_event
 
     def recording(*arguments):
         inside.append({library["num_threads"] for library in threadpool_info() if library["user_api"] == "blas"})
-        return solve_batch(*arguments)
+        return solve_event(*arguments)
 
-    monkeypatch.setattr(vbi.coupling, "_solve_batch", recording)
+    monkeypatch.setattr(vbi.coupling, "_solve_event", recording)
     with threadpool_limits(limits=2, user_api="blas"):
         solve_crossings(paper_model, [40.0, 50.0])
         after = {library["num_threads"] for library in threadpool_info() if library["user_api"] == "blas"}

@@ -55,7 +55,7 @@ def test_rclpy_serialised_windows_are_read_in_place(key, names, size):
 
 def test_protocol_messages_round_trip_through_their_bytes():
     clock = MessageClock(0.5, 0.001)
-    loads = -np.arange(12.0).reshape(1, 3, 4)
+    loads = -np.arange(12.0).reshape(3, 4)
     messages = [
         Deflection("abc", "truck", 2, 3, 100, loads + 1, loads + 2, loads),
         Loads("abc", "truck", 2, 3, 100, loads + 1, loads + 2, loads),
@@ -73,7 +73,7 @@ def test_protocol_messages_round_trip_through_their_bytes():
     raw = encode_message(messages[1], TYRES, clock)
     assert decode_message(raw, "truck", 3, ("loads",))[1] == "wrong_size"
     assert decode_message(raw, "truck", 4, ("deflection",))[1] == "bad_key"
-    loads[0, 1, 2] = np.nan
+    loads[1, 2] = np.nan
     bad = encode_message(Loads("abc", "truck", 2, 3, 100, loads, loads, loads), TYRES, clock)
     assert decode_message(bad, "truck", 4, ("loads",))[1] == "not_finite"
     assert decode_message(b"\x00\x01junk", "truck", 4, ("loads",))[1] == "malformed"

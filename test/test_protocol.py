@@ -7,7 +7,6 @@ from collections import deque
 import numpy as np
 import pytest
 
-from bridge_sim.response import BridgeHalf
 from test.conftest import PAPER_SCENARIO
 from vbi.coupling import build_crossing_model, solve_traffic
 from vbi.protocol import (
@@ -35,24 +34,26 @@ def session_and_clients(scenario, run_id="run1", window_parts=1):
     motions = model.motions()
     plan = plan_traffic(scenario, motions)
     halves, _ = prepare_traffic(model.integrators, [plan], [scenario.road.seed], scenario.road)
-    tyre_x, speeds = plan.tyre_x_m()[None], plan.tyre_speed_m_s()[None]
+    tyre_x, speeds = plan.tyre_x_m(), plan.tyre_speed_m_s()
     windows = crossing_windows(tyre_x, scenario.solver.window_steps, scenario.bridge.length_m)
     modal_states = np.zeros((plan.sample_count, 2 * model.modal_model.mode_count))
+    written = np.zeros(plan.sample_count, dtype=bool)
 
-    def keep(window, start, stop, solution):
-        first = 0 if window == 0 else 1
-        modal_states[start + first : stop + 1] = solution.modal_states[0, first:]
+    def keep(commit):
+        assert not np.any(written[commit.samples])  # every sample once
+        written[commit.samples] = True
+        modal_states[commit.samples] = commit.modal_states
 
     names = [motion.name for motion in motions]
-    session = BridgeSession(run_id, "hash", BridgeHalf(model.bridge_system, 1, tyre_x), tyre_x, speeds, names,
+    session = BridgeSession(run_id, "hash", model.bridge_system, tyre_x, speeds, names,
                             plan.tyre_slices, windows, scenario.solver.tolerance, scenario.solver.max_iterations,
                             on_commit=keep, window_parts=window_parts, deck_length_m=scenario.bridge.length_m,
                             tyre_names={name: [t.name for t in vehicle.tyres] for name, vehicle in zip(names,
                                                                                                    model.vehicles)})
-    clients = {name: VehicleClient(run_id, name, "hash", half, [t.name for t in vehicle.tyres], tyre_x[:, :, columns],
-                                   speeds[:, columns])
+    clients = {name: VehicleClient(run_id, name, "hash", half, [t.name for t in vehicle.tyres], tyre_x[:, columns],
+                                   speeds[columns])
                for name, half, vehicle, columns in zip(names, halves, model.vehicles, plan.tyre_slices)}
-    return model, plan, session, clients, modal_states
+    return model, plan, session, clients, (modal_states, written)
 
 
 class ByteTransport:
@@ -111,13 +112,14 @@ def test_protocol_over_bytes_equals_simulate(window_steps, window_parts, chaos):
     end of the part before) the same iterates to rounding."""
     scenario = with_overrides(load_scenario(TRAFFIC), solver={"window_steps": window_steps},
                               road={"surface": "rough", "seed": 5})
-    model, plan, session, clients, modal_states = session_and_clients(scenario, window_parts=window_parts)
+    model, plan, session, clients, (modal_states, written) = session_and_clients(scenario, window_parts=window_parts)
     with one_blas_thread():  # as solve_traffic: bit for bit needs the same BLAS threading
         dropped_bytes = ByteTransport(session, clients, plan, chaos).run()
     assert session.state == "finished" and all(client.state == "finished" for client in clients.values())
+    assert written.all()  # each commit handed over its new samples: together, every sample once
     (reference,) = solve_traffic(build_crossing_model(scenario))
     count = plan.own_step_count + 1
-    loads = np.concatenate([client.history.tyre_loads_n[0, :count] for client in clients.values()], axis=1)
+    loads = np.concatenate([client.history.tyre_loads_n[:count] for client in clients.values()], axis=1)
     # the free-vibration tail's windows are committed at iteration 0, without waiting for the vehicles' answers
     tail = sum(start >= session.free_from_sample for start, _ in session.windows) * len(clients)
     assert tail > 0
@@ -151,7 +153,7 @@ def test_session_refuses_what_would_change_the_solution():
     with pytest.raises(ProtocolError, match="truck.*different scenario"):
         session.join(Hello(hello.run_id, "truck", "other", hello.tyre_names, hello.initial_loads_n))
     with pytest.raises(ProtocolError, match="truck.*tyres"):
-        session.join(Hello(hello.run_id, "truck", "hash", hello.tyre_names[:-1], hello.initial_loads_n[:, :-1]))
+        session.join(Hello(hello.run_id, "truck", "hash", hello.tyre_names[:-1], hello.initial_loads_n[:-1]))
     session.join(Hello("run9", "truck", "hash", hello.tyre_names, hello.initial_loads_n))
     session.join(Hello("run1", "bus", "hash", hello.tyre_names, hello.initial_loads_n))
     assert session.dropped == {"other_run": 1, "unknown_vehicle": 1} and not session.ready
@@ -182,8 +184,8 @@ def test_a_hello_is_refused_in_one_line_naming_what_differs():
     renamed = tuple(f"tyre_{index}" for index in range(len(names)))
     refusals = {
         "names": Hello(hello.run_id, "truck", "hash", renamed, loads),
-        "count": Hello(hello.run_id, "truck", "hash", names[:-1], loads[:, :-1]),
-        "loads": Hello(hello.run_id, "truck", "hash", names, loads[:, :1]),
+        "count": Hello(hello.run_id, "truck", "hash", names[:-1], loads[:-1]),
+        "loads": Hello(hello.run_id, "truck", "hash", names, loads[:1]),
         "hash": Hello(hello.run_id, "truck", "other", names, loads),
         "finite": Hello(hello.run_id, "truck", "hash", names, np.full_like(loads, np.nan)),
     }

@@ -13,7 +13,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bridge_sim.response import BridgeHalf
 from vbi.coupling import CrossingModel, static_envelope
 from vbi.measurement import PointSensors, point_maxima
 from vbi.protocol import BridgeSession, Hello, ProtocolError, SessionStatistics, check_hello, crossing_windows
@@ -78,7 +77,7 @@ def plan_bridge_run(model: CrossingModel, speed_m_s: float | None, run_id: str, 
     includes_gravity : bool
         Whether the accelerometers measure a + g.
     on_commit : callable
-        The session's consumer of committed windows.
+        The session's consumer of each commit's new samples (a :class:`vbi.protocol.BridgeCommit`).
 
     Returns
     -------
@@ -87,10 +86,10 @@ def plan_bridge_run(model: CrossingModel, speed_m_s: float | None, run_id: str, 
     scenario = model.scenario
     motions = model.motions(speed_m_s)
     plan = plan_traffic(scenario, motions)
-    tyre_x = plan.tyre_x_m()[None]
+    tyre_x = plan.tyre_x_m()
     windows = crossing_windows(tyre_x, scenario.solver.window_steps, scenario.bridge.length_m)
     session = BridgeSession(
-        run_id, scenario_hash, BridgeHalf(model.bridge_system, 1, tyre_x), tyre_x, plan.tyre_speed_m_s(),
+        run_id, scenario_hash, model.bridge_system, tyre_x, plan.tyre_speed_m_s(),
         [motion.name for motion in motions], plan.tyre_slices, windows, scenario.solver.tolerance,
         scenario.solver.max_iterations, on_commit=on_commit, window_parts=window_parts,
         deck_length_m=scenario.bridge.length_m, tyre_names=tyre_names)

@@ -1,5 +1,5 @@
 """The coupled vehicle–bridge solution of a scenario: its model (modes, vehicles, sensor points, the static
-envelope) and the solve of a batch of crossings or traffic events, by the protocol's bridge session and vehicle
+envelope) and the solve of crossings or traffic events, each alone, by the protocol's bridge session and vehicle
 clients connected in one process (:mod:`vbi.protocol`, where the iteration of Figure 4 lives).
 
 A scenario with one ``vehicle:`` crosses at the speeds given; a scenario with ``traffic:`` is one traffic event
@@ -15,14 +15,13 @@ import numpy as np
 
 from bridge_sim.modal import bridge_modal_model
 from bridge_sim.response import (
-    BridgeHalf,
     BridgeSystem,
     PointResponse,
     point_response,
     static_deflection_envelope,
     static_deflection_history,
 )
-from vbi.protocol import BridgeSession, VehicleClient, crossing_windows, run_in_process
+from vbi.protocol import BridgeCommit, BridgeSession, VehicleClient, crossing_windows, run_in_process
 from vbi_common.choices import BRIDGE_MODEL, INTEGRATION_METHOD
 from vbi_common.crossing import TrafficPlan, VehicleMotion, check_time_step, plan_traffic, vehicle_motion
 from vbi_common.errors import InputError
@@ -242,7 +241,7 @@ def solve_crossings(
     road_surface: str | None = None,
     window_steps: int | None = None,
 ) -> list[CrossingResult]:
-    """Solve a batch of single-vehicle crossings together (same scenario; one speed and road seed each)."""
+    """Solve single-vehicle crossings (same scenario; one speed and road seed each)."""
     if model.has_traffic:
         raise InputError("solve_crossings: the scenario's traffic: gives every vehicle's speed; solve it with "
                          "vbi.coupling.solve_traffic (vbi simulate)")
@@ -265,8 +264,7 @@ def solve_traffic(model: CrossingModel, seeds: list[int | None] | None = None, r
 def solve_events(model: CrossingModel, events: list[list[VehicleMotion]], seeds: list[int | None] | None = None,
                  road_surface: str | None = None, window_steps: int | None = None) -> list[CrossingResult]:
     """Events (the same vehicles, each event its own kinematics and road seed), each solved alone through one
-    bridge session and one client per vehicle, in one process. Solving several events as one batch never paid:
-    the batch is padded to its longest event and iterates as often as its slowest (bench/README.md)."""
+    bridge session and one client per vehicle, in one process."""
     scenario = model.scenario
     seeds = list(seeds) if seeds is not None else [scenario.road.seed] * len(events)
     if len(seeds) != len(events):
@@ -274,53 +272,40 @@ def solve_events(model: CrossingModel, events: list[list[VehicleMotion]], seeds:
     road = scenario.road if road_surface is None else scenario.road.model_copy(update={"surface": road_surface})
     window_steps = scenario.solver.window_steps if window_steps is None else window_steps
     with one_blas_thread():
-        return [result for motions, seed in zip(events, seeds)
-                for result in _solve_batch(model, [motions], [seed], road, window_steps)]
+        return [_solve_event(model, motions, seed, road, window_steps) for motions, seed in zip(events, seeds)]
 
 
-def _solve_batch(model: CrossingModel, events: list[list[VehicleMotion]], seeds: list[int | None], road,
-                 window_steps: int) -> list[CrossingResult]:
-    """A batch of events through one session (arrays (batch, samples, ...), padded to the longest)."""
+def _solve_event(model: CrossingModel, motions: list[VehicleMotion], seed: int | None, road,
+                 window_steps: int) -> CrossingResult:
+    """One event through one bridge session and one client per vehicle."""
     scenario = model.scenario
-    own = [plan_traffic(scenario, motions) for motions in events]
-    steps = max(plan.step_count for plan in own)
-    plans = [plan_traffic(scenario, motions, steps) for motions in events]
-    halves, _ = prepare_traffic(model.integrators, plans, seeds, road)
-    tyre_x = np.stack([plan.tyre_x_m() for plan in plans])
-    speeds = np.stack([plan.tyre_speed_m_s() for plan in plans])
-    batch, samples = len(plans), steps + 1
-    modal_states = np.zeros((batch, samples, 2 * model.modal_model.mode_count))
-    modal_forces = np.zeros((batch, samples, model.modal_model.mode_count))
+    plan = plan_traffic(scenario, motions)
+    halves, _ = prepare_traffic(model.integrators, [plan], [seed], road)
+    tyre_x, speeds = plan.tyre_x_m(), plan.tyre_speed_m_s()
+    modal_states = np.zeros((plan.sample_count, 2 * model.modal_model.mode_count))
+    modal_forces = np.zeros((plan.sample_count, model.modal_model.mode_count))
 
-    def keep(window, start, stop, solution):
-        first = 0 if window == 0 else 1
-        modal_states[:, start + first : stop + 1] = solution.modal_states[:, first:]
-        modal_forces[:, start + first : stop + 1] = solution.modal_forces[:, first:]
+    def keep(commit: BridgeCommit) -> None:
+        modal_states[commit.samples] = commit.modal_states
+        modal_forces[commit.samples] = commit.modal_forces
 
-    names = [motion.name for motion in events[0]]
-    slices = plans[0].tyre_slices
-    session = BridgeSession("in-process", "", BridgeHalf(model.bridge_system, batch, tyre_x), tyre_x, speeds, names,
-                            slices, crossing_windows(tyre_x, window_steps, scenario.bridge.length_m),
+    names = [motion.name for motion in motions]
+    session = BridgeSession("in-process", "", model.bridge_system, tyre_x, speeds, names, plan.tyre_slices,
+                            crossing_windows(tyre_x, window_steps, scenario.bridge.length_m),
                             scenario.solver.tolerance, scenario.solver.max_iterations, on_commit=keep,
                             deck_length_m=scenario.bridge.length_m)
-    clients = [VehicleClient("in-process", name, "", half, [t.name for t in vehicle.tyres], tyre_x[:, :, columns],
-                             speeds[:, columns]) for name, half, vehicle, columns in zip(names, halves, model.vehicles,
-                                                                                        slices)]
+    clients = [VehicleClient("in-process", name, "", half, [t.name for t in vehicle.tyres], tyre_x[:, columns],
+                             speeds[columns])
+               for name, half, vehicle, columns in zip(names, halves, model.vehicles, plan.tyre_slices)]
     run_in_process(session, clients)
-    accelerations = {client.name: client.accelerations() for client in clients}
     statistics = session.statistics
-    results = []
-    for index, (plan, seed) in enumerate(zip(plans, seeds)):
-        count = plan.own_step_count + 1
-        results.append(CrossingResult(
-            model=model, plan=plan, seed=seed if road.surface == "rough" else None,
-            times_s=plan.times_s[:count], tyre_x_m=tyre_x[index, :count],
-            tyre_loads_n=np.concatenate([c.history.tyre_loads_n[index, :count] for c in clients], axis=1),
-            deflection_under_tyres_m=np.concatenate([c.history.deflection_m[index, :count] for c in clients], axis=1),
-            vehicle_states={c.name: c.history.vehicle_states[index, :count] for c in clients},
-            vehicle_accelerations={name: values[index, :count] for name, values in accelerations.items()},
-            modal_states=modal_states[index, :count], modal_forces=modal_forces[index, :count],
-            iterations=statistics.iterations, max_window_iterations=statistics.max_window_iterations,
-            residual=statistics.max_residual, windows=statistics.windows,
-        ))
-    return results
+    return CrossingResult(
+        model=model, plan=plan, seed=seed if road.surface == "rough" else None, times_s=plan.times_s,
+        tyre_x_m=tyre_x, tyre_loads_n=np.concatenate([c.history.tyre_loads_n for c in clients], axis=1),
+        deflection_under_tyres_m=np.concatenate([c.history.deflection_m for c in clients], axis=1),
+        vehicle_states={c.name: c.history.vehicle_states for c in clients},
+        vehicle_accelerations={c.name: c.accelerations() for c in clients},
+        modal_states=modal_states, modal_forces=modal_forces,
+        iterations=statistics.iterations, max_window_iterations=statistics.max_window_iterations,
+        residual=statistics.max_residual, windows=statistics.windows,
+    )

@@ -1,8 +1,8 @@
 """The lockstep protocol of the coupled solution (Figure 4), written once: typed messages and the two state
 machines, the bridge's :class:`BridgeSession` and each vehicle's :class:`VehicleClient`. No transport here:
 ``vbi simulate`` connects them in one process (:func:`run_in_process`), the ROS nodes move their messages over
-topics (:mod:`vbi.ros.lockstep`, ``docs/protocol.md``). Arrays are (batch, samples, tyres): the nodes run a
-batch of one, ``vbi simulate`` and the campaigns several events at once.
+topics (:mod:`vbi.ros.lockstep`, ``docs/protocol.md``). A session solves one traffic event; its arrays are
+(samples, tyres).
 
 The bridge drives. Every vehicle of the scenario's traffic joins with a :class:`Hello` (its tyres and their
 loads at the window's first sample). For each window [s, e] of W steps (sample s already committed):
@@ -24,7 +24,9 @@ the deck any more) are committed after iteration 0 without waiting for the vehic
 After the last window the bridge sends :class:`Finish`. Messages of another run, of an unknown vehicle, of
 another window or iteration than the one awaited, repeated, of the wrong shape or not finite are dropped and
 counted by reason; they never change the solution. W = the whole crossing is the paper's procedure (the
-free-vibration tail is a second window), W = 1 is step-by-step coupling.
+free-vibration tail is a second window), W = 1 is step-by-step coupling. Every commit hands its consumer
+(``on_commit``) the samples it made final, each sample of the crossing once (:class:`BridgeCommit`,
+:class:`VehicleCommit`).
 """
 
 from __future__ import annotations
@@ -32,16 +34,17 @@ from __future__ import annotations
 from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
-from bridge_sim.response import BridgeHalf, BridgeWindow, join_windows
+from bridge_sim.response import BridgeHalf, BridgeSystem, BridgeWindow, join_windows
 from vbi_common.convergence import IterationMonitor, deflection_residual
 from vbi_common.crossing import contact_step_count
 from vbi_common.errors import InputError
 from vbi_common.lti import join_consecutive
 from vehicle_sim.crossing import VehicleHalf
-from vehicle_sim.integrators import VehicleResponse, join_responses
+from vehicle_sim.integrators import JoinedResponse, VehicleResponse, join_responses
 
 #: Largest difference between a vehicle's tyre positions and the bridge's plan accepted (m).
 POSITION_TOLERANCE_M = 1e-6
@@ -55,7 +58,7 @@ class Hello:
     vehicle: str
     scenario_hash: str
     tyre_names: tuple[str, ...]
-    initial_loads_n: np.ndarray | None  # (batch, tyres); None: a plan request (docs/protocol.md)
+    initial_loads_n: np.ndarray | None  # (tyres,); None: a plan request (docs/protocol.md)
 
 
 @dataclass(frozen=True)
@@ -119,7 +122,7 @@ class ProtocolError(InputError):
     """A peer broke the protocol in a way the run cannot survive (names the vehicle and what it sent)."""
 
 
-def check_hello(hello: Hello, scenario_hash: str, tyre_names: tuple, batch: int = 1) -> None:
+def check_hello(hello: Hello, scenario_hash: str, tyre_names: tuple) -> None:
     """ProtocolError, in one line naming the vehicle and what differs, unless the hello's scenario hash, tyre names
     (``None`` entries: only their count is known) and initial loads (absent for a plan request) fit the bridge's."""
     vehicle = hello.vehicle
@@ -136,7 +139,7 @@ def check_hello(hello: Hello, scenario_hash: str, tyre_names: tuple, batch: int 
     if hello.initial_loads_n is None:
         return
     loads = np.asarray(hello.initial_loads_n, dtype=float)
-    if loads.shape != (batch, len(expected)):
+    if loads.shape != (len(expected),):
         raise ProtocolError(f"vehicle {vehicle!r} sent {loads.size} initial_loads_n for its {len(expected)} tyres "
                             "(one per tyre, N)")
     if not np.isfinite(loads).all():
@@ -159,9 +162,9 @@ def window_bounds(step_count: int, window_steps: int, contact_steps: int | None 
 
 
 def crossing_windows(tyre_x_m: np.ndarray, window_steps: int, deck_length_m: float) -> list[tuple[int, int]]:
-    """The windows of a crossing with tyre positions (batch, samples, tyres): :func:`window_bounds` with the
+    """The windows of a crossing with tyre positions (samples, tyres): :func:`window_bounds` with the
     free-vibration tail split off where no tyre touches the deck any more."""
-    return window_bounds(tyre_x_m.shape[1] - 1, window_steps, contact_step_count(tyre_x_m, deck_length_m))
+    return window_bounds(tyre_x_m.shape[0] - 1, window_steps, contact_step_count(tyre_x_m, deck_length_m))
 
 
 def part_bounds(start: int, stop: int, parts: int) -> list[tuple[int, int]]:
@@ -170,6 +173,64 @@ def part_bounds(start: int, stop: int, parts: int) -> list[tuple[int, int]]:
     count = max(1, min(parts, stop - start))
     edges = [start + (stop - start) * k // count for k in range(count + 1)]
     return list(zip(edges[:-1], edges[1:]))
+
+
+def _first_new_row(window: int) -> int:
+    """How many leading samples of committed window ``window`` an earlier commit made final: 0 for the first
+    window, 1 for every other (a window starts at the last sample of the one before)."""
+    return 0 if window == 0 else 1
+
+
+@dataclass(frozen=True)
+class BridgeCommit:
+    """What the bridge's commit of window ``window`` made final, each sample once over the crossing: the sample
+    indices, their modal states [T, T'] (samples, 2M) and modal forces F (samples, M)."""
+
+    window: int
+    samples: np.ndarray
+    modal_states: np.ndarray
+    modal_forces: np.ndarray
+
+    @classmethod
+    def of_window(cls, window: int, start: int, stop: int, solution: BridgeWindow) -> BridgeCommit:
+        first = _first_new_row(window)
+        return cls(window, np.arange(start + first, stop + 1), solution.modal_states[0, first:],
+                   solution.modal_forces[0, first:])
+
+
+class VehicleCommit:
+    """What a vehicle's commit of window ``window`` made final, each sample once over the crossing: the sample
+    indices, the tyre loads P (samples, tyres), the deflection w and its rate under the tyres, the contact input
+    u = w + r and u' (eq 15) and, formed when first asked for, the states [q, q'] and q''."""
+
+    def __init__(self, window: int, start: int, stop: int, response: VehicleResponse | JoinedResponse,
+                 deflection_m: np.ndarray, deflection_rate_m_s: np.ndarray, half: VehicleHalf):
+        first = _first_new_row(window)
+        self.window = window
+        self.samples = np.arange(start + first, stop + 1)
+        self.tyre_loads_n = response.tyre_loads_n[0, first:]  # the vehicle half solves a batch: of this event
+        self.deflection_m, self.deflection_rate_m_s = deflection_m[first:], deflection_rate_m_s[first:]
+        self._response, self._first, self._half = response, first, half
+
+    @cached_property
+    def states(self) -> np.ndarray:
+        """[q, q'] (samples, 2n)."""
+        return self._response.states[0, self._first :]
+
+    @cached_property
+    def accelerations(self) -> np.ndarray:
+        """q'' (samples, n)."""
+        return self._response.accelerations[0, self._first :]
+
+    @property
+    def contact_displacement_m(self) -> np.ndarray:
+        """u = w + r under each tyre (samples, tyres), eq 15."""
+        return self.deflection_m + self._half.road_elevation_m[0, self.samples]
+
+    @property
+    def contact_velocity_m_s(self) -> np.ndarray:
+        """u' = dw/dt + (dx/dt) dr/dx under each tyre (samples, tyres)."""
+        return self.deflection_rate_m_s + self._half.road_rate_m_s[0, self.samples]
 
 
 @dataclass
@@ -184,22 +245,21 @@ class SessionStatistics:
 class BridgeSession:
     """The bridge's side: waits for every vehicle, then drives the iteration window by window.
 
-    ``tyre_x_m`` (batch, samples, tyres) and ``tyre_speed_m_s`` (tyres,) are the bridge's own plan of every
-    tyre, vehicles in ``vehicles`` order with ``tyre_slices``; ``on_commit(window, start, stop, solution)`` is
-    called after each window is committed. With ``window_parts`` P > 1 each window's iteration is exchanged in
-    P consecutive parts (:func:`part_bounds`): the bridge solves part k of iteration i + 1 as soon as every
-    vehicle answered part k of iteration i, while the vehicles integrate part k + 1, so the two halves overlap;
-    the iterates, the convergence test and the committed solution are those of whole windows. Given
-    ``deck_length_m``, a window from the sample on which no tyre touches the deck again
-    (:func:`vbi_common.crossing.contact_step_count`) has nothing to iterate: the bridge sends its iteration 0
-    and commits it at once (the vehicles' answers to it are superseded), the same solution as iterating, since
-    loads off the deck add no modal force. ``tyre_names`` (vehicle -> names), if given, are checked against each
-    hello's."""
+    ``tyre_x_m`` (samples, tyres) and ``tyre_speed_m_s`` (tyres,) are the bridge's own plan of every tyre,
+    vehicles in ``vehicles`` order with ``tyre_slices``; ``on_commit(commit)`` is handed each window's
+    :class:`BridgeCommit`. With ``window_parts`` P > 1 each window's iteration is exchanged in P consecutive parts
+    (:func:`part_bounds`): the bridge solves part k of iteration i + 1 as soon as every vehicle answered part k of
+    iteration i, while the vehicles integrate part k + 1, so the two halves overlap; the iterates, the convergence
+    test and the committed solution are those of whole windows. Given ``deck_length_m``, a window from the sample
+    on which no tyre touches the deck again (:func:`vbi_common.crossing.contact_step_count`) has nothing to
+    iterate: the bridge sends its iteration 0 and commits it at once (the vehicles' answers to it are superseded),
+    the same solution as iterating, since loads off the deck add no modal force. ``tyre_names`` (vehicle ->
+    names), if given, are checked against each hello's."""
 
-    def __init__(self, run_id: str, scenario_hash: str, half: BridgeHalf, tyre_x_m: np.ndarray,
+    def __init__(self, run_id: str, scenario_hash: str, system: BridgeSystem, tyre_x_m: np.ndarray,
                  tyre_speed_m_s: np.ndarray, vehicles: list[str], tyre_slices: list[slice],
                  windows: list[tuple[int, int]], tolerance: float, max_iterations: int,
-                 on_commit: Callable[[int, int, int, BridgeWindow], None] | None = None, window_parts: int = 1,
+                 on_commit: Callable[[BridgeCommit], None] | None = None, window_parts: int = 1,
                  deck_length_m: float | None = None, tyre_names: dict[str, list[str]] | None = None):
         if not (tolerance > 0 and np.isfinite(tolerance)):
             raise InputError(f"tolerance must be positive, got {tolerance}")
@@ -208,17 +268,17 @@ class BridgeSession:
         if window_parts < 1:
             raise InputError(f"window_parts must be at least 1, got {window_parts}")
         self.run_id, self.scenario_hash = run_id, scenario_hash
-        self.half = half
-        self.tyre_x_m = tyre_x_m
-        self.tyre_speed_m_s = np.broadcast_to(np.asarray(tyre_speed_m_s, dtype=float), tyre_x_m.shape[::2]).copy()
+        self.tyre_x_m = np.asarray(tyre_x_m, dtype=float)
+        self.half = BridgeHalf(system, 1, self.tyre_x_m[None])  # the bridge half solves a batch: of this event
+        self.tyre_speed_m_s = np.broadcast_to(np.asarray(tyre_speed_m_s, dtype=float), tyre_x_m.shape[1:]).copy()
         self.vehicles = list(vehicles)
         self.slices = dict(zip(self.vehicles, tyre_slices))
         self.tyre_names = {name: tuple(names) for name, names in (tyre_names or {}).items()}
         self.windows = windows
         self.tolerance, self.max_iterations = tolerance, max_iterations
         self.window_parts = window_parts
-        self.free_from_sample = tyre_x_m.shape[1] if deck_length_m is None else \
-            contact_step_count(tyre_x_m, deck_length_m)
+        self.free_from_sample = tyre_x_m.shape[0] if deck_length_m is None else \
+            contact_step_count(self.tyre_x_m, deck_length_m)
         self.on_commit = on_commit
         self.state = "joining"
         self.joined: dict[str, Hello] = {}
@@ -226,7 +286,7 @@ class BridgeSession:
         self.statistics = SessionStatistics()
         self.window = 0
         self.iteration = 0  # the iteration whose loads are awaited
-        self._held_n = np.zeros(tyre_x_m.shape[::2])
+        self._held_n = np.zeros(tyre_x_m.shape[1])
         self._parts: list[tuple[int, int]] = []  # the current window's parts
         self._part = 0  # the part of ``iteration`` whose loads come next
         self._loads_n: dict[tuple[int, int], dict[str, np.ndarray]] = {}  # (iteration, part) -> vehicle -> loads
@@ -262,11 +322,11 @@ class BridgeSession:
             return self._drop("duplicate")
         columns = self.slices[hello.vehicle]
         names = self.tyre_names.get(hello.vehicle, (None,) * (columns.stop - columns.start))
-        check_hello(hello, self.scenario_hash, names, self._held_n.shape[0])
+        check_hello(hello, self.scenario_hash, names)
         if hello.initial_loads_n is None:
             raise ProtocolError(f"vehicle {hello.vehicle!r} sent no initial_loads_n")
         self.joined[hello.vehicle] = hello
-        self._held_n[:, columns] = np.asarray(hello.initial_loads_n, dtype=float)
+        self._held_n[columns] = np.asarray(hello.initial_loads_n, dtype=float)
 
     def start(self) -> list[Message]:
         """Iteration 0 of the first window, once every vehicle joined."""
@@ -295,16 +355,16 @@ class BridgeSession:
         self._parts = part_bounds(start, stop, self.window_parts)
         self._loads_n, self._solved = {}, []
         self._monitor = IterationMonitor(self.tolerance, self.max_iterations, window=window)
-        held = np.repeat(self._held_n[:, None, :], stop - start + 1, axis=1)
+        held = np.repeat(self._held_n[None, :], stop - start + 1, axis=0)
         self._previous = self._solve(start, stop, held)
         return [message for part in range(len(self._parts))
                 for message in self._deflections(0, part, self._previous, held, start)]
 
     def _solve(self, start: int, stop: int, loads_n: np.ndarray, initial_state: np.ndarray | None = None
                ) -> BridgeWindow:
-        tyre_x = self.tyre_x_m[:, start : stop + 1]
-        speeds = np.broadcast_to(self.tyre_speed_m_s[:, None, :], tyre_x.shape)
-        return self.half.solve(tyre_x, speeds, loads_n, start, initial_state=initial_state)
+        tyre_x = self.tyre_x_m[start : stop + 1]
+        speeds = np.broadcast_to(self.tyre_speed_m_s, tyre_x.shape)
+        return self.half.solve(tyre_x[None], speeds[None], loads_n[None], start, initial_state=initial_state)
 
     def _deflections(self, iteration: int, part: int, solution: BridgeWindow, loads_n: np.ndarray,
                      first: int) -> list[Message]:
@@ -312,9 +372,9 @@ class BridgeSession:
         first sample is ``first``."""
         start, stop = self._parts[part]
         rows = slice(start - first, stop - first + 1)
-        return [Deflection(self.run_id, name, self.window, iteration, start,
-                           solution.deflection_m[:, rows, columns], solution.deflection_rate_m_s[:, rows, columns],
-                           loads_n[:, rows, columns]) for name, columns in self.slices.items()]
+        deflection, rate = _under_tyres(solution)
+        return [Deflection(self.run_id, name, self.window, iteration, start, deflection[rows, columns],
+                           rate[rows, columns], loads_n[rows, columns]) for name, columns in self.slices.items()]
 
     def on_loads(self, message: Loads) -> list[Message]:
         """A vehicle's answer; when it completes a part: that part of the next iteration, and after the last
@@ -337,7 +397,7 @@ class BridgeSession:
     def _advance(self) -> list[Message]:
         """Solve the awaited part of the next iterate from every vehicle's loads."""
         answers = self._loads_n.pop((self.iteration, self._part))
-        loads = np.concatenate([answers[name] for name in self.vehicles], axis=2)
+        loads = np.concatenate([answers[name] for name in self.vehicles], axis=1)
         start, stop = self._parts[self._part]
         initial = self._solved[-1][0].final_state if self._solved else None
         solution = self._solve(start, stop, loads, initial)
@@ -346,8 +406,8 @@ class BridgeSession:
         if self._part < len(self._parts):
             return self._deflections(self.iteration + 1, self._part - 1, solution, loads, start)
         whole = join_windows([solved for solved, _ in self._solved])
-        used = join_consecutive([used for _, used in self._solved], axis=1)
-        residual, magnitude = deflection_residual(whole.deflection_m[:, 1:], self._previous.deflection_m[:, 1:])
+        used = join_consecutive([used for _, used in self._solved], axis=0)
+        residual, magnitude = deflection_residual(_under_tyres(whole)[0][1:], _under_tyres(self._previous)[0][1:])
         self.iteration += 1
         self._previous, self._solved, self._part = whole, [], 0
         if not self._monitor.converged(residual, magnitude):
@@ -377,20 +437,20 @@ class BridgeSession:
             return "duplicate", part
         start, stop = self._parts[part]
         columns = self.slices[message.vehicle]
-        expected = (self.tyre_x_m.shape[0], stop - start + 1, columns.stop - columns.start)
+        expected = (stop - start + 1, columns.stop - columns.start)
         arrays = [np.asarray(values, dtype=float) for values in (message.loads_n, message.tyre_x_m)]
         if any(values.shape != expected for values in arrays):
             return "wrong_size", part
         if not all(np.isfinite(values).all() for values in arrays):
             return "not_finite", part
-        planned = self.tyre_x_m[:, start : stop + 1, columns]
+        planned = self.tyre_x_m[start : stop + 1, columns]
         if np.abs(arrays[1] - planned).max(initial=0.0) > POSITION_TOLERANCE_M:
             return "wrong_positions", part
         return "", part
 
     def _commit(self, solution: BridgeWindow, loads: np.ndarray, residual: float) -> list[Message]:
         """Commit the converged window, then open the next one or finish."""
-        messages = self._commit_window(solution, loads[:, -1], residual, superseded_from=self.iteration)
+        messages = self._commit_window(solution, loads[-1], residual, superseded_from=self.iteration)
         if self.window + 1 < len(self.windows):
             return messages + self._open_from(self.window + 1)
         return messages + self._finish()
@@ -408,9 +468,10 @@ class BridgeSession:
         statistics.windows += 1
         self._superseded_from.append(superseded_from)
         if self.on_commit is not None:
-            self.on_commit(window, start, stop, solution)
-        return [Commit(self.run_id, name, window, self.iteration, start, stop, solution.deflection_m[:, :, columns],
-                       solution.deflection_rate_m_s[:, :, columns]) for name, columns in self.slices.items()]
+            self.on_commit(BridgeCommit.of_window(window, start, stop, solution))
+        deflection, rate = _under_tyres(solution)
+        return [Commit(self.run_id, name, window, self.iteration, start, stop, deflection[:, columns],
+                       rate[:, columns]) for name, columns in self.slices.items()]
 
     def _finish(self) -> list[Message]:
         self.state = "finished"
@@ -421,48 +482,58 @@ class BridgeSession:
         self.dropped[reason] += 1
 
 
+def _under_tyres(solution: BridgeWindow) -> tuple[np.ndarray, np.ndarray]:
+    """The deflection and its rate under every tyre (samples, tyres) of the session's one event."""
+    return solution.deflection_m[0], solution.deflection_rate_m_s[0]
+
+
 @dataclass
 class VehicleHistory:
-    """What a vehicle client holds after the crossing (batch, samples, ...): committed loads, the deflection and
-    rate under its tyres, its states."""
+    """What a vehicle client holds after the crossing (samples, ...): committed loads, the deflection and rate
+    under its tyres, its states."""
 
     tyre_loads_n: np.ndarray
     deflection_m: np.ndarray
     deflection_rate_m_s: np.ndarray
     vehicle_states: np.ndarray
-    windows: int = 0
+
+    def add(self, commit: VehicleCommit) -> None:
+        """Keep a commit's samples."""
+        rows = commit.samples
+        self.tyre_loads_n[rows] = commit.tyre_loads_n
+        self.deflection_m[rows] = commit.deflection_m
+        self.deflection_rate_m_s[rows] = commit.deflection_rate_m_s
+        self.vehicle_states[rows] = commit.states
 
 
 class VehicleClient:
     """One vehicle's side: answers each deflection with its tyre loads, commits when told.
 
-    ``tyre_x_m`` (batch, samples, tyres) and ``tyre_speed_m_s`` (tyres,) are the vehicle's own kinematics;
-    ``on_commit(window, start, stop, response, deflection, rate)`` is called after each commit; with
-    ``keep_history`` the committed samples are also kept in :attr:`history`."""
+    ``tyre_x_m`` (samples, tyres) and ``tyre_speed_m_s`` (tyres,) are the vehicle's own kinematics;
+    ``on_commit(commit)`` is handed each window's :class:`VehicleCommit`; with ``keep_history`` the committed
+    samples are also kept in :attr:`history`."""
 
     def __init__(self, run_id: str, name: str, scenario_hash: str, half: VehicleHalf, tyre_names: list[str],
                  tyre_x_m: np.ndarray, tyre_speed_m_s: np.ndarray, keep_history: bool = True,
-                 on_commit: Callable[..., None] | None = None):
+                 on_commit: Callable[[VehicleCommit], None] | None = None):
         self.run_id, self.name, self.scenario_hash = run_id, name, scenario_hash
         self.half = half
         self.tyre_names = list(tyre_names)
-        self.tyre_x_m = tyre_x_m
-        self.tyre_speed_m_s = np.broadcast_to(np.asarray(tyre_speed_m_s, dtype=float), tyre_x_m.shape[::2]).copy()
+        self.tyre_x_m = np.asarray(tyre_x_m, dtype=float)
+        self.tyre_speed_m_s = np.broadcast_to(np.asarray(tyre_speed_m_s, dtype=float), tyre_x_m.shape[1:]).copy()
         self.on_commit = on_commit
         self.state = "joining"
         self.dropped: Counter = Counter()
-        batch, samples, tyres = tyre_x_m.shape
-        first = half.solve(0, np.zeros((batch, 1, tyres)), np.zeros((batch, 1, tyres)))
-        self.initial_loads_n = first.tyre_loads_n[:, 0].copy()
+        samples, tyres = tyre_x_m.shape
+        self.initial_loads_n = self._solve(0, np.zeros((1, tyres)), np.zeros((1, tyres))).tyre_loads_n[0, 0].copy()
         self.history = VehicleHistory(
-            np.zeros((batch, samples, tyres)), np.zeros((batch, samples, tyres)), np.zeros((batch, samples, tyres)),
-            np.zeros((batch, samples, half.integrator.vehicle.state_size))) if keep_history else None
+            np.zeros((samples, tyres)), np.zeros((samples, tyres)), np.zeros((samples, tyres)),
+            np.zeros((samples, half.integrator.vehicle.state_size))) if keep_history else None
         if self.history is not None:
-            self.history.tyre_loads_n[:, 0] = self.initial_loads_n
-        self.window = 0
+            self.history.tyre_loads_n[0] = self.initial_loads_n
+        self.windows_committed = 0  # also the window awaited
         self._window_start = 0  # the current window's first sample
         self._answered: dict[int, list[tuple[int, int, VehicleResponse]]] = {}  # iteration -> (start, stop, part)
-        self.windows_committed = 0
 
     def hello(self) -> Hello:
         return Hello(self.run_id, self.name, self.scenario_hash, tuple(self.tyre_names), self.initial_loads_n)
@@ -485,14 +556,19 @@ class VehicleClient:
             self.dropped["unexpected_message"] += 1
         return []
 
+    def _solve(self, start: int, deflection_m: np.ndarray, deflection_rate_m_s: np.ndarray,
+               initial_state: np.ndarray | None = None) -> VehicleResponse:
+        """The vehicle half's response (it solves a batch: of this event) from sample ``start``."""
+        return self.half.solve(start, deflection_m[None], deflection_rate_m_s[None], initial_state=initial_state)
+
     def _on_deflection(self, message: Deflection) -> list[Message]:
         """Integrate the part of the window the deflection covers: from the committed state for an iteration's
         first part, from the end of the part before otherwise."""
         window, iteration, start = message.window, message.iteration, message.start
-        if window < self.window or self.state == "finished":
+        if window < self.windows_committed or self.state == "finished":
             self.dropped["duplicate"] += 1  # of a committed window: on one topic, in order, nothing comes late
             return []
-        if window > self.window:
+        if window > self.windows_committed:
             self.dropped["unexpected_window_or_iteration"] += 1
             return []
         parts = self._answered.get(iteration)
@@ -506,53 +582,46 @@ class VehicleClient:
             return []
         deflection = np.asarray(message.deflection_m, dtype=float)
         rate = np.asarray(message.deflection_rate_m_s, dtype=float)
-        batch, samples, tyres = self.tyre_x_m.shape
-        if deflection.shape != rate.shape or deflection.shape[::2] != (batch, tyres) or deflection.shape[1] < 1 or \
-                start + deflection.shape[1] > samples:
+        samples, tyres = self.tyre_x_m.shape
+        if deflection.ndim != 2 or deflection.shape != rate.shape or deflection.shape[1] != tyres or \
+                deflection.shape[0] < 1 or start + deflection.shape[0] > samples:
             self.dropped["wrong_size"] += 1
             return []
         if not (np.isfinite(deflection).all() and np.isfinite(rate).all()):
             self.dropped["not_finite"] += 1
             return []
         self.state = "running"
-        response = self.half.solve(start, deflection, rate, initial_state=parts[-1][2].final_state if parts else None)
-        stop = start + deflection.shape[1] - 1
+        response = self._solve(start, deflection, rate, initial_state=parts[-1][2].final_state if parts else None)
+        stop = start + deflection.shape[0] - 1
         self._answered = {kept: value for kept, value in self._answered.items() if kept >= iteration - 1}
         self._answered.setdefault(iteration, []).append((start, stop, response))
-        tyre_x = self.tyre_x_m[:, start : stop + 1]
-        speeds = np.broadcast_to(self.tyre_speed_m_s[:, None, :], tyre_x.shape)
-        return [Loads(self.run_id, self.name, window, iteration, start, tyre_x, speeds, response.tyre_loads_n)]
+        tyre_x = self.tyre_x_m[start : stop + 1]
+        speeds = np.broadcast_to(self.tyre_speed_m_s, tyre_x.shape)
+        return [Loads(self.run_id, self.name, window, iteration, start, tyre_x, speeds, response.tyre_loads_n[0])]
 
     def _on_commit(self, message: Commit) -> None:
         """Commit the response that answered the iteration before the converged one (its parts joined)."""
         parts = self._answered.get(message.iteration - 1)
-        if message.window < self.window or self.state == "finished":
+        if message.window < self.windows_committed or self.state == "finished":
             self.dropped["duplicate"] += 1
             return
-        if message.window != self.window or not parts or parts[0][0] != message.start or \
+        if message.window != self.windows_committed or not parts or parts[0][0] != message.start or \
                 parts[-1][1] != message.stop:
             self.dropped["unexpected_window_or_iteration"] += 1
             return
-        response = join_responses([part for _, _, part in parts])
         start, stop = message.start, message.stop
         deflection = np.asarray(message.deflection_m, dtype=float)
-        if deflection.shape != response.tyre_loads_n.shape or stop - start + 1 != deflection.shape[1]:
+        rate = np.asarray(message.deflection_rate_m_s, dtype=float)
+        if deflection.shape != (stop - start + 1, self.tyre_x_m.shape[1]) or rate.shape != deflection.shape:
             self.dropped["wrong_size"] += 1
             return
-        rate = np.asarray(message.deflection_rate_m_s, dtype=float)
+        response = join_responses([part for _, _, part in parts])
         self.half.commit(response)
-        history = self.history
-        if history is not None:
-            first = 0 if message.window == 0 else 1  # the window's first sample was committed by the previous one
-            rows = slice(start + first, stop + 1)
-            history.tyre_loads_n[:, rows] = response.tyre_loads_n[:, first:]
-            history.deflection_m[:, rows] = deflection[:, first:]
-            history.deflection_rate_m_s[:, rows] = rate[:, first:]
-            history.vehicle_states[:, rows] = response.states[:, first:]
-            history.windows += 1
+        commit = VehicleCommit(message.window, start, stop, response, deflection, rate, self.half)
+        if self.history is not None:
+            self.history.add(commit)
         if self.on_commit is not None:
-            self.on_commit(message.window, start, stop, response, deflection, rate)
-        self.window += 1
+            self.on_commit(commit)
         self.windows_committed += 1
         self._window_start, self._answered = stop, {}
 
@@ -568,7 +637,8 @@ class VehicleClient:
     def accelerations(self) -> np.ndarray:
         """q'' at every committed sample (once, from the committed states and contact inputs)."""
         history = self.history
-        return self.half.accelerations(history.vehicle_states, history.deflection_m, history.deflection_rate_m_s)
+        return self.half.accelerations(history.vehicle_states[None], history.deflection_m[None],
+                                       history.deflection_rate_m_s[None])[0]
 
 
 @dataclass

@@ -160,9 +160,9 @@ def crossing_step_count(scenario: Scenario, speed_m_s: float, tyre_x_offsets_m: 
 
 
 def contact_step_count(tyre_x_m: np.ndarray, deck_length_m: float) -> int:
-    """The first sample from which no tyre of any crossing in the batch (batch, samples, tyres) touches the deck
-    (0 <= x <= L) again: the end of the interaction, the start of the free-vibration tail."""
-    on_deck = np.any((tyre_x_m >= 0.0) & (tyre_x_m <= deck_length_m), axis=(0, 2))
+    """The first sample from which no tyre (tyre positions (samples, tyres)) touches the deck (0 <= x <= L) again:
+    the end of the interaction, the start of the free-vibration tail."""
+    on_deck = np.any((tyre_x_m >= 0.0) & (tyre_x_m <= deck_length_m), axis=1)
     touching = np.flatnonzero(on_deck)
     return int(touching[-1]) + 1 if touching.size else 0
 

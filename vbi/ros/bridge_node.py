@@ -20,7 +20,6 @@ import sys
 import time
 import uuid
 
-import numpy as np
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import String
@@ -30,7 +29,7 @@ from vbi.bridge_run import BridgeHandshake, BridgeRun, plan_bridge_run, run_stat
 from vbi.coupling import build_crossing_model
 from vbi.ground_truth import modal_ground_truth
 from vbi.measurement import points_table
-from vbi.protocol import BridgeSession, Finish, ProtocolError
+from vbi.protocol import BridgeCommit, BridgeSession, Finish, ProtocolError
 from vbi.ros.batch_serializer import PUBLISH_SLICE_STEPS
 from vbi.ros.common import (
     BUSY,
@@ -251,8 +250,8 @@ class BridgeNode(VbiNode):
         """The run (:func:`vbi.bridge_run.plan_bridge_run`) and its clock."""
         run = plan_bridge_run(
             self.crossing_model, speed_m_s, self.run_id, self.scenario_hash, self.tyre_names, self.window_parts,
-            self.gravity_in_acceleration, on_commit=lambda window, start, stop, solution: self.queue.add(
-                (window, start, stop, solution), stop - start + (window == 0)))
+            self.gravity_in_acceleration,
+            on_commit=lambda commit: self.queue.add(commit, commit.samples.size))
         self.clock = MessageClock(run.plan.start_time_s, run.plan.time_step_s)
         self.get_logger().info(f"run {self.run_id}: {run.plan.step_count} steps, {len(run.windows)} window(s), "
                                f"{len(run.plan.vehicles)} vehicle(s)")
@@ -314,15 +313,10 @@ class BridgeNode(VbiNode):
         return self.queue.publish(force=force, eager=self.real_time_factor > 0)
 
     @staticmethod
-    def _commit_rows(commits: list) -> list[dict]:
-        """The new samples of committed windows (window, start, stop, solution): a window's first sample is the
-        previous window's last."""
-        rows = []
-        for window, start, stop, solution in commits:
-            first = 0 if window == 0 else 1
-            rows.append({"samples": np.arange(start + first, stop + 1), "states": solution.modal_states[0, first:],
-                         "forces": solution.modal_forces[0, first:]})
-        return rows
+    def _commit_rows(commits: list[BridgeCommit]) -> list[dict]:
+        """The new samples of committed windows."""
+        return [{"samples": commit.samples, "states": commit.modal_states, "forces": commit.modal_forces}
+                for commit in commits]
 
     def _publish_rows(self, rows: dict) -> None:
         """Committed samples at the sensor rate (:meth:`vbi.measurement.PointSensors.observe`): every point's

@@ -154,7 +154,7 @@ class MessageClock:
 
 
 def encode_message(message: Message, tyre_names: list[str], clock: MessageClock) -> bytes:
-    """The CDR bytes of a deflection, loads, commit or finish message (batch of one)."""
+    """The CDR bytes of a deflection, loads, commit or finish message."""
     if isinstance(message, Finish):
         key = LockstepKey(message.run_id, message.windows, 0, 0, "finish")
         return encode_window(key, 0, ["windows"], [float(message.windows)], [0.0], [0.0])
@@ -168,7 +168,7 @@ def encode_message(message: Message, tyre_names: list[str], clock: MessageClock)
     else:
         raise TypeError(f"no lockstep encoding for {type(message).__name__}")
     key = LockstepKey(message.run_id, message.window, message.iteration, message.start, kind)
-    return encode_window(key, clock.stamp_ns(message.start), tyre_names, *(np.asarray(a)[0] for a in arrays))
+    return encode_window(key, clock.stamp_ns(message.start), tyre_names, *arrays)
 
 
 def decode_message(raw: bytes, vehicle: str, tyres: int, kinds: tuple[str, ...]) -> tuple[Message | None, str]:
@@ -190,7 +190,7 @@ def decode_message(raw: bytes, vehicle: str, tyres: int, kinds: tuple[str, ...])
         return None, "wrong_size"
     if not all(np.isfinite(values).all() for values in arrays):
         return None, "not_finite"
-    position, velocity, effort = (values.reshape(1, size // tyres, tyres) for values in arrays)
+    position, velocity, effort = (values.reshape(size // tyres, tyres) for values in arrays)
     if key.kind == "deflection":
         return Deflection(key.run_id, vehicle, key.window, key.iteration, key.start, position, velocity, effort), ""
     if key.kind == "loads":
@@ -224,7 +224,7 @@ def hello_status(hello: Hello, **extra) -> String:
     """A vehicle's hello on the status topic (docs/protocol.md)."""
     return status_message(node="vehicle", state="hello", vehicle=hello.vehicle, run_id=hello.run_id,
                           scenario_hash=hello.scenario_hash, tyre_names=list(hello.tyre_names),
-                          initial_loads_n=np.asarray(hello.initial_loads_n)[0].tolist(), **extra)
+                          initial_loads_n=np.asarray(hello.initial_loads_n).tolist(), **extra)
 
 
 def decode_hello(status: dict, scenario_hash: str) -> Hello | None:
@@ -234,7 +234,7 @@ def decode_hello(status: dict, scenario_hash: str) -> Hello | None:
     try:
         names = tuple(str(name) for name in status["tyre_names"])
         loads = status.get("initial_loads_n")
-        loads = None if loads is None else np.asarray(loads, dtype=float).reshape(1, -1)
+        loads = None if loads is None else np.asarray(loads, dtype=float).reshape(-1)
         return Hello(str(status["run_id"]), str(status["vehicle"]), str(status.get("scenario_hash") or scenario_hash),
                      names, loads)
     except (KeyError, TypeError, ValueError):

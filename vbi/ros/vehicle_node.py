@@ -24,7 +24,7 @@ import numpy as np
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import String
 
-from vbi.protocol import VehicleClient
+from vbi.protocol import VehicleClient, VehicleCommit
 from vbi.ros.batch_serializer import PUBLISH_SLICE_STEPS, BatchSerializer, CommittedBatch, publish_samples
 from vbi.ros.common import (
     NodeFailure,
@@ -98,7 +98,7 @@ class VehicleNode(VbiNode):
         surface = traffic_surface(self.scenario.road, self.plan, self.scenario.road.seed)
         self.half = VehicleHalf.on_surfaces(VehicleIntegrator(self.vehicle, dt, method), [self.plan], self.index,
                                             [surface])
-        self.tyre_x = self.motion.tyre_x_m(self.plan.times_s)[None]
+        self.tyre_x = self.motion.tyre_x_m(self.plan.times_s)
         self.tyre_names = [tyre.name for tyre in self.vehicle.tyres]
         self.clock = MessageClock(self.plan.start_time_s, dt)
         conventions = load_conventions()
@@ -204,8 +204,8 @@ class VehicleNode(VbiNode):
             self.loads_pub.publish(encode_message(answer, self.tyre_names, self.clock))
         self._publish_committed()
 
-    def _on_commit(self, window, start, stop, response, deflection, rate) -> None:
-        self.committed.add((window, start, stop, response, deflection, rate), stop - start + (window == 0))
+    def _on_commit(self, commit: VehicleCommit) -> None:
+        self.committed.add(commit, commit.samples.size)
 
     def _publish_committed(self, force: bool = False) -> bool:
         """Publish committed samples once the batch is due (or ``force``d), at most :data:`PUBLISH_SLICE_STEPS`
@@ -333,32 +333,30 @@ class VehicleNode(VbiNode):
         return 1
 
     # --- streams ---------------------------------------------------------------------------------------
-    def _note_contact_loss(self, start: int, tyre_loads_n: np.ndarray) -> None:
+    def _note_contact_loss(self, commit: VehicleCommit) -> None:
         """Keep the first committed sample where a tyre load P = -N (positive upwards, eq 8) turns upward: the tyre
         has left the surface, which the linear model cannot represent."""
-        upward = np.flatnonzero((tyre_loads_n > 0.0).any(axis=1))
+        upward = np.flatnonzero((commit.tyre_loads_n > 0.0).any(axis=1))
         if self.contact_loss is None and upward.size:
-            tyre = int(np.argmax(tyre_loads_n[upward[0]] > 0.0))
+            tyre = int(np.argmax(commit.tyre_loads_n[upward[0]] > 0.0))
             self.contact_loss = {"tyre": self.tyre_names[tyre],
-                                 "time_s": self.clock.stamp_ns(start + int(upward[0])) / 1e9}
+                                 "time_s": self.clock.stamp_ns(int(commit.samples[upward[0]])) / 1e9}
 
-    def _stream_values(self, committed: list[tuple]) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    def _stream_values(self, committed: list[VehicleCommit]) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """Committed windows' samples at the sensor rate, per stream (samples, fields): Imu per body/axle, the DOFs,
-        tyre loads with the contact displacement and velocity. ``committed``: (window, start, stop, response,
-        deflection, rate) each."""
+        tyre loads with the contact displacement and velocity."""
         parts = {"samples": [], "states": [], "accelerations": [], "contact": [], "contact_rate": [], "loads": []}
         own_steps = self.plan.own_step_count
-        for window, start, stop, response, deflection, rate in committed:
-            self._note_contact_loss(start, response.tyre_loads_n[0])
-            first = 0 if window == 0 else 1
-            samples = np.arange(start + first, stop + 1)
-            rows = first + np.flatnonzero((samples % self.scenario.sensor_decimation == 0) & (samples <= own_steps))
-            parts["samples"].append(start + rows)
-            parts["states"].append(response.states[0, rows])
-            parts["accelerations"].append(response.accelerations[0, rows])
-            parts["contact"].append(deflection[0, rows] + self.half.road_elevation_m[0, start + rows])
-            parts["contact_rate"].append(rate[0, rows] + self.half.road_rate_m_s[0, start + rows])
-            parts["loads"].append(-response.tyre_loads_n[0, rows])
+        for commit in committed:
+            self._note_contact_loss(commit)
+            samples = commit.samples
+            rows = np.flatnonzero((samples % self.scenario.sensor_decimation == 0) & (samples <= own_steps))
+            parts["samples"].append(samples[rows])
+            parts["states"].append(commit.states[rows])
+            parts["accelerations"].append(commit.accelerations[rows])
+            parts["contact"].append(commit.contact_displacement_m[rows])
+            parts["contact_rate"].append(commit.contact_velocity_m_s[rows])
+            parts["loads"].append(-commit.tyre_loads_n[rows])
         samples, states, accelerations, contact, contact_rate, loads = (np.concatenate(v) for v in parts.values())
         if samples.size and not all(np.all(np.isfinite(values))
                                     for values in (states, accelerations, contact, contact_rate, loads)):
