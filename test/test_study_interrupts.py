@@ -144,6 +144,21 @@ def test_a_scheduler_without_workers_says_so_and_honours_the_timeout(study, tmp_
         assert not out.exists() and not (tmp_path / "campaign").exists()
 
 
+def _sigint_disposition() -> object:
+    return signal.getsignal(signal.SIGINT)
+
+
+def test_the_local_clusters_workers_ignore_sigint_and_this_process_does_not():
+    """Each worker of a local cluster ignores SIGINT from its start (the preload's dask_setup): a terminal's Ctrl-C
+    reaches the whole process group, and it is the command's to handle."""
+    from vbi.execution import dask_client
+
+    with dask_client(workers=2) as client:
+        dispositions = client.run(_sigint_disposition)
+    assert len(dispositions) == 2 and set(dispositions.values()) == {signal.SIG_IGN}, dispositions
+    assert signal.getsignal(signal.SIGINT) is not signal.SIG_IGN
+
+
 @pytest.mark.parametrize("command", ["dataset", "campaign"])
 def test_workers_zero_negative_and_too_many_get_the_same_bound(study, tmp_path, command):
     import os

@@ -8,7 +8,6 @@ and the entry point; each command is in :mod:`vbi.commands`.
 from __future__ import annotations
 
 import argparse
-import multiprocessing
 import os
 import signal
 import sys
@@ -31,11 +30,6 @@ from vbi.commands.ros_tools import command_bag_repair, command_export, command_r
 from vbi.commands.simulate import command_simulate
 from vbi_common.choices import BRIDGE_MODEL, GENERATED_ROAD_SURFACES, ROAD_CLASS, VEHICLE_DAMPING_SCALE
 from vbi_common.errors import VbiError
-
-if multiprocessing.current_process().name != "MainProcess":
-    # a process this command spawned (a local Dask cluster's worker runs the command's main module first, named by
-    # multiprocessing): a Ctrl-C at the terminal reaches the whole process group, and it is the command's to handle
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _command(commands, name: str, handler, summary: str, description: str,

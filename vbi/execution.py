@@ -42,16 +42,42 @@ MAX_WORKERS_PER_CPU = 4
 #: local worker is given at least, and what a dataset block's memory estimate starts from.
 WORKER_BASE_BYTES = 250e6
 
-#: The worker environment variable of Dask's nanny that the local cluster leaves unset (:func:`dask_client`).
+#: The worker environment variable of Dask's nanny that the local cluster leaves unset (:func:`dask_client`): Dask
+#: sets MALLOC_TRIM_THRESHOLD_=65536 in its workers, which turns glibc's dynamic mmap threshold off, and a
+#: crossing's arrays are then mapped and unmapped each time, 1.4x slower (measured).
 WORKER_MALLOC_KEY = "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_"
-#: Dask's statistical profiler, off in the local cluster's workers (:func:`dask_client`).
+#: Dask's statistical profiler, off in the local cluster's workers (:func:`dask_client`): it samples each worker's
+#: stack every 10 ms and keeps one call tree per second for the last distributed.admin.low-level-log-length (1000)
+#: seconds, and the worker's memory then grows with the run's wall time for 17 minutes (measured: its trees were
+#: 80 % of a worker's growth).
 WORKER_PROFILE_KEY = "distributed.worker.profile.enabled"
+#: The modules a Dask worker imports as it starts, calling their ``dask_setup(worker)`` (Dask's worker preload):
+#: the local cluster's workers preload this module (:func:`dask_setup`).
+WORKER_PRELOAD_KEY = "distributed.worker.preload"
 
 _ADDRESS = re.compile(r"^(tcp|tls)://(\[[0-9a-fA-F:]+\]|[A-Za-z0-9_.-]+):([0-9]{1,5})$")
 
 
 def check_scheduler_address(address: str, option: str = "--scheduler") -> str:
-    """``tcp://HOST:PORT`` (or ``tls://``; a bare ``HOST:PORT`` gets ``tcp://``), else InputError."""
+    """A scheduler's address checked.
+
+    Parameters
+    ----------
+    address : str
+        ``tcp://HOST:PORT`` or ``tls://HOST:PORT``; a bare ``HOST:PORT`` gets ``tcp://``.
+    option : str
+        The option named in the message.
+
+    Returns
+    -------
+    str
+        The address with its scheme.
+
+    Raises
+    ------
+    InputError
+        It does not look like ``tcp://HOST:PORT`` (a port 1 to 65535).
+    """
     text = address.strip()
     if "://" not in text:
         text = f"tcp://{text}"
@@ -69,7 +95,24 @@ def max_local_workers() -> int:
 
 
 def check_workers(workers: int, option: str = "--workers") -> int:
-    """``workers`` if it is 1 to :func:`max_local_workers`, else InputError naming ``option`` and the bound."""
+    """A local cluster's worker count checked.
+
+    Parameters
+    ----------
+    workers : int
+    option : str
+        The option named in the message.
+
+    Returns
+    -------
+    int
+        ``workers``.
+
+    Raises
+    ------
+    InputError
+        It is not an integer from 1 to :func:`max_local_workers`, naming ``option`` and the bound.
+    """
     bound = max_local_workers()
     if isinstance(workers, bool) or not isinstance(workers, int) or not 1 <= workers <= bound:
         raise InputError(f"{option}: must be 1 to {bound} on this machine ({MAX_WORKERS_PER_CPU} per CPU of its "
@@ -91,10 +134,24 @@ def sigint_handler(handler):
         signal.signal(signal.SIGINT, previous)
 
 
+def dask_setup(worker) -> None:
+    """Dask's preload hook, run by each worker of a local cluster as it starts (:data:`WORKER_PRELOAD_KEY`): the
+    worker ignores SIGINT, since a Ctrl-C at the terminal reaches the whole process group and it is the command's
+    to handle (it cancels the tasks, waits for them and stops the cluster).
+
+    Parameters
+    ----------
+    worker : distributed.Worker
+        The worker starting (unused: the hook acts on its process).
+    """
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 @contextlib.contextmanager
 def sigint_deferred():
     """A Ctrl-C inside the block raises KeyboardInterrupt when the block ends, so the block runs whole (main
-    thread only). The processes a local cluster spawns ignore SIGINT from their start (vbi.cli)."""
+    thread only). The workers a local cluster spawns ignore SIGINT from their start (:func:`dask_setup`)."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -216,9 +273,27 @@ def _resource_tracker_stopped():
 @contextlib.contextmanager
 def dask_client(scheduler: str | None = None, workers: int | None = None,
                 timeout_s: float = SCHEDULER_TIMEOUT_S) -> Iterator:
-    """A connected :class:`distributed.Client`: to ``scheduler``, or to a local cluster of ``workers`` processes
-    (default: this machine's cores) on 127.0.0.1 that is closed on exit. ``workers`` is ignored with a
-    scheduler (the cluster has its own)."""
+    """A connected :class:`distributed.Client`, closed on exit with the local cluster it started.
+
+    Parameters
+    ----------
+    scheduler : str, optional
+        A Dask scheduler's address; without it a local cluster on 127.0.0.1 whose workers ignore SIGINT
+        (:func:`dask_setup`).
+    workers : int, optional
+        The local cluster's worker processes (default: this machine's cores); ignored with a scheduler.
+    timeout_s : float
+        The bound of the whole connection to a scheduler.
+
+    Yields
+    ------
+    distributed.Client
+
+    Raises
+    ------
+    InputError
+        The scheduler cannot be reached, is not a Dask scheduler, or has no worker within ``timeout_s``.
+    """
     import dask
     from distributed import Client, LocalCluster
 
@@ -235,16 +310,12 @@ def dask_client(scheduler: str | None = None, workers: int | None = None,
     quiet.setLevel(logging.ERROR)
     try:
         with _resource_tracker_stopped():  # after the cluster closed
-            # Dask's nanny sets MALLOC_TRIM_THRESHOLD_=65536 in its workers, which turns glibc's dynamic mmap
-            # threshold off: a crossing's arrays are then mapped and unmapped each time, 1.4x slower (measured).
-            # Dask's profiler samples each worker's stack every 10 ms and keeps one call tree per second for the
-            # last distributed.admin.low-level-log-length (1000) seconds: the worker's memory then grows with the
-            # run's wall time for 17 minutes (measured: its trees were 80 % of a worker's growth)
             # a Ctrl-C while the cluster starts stops the command once it is up. The workers log nothing below
             # CRITICAL: a task's error reaches the client, and a heartbeat to a scheduler closing first is no error
             cluster = None
             try:
-                with sigint_deferred(), dask.config.set({WORKER_MALLOC_KEY: None, WORKER_PROFILE_KEY: False}):
+                with sigint_deferred(), dask.config.set({WORKER_MALLOC_KEY: None, WORKER_PROFILE_KEY: False,
+                                                         WORKER_PRELOAD_KEY: [__name__]}):
                     cluster = LocalCluster(n_workers=count, threads_per_worker=1, processes=True, host="127.0.0.1",
                                            dashboard_address=None, silence_logs=logging.CRITICAL,
                                            # no dashboard; the scheduler's health routes on a free port, not 8787
@@ -261,69 +332,88 @@ def dask_client(scheduler: str | None = None, workers: int | None = None,
         quiet.setLevel(level)
 
 
-def run_tasks(
-    function: Callable,
-    tasks: Iterable[tuple],
-    keys: Iterable[str],
-    scheduler: str | None = None,
-    workers: int | None = None,
-    progress: bool = True,
-    total: int | None = None,
-    size: Callable[[object], int] = lambda result: 1,
-    description: str = "tasks",
-    unit: str = "task",
-    client=None,
-    on_cancel: Callable[[], None] | None = None,
-) -> Iterator[tuple[int, object]]:
-    """``function(*arguments)`` for every tuple of ``tasks`` (with the matching key of ``keys``, which must be
-    unique and deterministic), on Dask: yields (task number, result) in the order the tasks complete, with a
-    progress bar on stderr that advances by ``size(result)`` towards ``total``. ``client`` (a connected Client)
-    is used as given; else one is made by :func:`dask_client` from ``scheduler`` and ``workers``. Left early, the
-    tasks not done are cancelled, ``on_cancel()`` is called (e.g. to tell the running ones to stop) and the
-    workers are waited for (:func:`wait_cancelled`) until none runs them."""
-    from distributed import as_completed
+def run_tasks(function: Callable, tasks: Iterable[tuple], keys: Iterable[str], scheduler: str | None = None,
+              workers: int | None = None, progress: bool = True, total: int | None = None,
+              size: Callable[[object], int] = lambda result: 1, description: str = "tasks", unit: str = "task",
+              client=None, on_cancel: Callable[[], None] | None = None) -> Iterator[tuple[int, object]]:
+    """``function(*arguments)`` for every tuple of ``tasks`` on Dask, yielded as the tasks complete.
+
+    At most :data:`TASKS_IN_FLIGHT_PER_THREAD` tasks per worker thread are in flight, each with the matching key
+    of ``keys`` and :data:`TASK_RETRIES` retries. Left early, the tasks not done are cancelled, ``on_cancel()`` is
+    called (e.g. to tell the running ones to stop) and the workers are waited for (:func:`wait_cancelled`) until
+    none runs them.
+
+    Parameters
+    ----------
+    function : callable
+        A top-level (picklable) function.
+    tasks : iterable of tuple
+        Its arguments, task by task.
+    keys : iterable of str
+        The tasks' keys: unique and deterministic.
+    scheduler, workers
+        The cluster (:func:`dask_client`), unless ``client`` (a connected Client) is given.
+    progress : bool
+        A progress bar on stderr that advances by ``size(result)`` towards ``total`` (``unit``, ``description``).
+    total, size, description, unit, client, on_cancel
+        See above.
+
+    Yields
+    ------
+    tuple of (int, object)
+        The task's number and its result, in the order the tasks complete.
+    """
     from tqdm import tqdm
 
     with contextlib.ExitStack() as stack:
         if client is None:
             client = stack.enter_context(dask_client(scheduler, workers))
-        threads = max(1, sum(client.nthreads().values()))
-        in_flight = TASKS_IN_FLIGHT_PER_THREAD * threads
+        in_flight = TASKS_IN_FLIGHT_PER_THREAD * max(1, sum(client.nthreads().values()))
         bar = stack.enter_context(tqdm(total=total, unit=unit, desc=description, disable=not progress,
                                        dynamic_ncols=True))
-        numbered = iter(enumerate(zip(tasks, keys)))
-        futures: dict = {}
-
-        def submit_next() -> bool:
-            item = next(numbered, None)
-            if item is None:
-                return False
-            number, (arguments, key) = item
-            future = client.submit(function, *arguments, key=key, retries=TASK_RETRIES, pure=False)
-            futures[future] = number
-            pending.add(future)
-            return True
-
-        pending = as_completed([], loop=client.loop)
+        submitted = _Submitted(client, function, iter(enumerate(zip(tasks, keys))))
         try:
             for _ in range(in_flight):
-                if not submit_next():
+                if not submitted.next():
                     break
-            for future in pending:
-                number = futures.pop(future)
+            for future in submitted.pending:
+                number = submitted.futures.pop(future)
                 result = future.result()
                 future.release()
                 bar.update(size(result))
                 yield number, result
-                submit_next()
+                submitted.next()
         finally:
-            if futures:
-                keys_left = [future.key for future in futures]
+            if submitted.futures:
+                keys_left = [future.key for future in submitted.futures]
                 with sigint_deferred():  # one Ctrl-C is enough: the wait is bounded
-                    client.cancel(list(futures), force=True)
+                    client.cancel(list(submitted.futures), force=True)
                     if on_cancel is not None:
                         on_cancel()
                     wait_cancelled(client, keys_left)
+
+
+class _Submitted:
+    """The tasks of :func:`run_tasks` submitted so far: their futures (to their task numbers), completing into
+    ``pending``."""
+
+    def __init__(self, client, function: Callable, numbered: Iterator):
+        from distributed import as_completed
+
+        self.client, self.function, self.numbered = client, function, numbered
+        self.futures: dict = {}
+        self.pending = as_completed([], loop=client.loop)
+
+    def next(self) -> bool:
+        """Submit the next task; whether there was one."""
+        item = next(self.numbered, None)
+        if item is None:
+            return False
+        number, (arguments, key) = item
+        future = self.client.submit(self.function, *arguments, key=key, retries=TASK_RETRIES, pure=False)
+        self.futures[future] = number
+        self.pending.add(future)
+        return True
 
 
 def _executing(keys: list[str], dask_worker=None) -> list[str]:
@@ -334,8 +424,21 @@ def _executing(keys: list[str], dask_worker=None) -> list[str]:
 
 
 def wait_cancelled(client, keys: list[str], timeout_s: float = DRAIN_TIMEOUT_S) -> bool:
-    """Until no worker of ``client``'s cluster executes a task of ``keys`` (Dask cannot stop a running task:
-    cancelled, it runs to its end), at most ``timeout_s``; whether none does."""
+    """Wait until no worker of ``client``'s cluster executes a task of ``keys`` (Dask cannot stop a running task:
+    cancelled, it runs to its end).
+
+    Parameters
+    ----------
+    client : distributed.Client
+    keys : list of str
+    timeout_s : float
+        The longest wait.
+
+    Returns
+    -------
+    bool
+        Whether none does.
+    """
     deadline = time.monotonic() + timeout_s
     while True:
         try:

@@ -66,7 +66,18 @@ def study_crossings(study: Study, start: int = 0, stop: int | None = None) -> Cr
 
 
 def crossing_labels(study: Study, crossings: Crossings) -> Labels:
-    """The labels of ``crossings``: name -> (values, units, description), ``crossing`` and each factor's."""
+    """The labels of ``crossings``: ``crossing`` and each factor's (:meth:`Factor.labels`).
+
+    Parameters
+    ----------
+    study : Study
+    crossings : Crossings
+
+    Returns
+    -------
+    dict
+        Name -> (values, units, description).
+    """
     labels: Labels = {"crossing": (crossings.index, None, None)}
     for factor in study.factors:
         labels.update(factor.labels(study.levels[factor.name], crossings))

@@ -210,10 +210,9 @@ def run_study(study: Study, path: str | Path, scheduler: str | None = None, work
     study : Study
     path : str or pathlib.Path
         The store folder (``--out``).
-    scheduler : str, optional
+    scheduler, workers : str, int, optional
         A Dask scheduler's address (``workers`` is then ignored); default a local cluster of ``workers``
         processes (default: this machine's cores).
-    workers : int, optional
     resume : bool
     progress : bool
         Progress bars on stderr.
@@ -232,7 +231,7 @@ def run_study(study: Study, path: str | Path, scheduler: str | None = None, work
         A bad ``--out``, ``--scheduler`` or ``--workers``, a store of another study, or a store that cannot be
         written (a full disk), naming the option.
     """
-    from vbi.execution import check_scheduler_address, check_workers
+    from vbi.execution import check_scheduler_address, check_workers, sigint_deferred
     from vbi_common.files import OutputLock
 
     start = time.perf_counter()
@@ -241,8 +240,10 @@ def run_study(study: Study, path: str | Path, scheduler: str | None = None, work
     if workers is not None:
         check_workers(workers)
     reached, interrupted = _Progress(), False
-    with OutputLock(path, "--out"):
+    with contextlib.ExitStack() as locked:
         try:
+            with sigint_deferred():  # a Ctrl-C while the lock is taken: raised once it is held, and caught here
+                locked.enter_context(OutputLock(path, "--out"))
             _run(study, path, progress, client, scheduler, workers, scheduler_timeout_s, reached)
         except KeyboardInterrupt:
             interrupted = True

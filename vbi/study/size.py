@@ -93,6 +93,7 @@ def study_size(study: Study) -> StudySize:
     -------
     StudySize
     """
+    from vbi.measurement import sensor_sample_count
     from vbi.preflight import crossing_size
     from vbi_common.crossing import crossing_step_count
     from vehicle_sim.models import vehicle_from_config
@@ -111,7 +112,8 @@ def study_size(study: Study) -> StudySize:
             longest = (size.steps, scenario, vehicle.tyre_x_offsets_m)
     _, scenario, offsets = longest
     decimation = study.scenario.sensor_decimation
-    samples = np.array([crossing_step_count(scenario, speed, offsets) // decimation + 1 for speed in speeds])
+    samples = np.array([sensor_sample_count(crossing_step_count(scenario, speed, offsets), decimation)
+                        for speed in speeds])
     widths = {"point": len(study.scenario.sensor_points), "tyre": vehicles[0].tyre_x_offsets_m.size,
               "dof": len(vehicles[0].dof_names)}
     channels = sum(widths[third] for third, _, _ in SERIES.values())
@@ -127,8 +129,25 @@ def study_size(study: Study) -> StudySize:
 
 
 def check_study_size(study: Study, source: str) -> StudySize:
-    """Refuse, naming the field, a study of more than :data:`MAX_BLOCKS` blocks or whose block does not fit a
-    worker (:func:`worker_memory_bytes`)."""
+    """A study's sizes, refused beyond what a run can hold.
+
+    Parameters
+    ----------
+    study : Study
+    source : str
+        The study file, named in the message.
+
+    Returns
+    -------
+    StudySize
+        ``study.size``, which fits.
+
+    Raises
+    ------
+    ScenarioError
+        More than :data:`MAX_BLOCKS` blocks, or a block that does not fit a worker (:func:`worker_memory_bytes`),
+        naming the field to change.
+    """
     count, chunk = study.crossing_count, study.chunk_crossings
     least = -(-count // MAX_BLOCKS)
     if study.block_count > MAX_BLOCKS:
@@ -158,8 +177,24 @@ def check_study_size(study: Study, source: str) -> StudySize:
 
 
 def check_store_space(study: Study, path: str | Path) -> StudySize:
-    """Refuse, naming ``crossings``, a study whose store (:attr:`StudySize.store_bytes`) exceeds the free space of
-    the folder it goes in."""
+    """A study's sizes, refused if its store does not fit the free space.
+
+    Parameters
+    ----------
+    study : Study
+    path : str or pathlib.Path
+        The store (its nearest existing folder is measured).
+
+    Returns
+    -------
+    StudySize
+        ``study.size``, whose store fits.
+
+    Raises
+    ------
+    ScenarioError
+        The store (:attr:`StudySize.store_bytes`) exceeds the free space, naming ``crossings``.
+    """
     folder = Path(path).absolute().parent
     while not folder.exists() and folder != folder.parent:
         folder = folder.parent

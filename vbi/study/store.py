@@ -68,10 +68,12 @@ def end_run(store: Path) -> None:
 
 
 def _sample_count(study: Study, model, speed_m_s: float) -> int:
+    """The sensor samples of a crossing of ``model`` at ``speed_m_s`` (its own window)."""
+    from vbi.measurement import sensor_sample_count
     from vbi_common.crossing import plan_traffic
 
     own = plan_traffic(model.scenario, model.motions(speed_m_s)).own_step_count
-    return own // study.scenario.sensor_decimation + 1
+    return sensor_sample_count(own, study.scenario.sensor_decimation)
 
 
 def _ground_truth(study: Study, progress: bool | None = None) -> dict:
@@ -317,7 +319,16 @@ def check_store(study: Study, path: str | Path) -> None:
 
 
 def completed_mask(path: str | Path) -> np.ndarray:
-    """The store's ``completed`` array (:func:`stored_array`)."""
+    """The store's ``completed`` array (:func:`stored_array`).
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+
+    Returns
+    -------
+    numpy.ndarray of bool
+    """
     return np.asarray(stored_array(path, "completed", "its completion mask"), dtype=bool)
 
 
@@ -340,7 +351,18 @@ def stored_array(path: str | Path, name: str, what: str) -> np.ndarray:
 
 
 def pending_blocks(study: Study, path: str | Path) -> list[int]:
-    """The blocks with a crossing not completed."""
+    """The blocks with a crossing not completed.
+
+    Parameters
+    ----------
+    study : Study
+    path : str or pathlib.Path
+        Its store.
+
+    Returns
+    -------
+    list of int
+    """
     completed = completed_mask(path)
     done = np.zeros(study.block_count * study.chunk_crossings, dtype=bool)
     done[: completed.size] = completed
