@@ -28,9 +28,6 @@ class Crossings:
     factor_levels: Mapping[str, tuple]
     study_seed: int
 
-    def __len__(self) -> int:
-        return self.index.size
-
 
 def study_crossings(study: Study, start: int = 0, stop: int | None = None) -> Crossings:
     """Crossings ``start`` to ``stop`` of a study.

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
-from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal, NamedTuple
 
 import numpy as np
@@ -51,7 +50,6 @@ class StudyContext:
     scenario (its road made rough) and the levels of the factors parsed before it (registry order)."""
 
     source: str
-    path: Path
     seed: int
     scenario: Scenario
     levels: Mapping[str, tuple]

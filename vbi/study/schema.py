@@ -254,7 +254,7 @@ def parse_study(data: object, text: str, path: Path) -> Study:
     _check_counts(factors, {factor.name: factor.count(values[factor.name]) for factor in factors}, spec, source)
     levels: dict[str, tuple] = {}
     for factor in factors:
-        levels[factor.name] = factor.parse(values[factor.name], StudyContext(source, path, spec.seed, scenario, levels))
+        levels[factor.name] = factor.parse(values[factor.name], StudyContext(source, spec.seed, scenario, levels))
     given = frozenset(name for name, value in values.items() if value is not None)
     study = Study(path, text, spec, scenario, factors, levels, given)
     check_study_size(study, source)
