@@ -14,6 +14,8 @@ from vbi_common.input_files import read_yaml
 from vbi_common.scenario import parse_scenario, with_sections
 from vehicle_sim.models import vehicle_from_config
 
+EPS = np.finfo(float).eps
+
 FIVE_AXLE = Path(__file__).resolve().parents[1] / "msg_config" / "vehicles" / "five_axle_articulated.yaml"
 
 
@@ -177,7 +179,9 @@ def test_one_dof_linear_equals_sprung_mass(paper_scenario):
         if isinstance(first, dict):
             first, second = first["vehicle"], second["vehicle"]
         assert first.shape == second.shape
-        assert np.max(np.abs(second - first)) <= 1e-12 * np.max(np.abs(first)), name
+        # the two descriptions are equal but not the same arithmetic: rounding accumulates over the crossing's
+        # steps (n eps = 1.1e-12 of the peak for its 4,961), so 1e-12 held on one CPU's BLAS kernels and not another's
+        assert np.max(np.abs(second - first)) <= 10 * len(a.times_s) * EPS * np.max(np.abs(first)), name
     assert np.array_equal(a.times_s, b.times_s)
     assert a.amplification_factors == pytest.approx(b.amplification_factors, rel=1e-12)
 
