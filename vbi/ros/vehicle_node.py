@@ -18,26 +18,28 @@ if __name__ == "__main__":  # before the heavy imports: a signal during start-up
 import sys
 import time
 import uuid
-from collections import deque
 
 import numpy as np
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import String
 
+from vbi.measurement import NonFiniteMeasurement, VehicleSamples
 from vbi.protocol import VehicleClient, VehicleCommit
-from vbi.ros.batch_serializer import PUBLISH_SLICE_STEPS, BatchSerializer, CommittedBatch, publish_samples
+from vbi.ros.batch_serializer import PUBLISH_SLICE_STEPS
 from vbi.ros.common import (
     NodeFailure,
+    PublishQueue,
     VbiNode,
     awaited_subscribers,
     resolve_config_path,
     ros_qos,
     run_node,
+    subscribers_ready,
     write_summary,
 )
 from vbi.ros.lockstep import MessageClock, decode_message, decode_status, encode_message, hello_status, status_message
 from vbi.ros.parameters import declare_from_table
-from vbi_common.constants import GRAVITY_M_S2
+from vbi.ros.streams import SampleStreams
 from vbi_common.conventions import IMU_STREAM_DOFS, load_conventions, vehicle_streams
 from vbi_common.crossing import check_time_step, plan_traffic, vehicle_motion
 from vbi_common.errors import InputError
@@ -50,70 +52,43 @@ from vehicle_sim.models import vehicle_from_config
 HELLO_INTERVAL_S = 0.5
 
 
+def stream_template(stream: str, vehicle: str, dof_names, tyre_names: list[str]) -> tuple:
+    """A stream's message template and its varying fields: an Imu per body or axle (vertical acceleration, roll
+    and pitch rates; no orientation estimate), a JointState of the DOFs or of the tyres (q, q', q'' or u, u', N)."""
+    if stream in IMU_STREAM_DOFS:
+        template = Imu()
+        template.header.frame_id = f"{vehicle}/{stream}"
+        template.orientation_covariance[0] = -1.0
+        return template, ["linear_acceleration.z", "angular_velocity.x", "angular_velocity.y"]
+    names = list(dof_names) if stream == "dofs" else tyre_names
+    template = JointState()
+    template.header.frame_id = vehicle if stream == "dofs" else "deck"
+    template.name = names
+    template.position, template.velocity, template.effort = ([0.0] * len(names) for _ in range(3))
+    return template, [f"{array}[{index}]" for array in ("position", "velocity", "effort")
+                      for index in range(len(names))]
+
+
 class VehicleNode(VbiNode):
     label = "vehicle_node"
 
     def __init__(self):
         super().__init__("vehicle_node")
-        scenario_path = declare_from_table(self, "vehicle_node", "scenario")
-        name = declare_from_table(self, "vehicle_node", "vehicle")
-        speed = declare_from_table(self, "vehicle_node", "speed_m_s")
-        road = declare_from_table(self, "vehicle_node", "road")
-        seed = declare_from_table(self, "vehicle_node", "seed")
-        self.expected_run_id = declare_from_table(self, "vehicle_node", "run_id")
-        self.step_timeout_s = declare_from_table(self, "vehicle_node", "step_timeout_s")
-        self.hold_low_latency(declare_from_table(self, "vehicle_node", "low_latency"))
-        self.pin_cpu(declare_from_table(self, "vehicle_node", "cpu"))
-        self.startup_timeout_s = declare_from_table(self, "vehicle_node", "startup_timeout_s")
-        method = declare_from_table(self, "vehicle_node", "integration_method")
-        damping_scale = declare_from_table(self, "vehicle_node", "vehicle_damping_scale")
-        self.real_time_factor = declare_from_table(self, "vehicle_node", "real_time_factor")
-        self.summary_path = declare_from_table(self, "vehicle_node", "summary_path")
-        self.wait_for_subscribers = declare_from_table(self, "vehicle_node", "wait_for_subscribers")
+        settings = self._declare_parameters()
         if "/" in self.expected_run_id:
             raise InputError(f"parameter run_id must not contain '/', got {self.expected_run_id!r}")
-        scenario = load_scenario(resolve_config_path(scenario_path))
+        scenario = load_scenario(resolve_config_path(settings["scenario"]))
         self.scenario_hash = scenario.content_hash()
-        road_changes = {} if road == "scenario" else {"surface": road}
-        if seed >= 0:
-            road_changes["seed"] = seed
+        road_changes = {} if settings["road"] == "scenario" else {"surface": settings["road"]}
+        if settings["seed"] >= 0:
+            road_changes["seed"] = settings["seed"]
         self.scenario = with_overrides(scenario, road=road_changes)
-        traffic = self.scenario.vehicles(speed)
-        names = [entry.name for entry in traffic]
-        if not name and len(names) > 1:
-            raise InputError(f"parameter vehicle: the scenario's traffic has {len(names)} vehicles, name one of "
-                             f"{', '.join(names)}")
-        self.name = name or names[0]
-        if self.name not in names:
-            raise InputError(f"parameter vehicle: must be one of {', '.join(names)}, got {self.name!r}")
-        self.index = names.index(self.name)
-        vehicles = [vehicle_from_config(entry.vehicle, damping_scale) for entry in traffic]
-        self.vehicle = vehicles[self.index]
-        dt = self.scenario.solver.time_step_s
-        check_time_step(dt, [m.frequency_hz for m in self.vehicle.modal_analysis()], f"vehicle {self.name!r}")
-        motions = [vehicle_motion(self.scenario, entry, v.tyre_x_offsets_m, v.tyre_y_offsets_m)
-                   for entry, v in zip(traffic, vehicles)]
-        self.motion = motions[self.index]
-        self.plan = plan_traffic(self.scenario, motions)
-        surface = traffic_surface(self.scenario.road, self.plan, self.scenario.road.seed)
-        self.half = VehicleHalf.on_surfaces(VehicleIntegrator(self.vehicle, dt, method), [self.plan], self.index,
-                                            [surface])
-        self.tyre_x = self.motion.tyre_x_m(self.plan.times_s)
-        self.tyre_names = [tyre.name for tyre in self.vehicle.tyres]
-        self.clock = MessageClock(self.plan.start_time_s, dt)
-        conventions = load_conventions()
-        lockstep = conventions.lockstep
-        qos = lambda spec: ros_qos(conventions.qos(spec))  # noqa: E731
-        self.status_pub = self.create_publisher(String, lockstep.status.topic, qos(lockstep.status))
-        spec = conventions.lockstep_topic("loads", self.name)
-        self.loads_pub = self.create_publisher(JointState, spec.topic, qos(spec))
-        spec = conventions.lockstep_topic("deflection", self.name)
-        self.deflection_sub = self.create_subscription(JointState, spec.topic, self.on_deflection, qos(spec), raw=True)
-        self.create_subscription(String, lockstep.status.topic, self.on_status, qos(lockstep.status))
-        self.streams = self._stream_publishers(conventions, qos)
+        self._build_vehicle(settings)
+        self.clock = MessageClock(self.plan.start_time_s, self.plan.time_step_s)
+        self._create_topics()
         self.client: VehicleClient | None = None
-        self.committed = CommittedBatch()
-        self.pending: deque = deque()  # (stamps, values per stream) not yet published
+        self.queue = PublishQueue(self._commit_rows, self._publish_rows,
+                                  PUBLISH_SLICE_STEPS // self.scenario.sensor_decimation + 1)
         self.bridge_state: dict | None = None
         self.recorder_topics: set[str] | None = None  # what a running recorder announced it records
         self.bridge_saw_recorder: bool | None = None  # the bridge's word on a recorder, in its accepted status
@@ -125,30 +100,65 @@ class VehicleNode(VbiNode):
         self.instance = uuid.uuid4().hex  # names this node's hellos: a rejection echoes it
         self.state = "hello"
 
-    def _stream_publishers(self, conventions, qos) -> dict:
-        """(publisher, topic, serializer) per stream of this vehicle (:func:`vehicle_streams`)."""
-        streams = {}
-        dofs = self.vehicle.dof_names
-        for stream in vehicle_streams(dofs):
+    def _declare_parameters(self) -> dict:
+        """The node's parameters (docs/nodes.md), in the order of the table: the node's settings as attributes,
+        those that choose the vehicle and its road returned."""
+        settings = {name: declare_from_table(self, "vehicle_node", name)
+                    for name in ("scenario", "vehicle", "speed_m_s", "road", "seed")}
+        self.expected_run_id = declare_from_table(self, "vehicle_node", "run_id")
+        self.step_timeout_s = declare_from_table(self, "vehicle_node", "step_timeout_s")
+        self.hold_low_latency(declare_from_table(self, "vehicle_node", "low_latency"))
+        self.pin_cpu(declare_from_table(self, "vehicle_node", "cpu"))
+        self.startup_timeout_s = declare_from_table(self, "vehicle_node", "startup_timeout_s")
+        for name in ("integration_method", "vehicle_damping_scale"):
+            settings[name] = declare_from_table(self, "vehicle_node", name)
+        self.real_time_factor = declare_from_table(self, "vehicle_node", "real_time_factor")
+        self.summary_path = declare_from_table(self, "vehicle_node", "summary_path")
+        self.wait_for_subscribers = declare_from_table(self, "vehicle_node", "wait_for_subscribers")
+        return settings
+
+    def _build_vehicle(self, settings: dict) -> None:
+        """This node's vehicle of the traffic, the traffic's plan and its vehicle half on the run's road."""
+        name, speed = settings["vehicle"], settings["speed_m_s"]
+        traffic = self.scenario.vehicles(speed)
+        names = [entry.name for entry in traffic]
+        if not name and len(names) > 1:
+            raise InputError(f"parameter vehicle: the scenario's traffic has {len(names)} vehicles, name one of "
+                             f"{', '.join(names)}")
+        self.name = name or names[0]
+        if self.name not in names:
+            raise InputError(f"parameter vehicle: must be one of {', '.join(names)}, got {self.name!r}")
+        self.index = names.index(self.name)
+        vehicles = [vehicle_from_config(entry.vehicle, settings["vehicle_damping_scale"]) for entry in traffic]
+        self.vehicle = vehicles[self.index]
+        dt = self.scenario.solver.time_step_s
+        check_time_step(dt, [m.frequency_hz for m in self.vehicle.modal_analysis()], f"vehicle {self.name!r}")
+        motions = [vehicle_motion(self.scenario, entry, v.tyre_x_offsets_m, v.tyre_y_offsets_m)
+                   for entry, v in zip(traffic, vehicles)]
+        self.motion = motions[self.index]
+        self.plan = plan_traffic(self.scenario, motions)
+        surface = traffic_surface(self.scenario.road, self.plan, self.scenario.road.seed)
+        self.half = VehicleHalf.on_surfaces(VehicleIntegrator(self.vehicle, dt, settings["integration_method"]),
+                                            [self.plan], self.index, [surface])
+        self.tyre_x = self.motion.tyre_x_m(self.plan.times_s)
+        self.tyre_names = [tyre.name for tyre in self.vehicle.tyres]
+
+    def _create_topics(self) -> None:
+        """The status topic, this vehicle's loads and deflection topics, its streams (:func:`vehicle_streams`)."""
+        conventions = load_conventions()
+        lockstep = conventions.lockstep
+        qos = lambda spec: ros_qos(conventions.qos(spec))  # noqa: E731
+        self.status_pub = self.create_publisher(String, lockstep.status.topic, qos(lockstep.status))
+        spec = conventions.lockstep_topic("loads", self.name)
+        self.loads_pub = self.create_publisher(JointState, spec.topic, qos(spec))
+        spec = conventions.lockstep_topic("deflection", self.name)
+        self.deflection_sub = self.create_subscription(JointState, spec.topic, self.on_deflection, qos(spec), raw=True)
+        self.create_subscription(String, lockstep.status.topic, self.on_status, qos(lockstep.status))
+        self.streams = SampleStreams(self)
+        for stream in vehicle_streams(self.vehicle.dof_names):
             spec = conventions.vehicle_stream(self.name, stream)
-            if stream in IMU_STREAM_DOFS:
-                template = Imu()
-                template.header.frame_id = f"{self.name}/{stream}"
-                template.orientation_covariance[0] = -1.0  # no orientation estimate
-                fields = ["linear_acceleration.z", "angular_velocity.x", "angular_velocity.y"]
-                kind = Imu
-            else:
-                names = list(dofs) if stream == "dofs" else self.tyre_names
-                template = JointState()
-                template.header.frame_id = self.name if stream == "dofs" else "deck"
-                template.name = names
-                template.position, template.velocity, template.effort = ([0.0] * len(names) for _ in range(3))
-                fields = [f"{array}[{index}]" for array in ("position", "velocity", "effort")
-                          for index in range(len(names))]
-                kind = JointState
-            streams[stream] = (self.create_publisher(kind, spec.topic, qos(spec)), spec.topic,
-                               BatchSerializer.for_template(template, fields))
-        return streams
+            self.streams.add(stream, *stream_template(stream, self.name, self.vehicle.dof_names, self.tyre_names),
+                             spec.topic, qos(spec))
 
     # --- wiring ----------------------------------------------------------------------------------------
     def on_status(self, message: String) -> None:
@@ -181,7 +191,7 @@ class VehicleNode(VbiNode):
     def _join(self, run_id: str) -> None:
         self.client = VehicleClient(run_id, self.name, self.scenario_hash, self.half, self.tyre_names, self.tyre_x,
                                     np.full(len(self.tyre_names), self.motion.tyre_speed_m_s), keep_history=False,
-                                    on_commit=self._on_commit)
+                                    on_commit=lambda commit: self.queue.add(commit, commit.samples.size))
         self.get_logger().info(f"joining run {run_id} as vehicle {self.name!r}")
 
     def _hello(self) -> None:
@@ -204,31 +214,12 @@ class VehicleNode(VbiNode):
             self.loads_pub.publish(encode_message(answer, self.tyre_names, self.clock))
         self._publish_committed()
 
-    def _on_commit(self, commit: VehicleCommit) -> None:
-        self.committed.add(commit, commit.samples.size)
-
     def _publish_committed(self, force: bool = False) -> bool:
-        """Publish committed samples once the batch is due (or ``force``d), at most :data:`PUBLISH_SLICE_STEPS`
-        solver steps per call unless ``force``d, so that the next deflection is answered between slices. Returns
-        whether samples are still pending. Nothing goes out before the streams have their subscribers (run)."""
-        if not self.streams_ready:
-            return False
-        if self.committed.items and (force or self.committed.due()):
-            self.pending.append(self._stream_values(self.committed.take()))
-        budget = None if force else PUBLISH_SLICE_STEPS // self.scenario.sensor_decimation + 1
-        started = time.monotonic()
-        while self.pending and (budget is None or budget > 0):
-            times, values = self.pending[0]
-            count = times.size if budget is None else min(times.size, budget)
-            self._publish_values(times[:count], {stream: array[:count] for stream, array in values.items()})
-            if count == times.size:
-                self.pending.popleft()
-            else:
-                self.pending[0] = (times[count:], {stream: array[count:] for stream, array in values.items()})
-            if budget is not None:
-                budget -= count
-        self.stream_publish_s += time.monotonic() - started
-        return bool(self.pending)
+        """Publish committed samples (:class:`PublishQueue`) once the batch is due (or ``force``d), at most
+        :data:`PUBLISH_SLICE_STEPS` solver steps per call unless ``force``d, so that the next deflection is answered
+        between slices. Returns whether samples are still pending. Nothing goes out before the streams have their
+        subscribers (run)."""
+        return self.queue.publish(force=force) if self.streams_ready else False
 
     # --- main loop -------------------------------------------------------------------------------------
     def _joined(self) -> bool:
@@ -237,6 +228,29 @@ class VehicleNode(VbiNode):
 
     def run(self) -> int:
         wall_start = time.monotonic()
+        self._join_run()
+        self.state = "running"
+        started = time.monotonic()
+        remaining = (self.plan.step_count * self.plan.time_step_s / self.real_time_factor
+                     if self.real_time_factor else 0.0)
+        try:
+            self.spin_until(lambda: self.client.state == "finished", self.step_timeout_s + remaining,
+                            "the bridge node's next deflection", progress=self._lockstep_progress,
+                            idle=self._publish_committed)
+        except NodeFailure as failure:
+            raise NodeFailure(f"lost the bridge node: {failure}") from None
+        self._publish_committed(force=True)
+        solve_wall_s = time.monotonic() - started
+        # the bridge still publishes (and flushes) its last samples: a recorder busy with them acknowledges this
+        # node's streams late, so its own flush waits for the bridge's end
+        self.spin_until(lambda: (self.bridge_state or {}).get("state") == "finished", self.step_timeout_s + remaining,
+                        "the bridge node to finish", progress=self.bridge_progress)
+        self._finish(wall_start, solve_wall_s)
+        return 0
+
+    def _join_run(self) -> None:
+        """Wait for the bridge's status, hello until it accepts this vehicle, and wait for the stream subscribers
+        (before the hello with wait_for_subscribers >= 0, after it with -1)."""
         self.spin_until(lambda: self.client is not None, self.startup_timeout_s, "the bridge node's status")
         if self.wait_for_subscribers >= 0:
             self._wait_for_stream_subscribers()
@@ -260,22 +274,9 @@ class VehicleNode(VbiNode):
                 self.spin_until(lambda: self.recorder_topics is not None, self.startup_timeout_s,
                                 "the recorder's status")
             self._wait_for_stream_subscribers()
-        self.state = "running"
-        started = time.monotonic()
-        remaining = (self.plan.step_count * self.plan.time_step_s / self.real_time_factor
-                     if self.real_time_factor else 0.0)
-        try:
-            self.spin_until(lambda: self.client.state == "finished", self.step_timeout_s + remaining,
-                            "the bridge node's next deflection", progress=self._lockstep_progress,
-                            idle=self._publish_committed)
-        except NodeFailure as failure:
-            raise NodeFailure(f"lost the bridge node: {failure}") from None
-        self._publish_committed(force=True)
-        solve_wall_s = time.monotonic() - started
-        # the bridge still publishes (and flushes) its last samples: a recorder busy with them acknowledges this
-        # node's streams late, so its own flush waits for the bridge's end
-        self.spin_until(lambda: (self.bridge_state or {}).get("state") == "finished", self.step_timeout_s + remaining,
-                        "the bridge node to finish", progress=self.bridge_progress)
+
+    def _finish(self, wall_start: float, solve_wall_s: float) -> None:
+        """The finished status, the flush, the summary."""
         self.state = "finished"
         self.status_pub.publish(status_message(node="vehicle", vehicle=self.name, state="finished",
                                                run_id=self.client.run_id, published=self.published,
@@ -289,13 +290,11 @@ class VehicleNode(VbiNode):
             f"run {self.client.run_id} finished: vehicle {self.name!r}, {summary['windows']} window(s), published "
             f"{sum(self.published.values())} messages on {len(self.published)} topics, wall time "
             f"{time.monotonic() - wall_start:.1f} s (lockstep {solve_wall_s:.2f} s)")
-        return 0
 
     def _wait_for_stream_subscribers(self) -> None:
-        streams = [(publisher, topic) for publisher, topic, _ in self.streams.values()]
-        awaited, waiting = awaited_subscribers(streams, self.wait_for_subscribers, self.recorder_topics)
+        awaited, waiting = awaited_subscribers(self.streams.topics(), self.wait_for_subscribers, self.recorder_topics)
         self.get_logger().info(waiting)
-        self.spin_until(lambda: all(p.get_subscription_count() >= count for p, count in awaited),
+        self.spin_until(lambda: subscribers_ready(awaited),
                         self.startup_timeout_s, "the stream subscribers")
         self.streams_ready = True
 
@@ -342,48 +341,24 @@ class VehicleNode(VbiNode):
             self.contact_loss = {"tyre": self.tyre_names[tyre],
                                  "time_s": self.clock.stamp_ns(int(commit.samples[upward[0]])) / 1e9}
 
-    def _stream_values(self, committed: list[VehicleCommit]) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-        """Committed windows' samples at the sensor rate, per stream (samples, fields): Imu per body/axle, the DOFs,
-        tyre loads with the contact displacement and velocity."""
-        parts = {"samples": [], "states": [], "accelerations": [], "contact": [], "contact_rate": [], "loads": []}
-        own_steps = self.plan.own_step_count
-        for commit in committed:
+    def _commit_rows(self, commits: list[VehicleCommit]) -> list[dict]:
+        """Committed windows' samples at the sensor rate: their stamps and the values of every stream
+        (:class:`vbi.measurement.VehicleSamples`)."""
+        for commit in commits:
             self._note_contact_loss(commit)
-            samples = commit.samples
-            rows = np.flatnonzero((samples % self.scenario.sensor_decimation == 0) & (samples <= own_steps))
-            parts["samples"].append(samples[rows])
-            parts["states"].append(commit.states[rows])
-            parts["accelerations"].append(commit.accelerations[rows])
-            parts["contact"].append(commit.contact_displacement_m[rows])
-            parts["contact_rate"].append(commit.contact_velocity_m_s[rows])
-            parts["loads"].append(-commit.tyre_loads_n[rows])
-        samples, states, accelerations, contact, contact_rate, loads = (np.concatenate(v) for v in parts.values())
-        if samples.size and not all(np.all(np.isfinite(values))
-                                    for values in (states, accelerations, contact, contact_rate, loads)):
-            raise NodeFailure(f"non-finite vehicle response from sample {samples[0]}; nothing of it was published")
-        n, names = self.vehicle.dof_count, self.vehicle.dof_names
-        zeros = np.zeros(samples.size)
-        values = {}
-        for stream in self.streams:
-            if stream in IMU_STREAM_DOFS:
-                heave, roll, pitch = IMU_STREAM_DOFS[stream]
-                values[stream] = np.column_stack([
-                    accelerations[:, names.index(heave)] + GRAVITY_M_S2,
-                    states[:, n + names.index(roll)] if roll in names else zeros,
-                    states[:, n + names.index(pitch)] if pitch in names else zeros,
-                ])
-            elif stream == "dofs":
-                values[stream] = np.hstack([states[:, :n], states[:, n:], accelerations])
-            else:
-                values[stream] = np.hstack([contact, contact_rate, loads])
-        return self.clock.stamp_ns(samples), values
+        try:
+            taken = VehicleSamples.of_commits(commits, self.plan.own_step_count, self.scenario.sensor_decimation)
+        except NonFiniteMeasurement as error:  # a NodeFailure as any lost lockstep (run: "lost the bridge node")
+            raise NodeFailure(str(error)) from None
+        return [{"times": self.clock.stamp_ns(taken.samples),
+                 **taken.stream_values(self.streams.streams, self.vehicle.dof_names)}]
 
-    def _publish_values(self, times: np.ndarray, values: dict[str, np.ndarray]) -> None:
-        if times.size == 0:
+    def _publish_rows(self, rows: dict) -> None:
+        if rows["times"].size == 0:
             return
-        streams = [(publisher, topic, serializer.serialize(times, values[stream]))
-                   for stream, (publisher, topic, serializer) in self.streams.items()]
-        publish_samples(streams, self.published)
+        started = time.monotonic()
+        self.streams.publish(rows["times"], rows.__getitem__, self.published)
+        self.stream_publish_s += time.monotonic() - started
 
 
 def main(args=None) -> int:
