@@ -67,3 +67,53 @@ def test_a_hello_road_or_speed_that_does_not_fit_is_one_line():
     for speed in (None, 0.0, "20", 1e6):
         with pytest.raises(ProtocolError, match=r"^vehicle 'vehicle': the hello's speed_m_s must be .* got"):
             hello_speed_m_s("vehicle", speed)
+
+
+class FakeSession:
+    def __init__(self):
+        self.joined: set[str] = set()
+
+    def join(self, hello) -> None:
+        self.joined.add(hello.vehicle)
+
+
+def test_the_bridge_handshake_plans_at_the_first_valid_hello_and_joins_each_vehicle_once():
+    """A single-vehicle scenario: a hello of an unknown vehicle is dropped; the plan request plans the run at its
+    speed and fixes the road once; a hello at another speed or on another road is refused in one line (its reason
+    new once); the hello with loads joins, a repeated one is ignored."""
+    from types import SimpleNamespace
+
+    from vbi.bridge_run import BridgeHandshake
+    from vbi.protocol import Hello
+
+    scenario = load_scenario(PAPER_SCENARIO)
+    planned, roads = [], []
+
+    def plan(speed):
+        planned.append(speed)
+        return SimpleNamespace(speed_m_s=speed, session=FakeSession())
+
+    def fix_road(road):
+        roads.append(road)
+        return {"road": road.model_dump(mode="json")}
+
+    handshake = BridgeHandshake(scenario, "h", ["vehicle"], {"vehicle": ["front", "rear"]}, plan, fix_road)
+    tyres = ("front", "rear")
+    loads = np.full((1, 2), -1.0e4)
+
+    def hello(vehicle="vehicle", initial=None):
+        return Hello("run", vehicle, "h", tyres, initial)
+
+    assert handshake.admit(hello("ghost"), {"speed_m_s": 20.0}) == "unknown_vehicle" and handshake.run is None
+    assert handshake.admit(hello(), {"speed_m_s": 20}) == "plan_request"
+    assert planned == [20.0] and roads == [scenario.road] and handshake.run.session.joined == set()
+    with pytest.raises(ProtocolError, match=r"gives speed_m_s 25.0, the run was planned at 20 m/s"):
+        handshake.admit(hello(initial=loads), {"speed_m_s": 25.0})
+    assert handshake.reject("vehicle", "slow") and not handshake.reject("vehicle", "slow")
+    other = scenario.road.model_copy(update={"surface": "rough", "seed": 9}).model_dump(mode="json")
+    with pytest.raises(ProtocolError, match="runs another road than the run's"):
+        handshake.admit(hello(initial=loads), {"speed_m_s": 20.0, "road": other})
+    assert handshake.admit(hello(initial=loads), {"speed_m_s": 20.0}) == "joined"
+    assert handshake.run.session.joined == {"vehicle"} and handshake.rejected == {}
+    assert handshake.admit(hello(initial=loads), {"speed_m_s": 20.0}) == "joined_before"
+    assert planned == [20.0] and len(roads) == 1
