@@ -51,6 +51,13 @@ class BridgeRun:
     static_deflection_m: np.ndarray
     answered: bool = False
 
+    def planned_record(self, deck_length_m: float) -> dict:
+        """The run as planned, for the bridge's status (docs/protocol.md): its timing, the deck's length and the
+        traffic (:func:`traffic_records`)."""
+        plan = self.plan
+        return {"time_step_s": plan.time_step_s, "start_time_s": plan.start_time_s, "step_count": plan.step_count,
+                "deck_length_m": deck_length_m, "traffic": traffic_records(plan)}
+
     def points(self, points: Sequence[SensorPoint]) -> list[dict]:
         """The per-point maxima and AF of the samples committed so far (:func:`vbi.measurement.point_maxima`)."""
         return point_maxima(points, self.static_deflection_m, self.sensors.max_deflection_m)

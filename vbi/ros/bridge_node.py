@@ -25,7 +25,7 @@ from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import String
 
 from bridge_sim.response import point_response
-from vbi.bridge_run import BridgeHandshake, BridgeRun, plan_bridge_run, run_statistics, traffic_records
+from vbi.bridge_run import BridgeHandshake, BridgeRun, plan_bridge_run, run_statistics
 from vbi.coupling import build_crossing_model
 from vbi.ground_truth import modal_ground_truth
 from vbi.measurement import points_table
@@ -169,12 +169,7 @@ class BridgeNode(VbiNode):
         """The bridge's status (docs/protocol.md): once the run is planned with its timing and traffic, once the
         road is fixed with its record."""
         joined = sorted(self.session.joined) if self.session is not None else []
-        planned = {}
-        if self.active is not None:
-            plan = self.active.plan
-            planned = {"time_step_s": self.scenario.solver.time_step_s, "start_time_s": plan.start_time_s,
-                       "step_count": plan.step_count, "deck_length_m": self.scenario.bridge.length_m,
-                       "traffic": traffic_records(plan)}
+        planned = self.active.planned_record(self.scenario.bridge.length_m) if self.active is not None else {}
         if self.handshake.road is not None:
             planned["road"] = self.handshake.road
         self.status_pub.publish(status_message(
