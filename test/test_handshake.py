@@ -99,7 +99,7 @@ def test_the_bridge_handshake_plans_at_the_first_valid_hello_and_joins_each_vehi
 
     handshake = BridgeHandshake(scenario, "h", ["vehicle"], {"vehicle": ["front", "rear"]}, plan, fix_road)
     tyres = ("front", "rear")
-    loads = np.full((1, 2), -1.0e4)
+    loads = np.full(2, -1.0e4)
 
     def hello(vehicle="vehicle", initial=None):
         return Hello("run", vehicle, "h", tyres, initial)
