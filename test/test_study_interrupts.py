@@ -159,6 +159,85 @@ def test_the_local_clusters_workers_ignore_sigint_and_this_process_does_not():
     assert signal.getsignal(signal.SIGINT) is not signal.SIG_IGN
 
 
+_SIGINT_BIT = 1 << (signal.SIGINT - 1)
+
+
+def _sigint_state(pid: int) -> tuple[bool, bool] | None:
+    """Whether process ``pid`` (its main thread) blocks SIGINT and whether it ignores it, from /proc; None once
+    it is gone or a zombie."""
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return None
+    fields = dict(line.split(":", 1) for line in status.splitlines() if ":" in line)
+    if fields["State"].split()[0] in ("Z", "X"):
+        return None
+    return bool(int(fields["SigBlk"], 16) & _SIGINT_BIT), bool(int(fields["SigIgn"], 16) & _SIGINT_BIT)
+
+
+class _ChildrenWatch(threading.Thread):
+    """Every child process of this one (the local cluster's workers, multiprocessing's resource tracker), looked
+    at from the moment it exists until stopped: ``states[pid]`` is its SIGINT (blocked, ignored) at each look."""
+
+    def __init__(self):
+        super().__init__(daemon=True)
+        self.stopping = threading.Event()
+        self.states: dict[int, list[tuple[bool, bool]]] = {}
+
+    def run(self):
+        while not self.stopping.wait(0.002):
+            children = set()
+            for listing in Path("/proc/self/task").glob("*/children"):
+                with contextlib.suppress(OSError):
+                    children.update(map(int, listing.read_text().split()))
+            for pid in children:
+                if (state := _sigint_state(pid)) is not None:
+                    self.states.setdefault(pid, []).append(state)
+
+
+def _worker_pids(client) -> set[int]:
+    import os
+
+    return set(client.run(os.getpid, on_error="ignore").values())
+
+
+def test_a_spawned_local_worker_blocks_or_ignores_sigint_from_its_start_and_this_process_takes_it():
+    """A Ctrl-C reaches the whole process group at any moment, also in the second or two before a worker's
+    preload ignores SIGINT (dask_setup): each worker, spawned at the cluster's start or restarted by its nanny
+    after it died, is seen blocking or ignoring SIGINT at every look from its first, and some look falls in that
+    gap (blocked, not yet ignored), so the mask is what covers it. This process's main thread blocks nothing."""
+    import os
+
+    from vbi.execution import dask_client
+
+    watch = _ChildrenWatch()
+    watch.start()
+    try:
+        with dask_client(workers=2) as client:
+            assert signal.SIGINT not in signal.pthread_sigmask(signal.SIG_BLOCK, [])
+            first = _worker_pids(client)
+            assert len(first) == 2, first
+            os.kill(min(first), signal.SIGKILL)  # its nanny starts another
+            deadline = time.monotonic() + WAIT_S
+            while len(now := _worker_pids(client)) < 2 or now == first:
+                assert time.monotonic() < deadline, f"no worker replaced {min(first)} within {WAIT_S:g} s"
+                time.sleep(0.01)
+            restarted = now - first
+    finally:
+        watch.stopping.set()
+        watch.join()
+    assert signal.SIGINT not in signal.pthread_sigmask(signal.SIG_BLOCK, [])
+    workers = first | restarted
+    assert len(restarted) == 1 and workers <= set(watch.states), (workers, sorted(watch.states))
+    unprotected = {pid: f"{sum(not any(state) for state in states)} of {len(states)} looks"
+                   for pid, states in watch.states.items() if not all(map(any, states))}
+    assert not unprotected, f"child processes seen neither blocking nor ignoring SIGINT: {unprotected}"
+    for pid in workers:
+        assert watch.states[pid][-1][1], f"worker {pid} does not ignore SIGINT once started"
+    assert any(not ignored for pid in workers for _, ignored in watch.states[pid]), \
+        "no look fell before a worker's preload"
+
+
 @pytest.mark.parametrize("command", ["dataset", "campaign"])
 def test_workers_zero_negative_and_too_many_get_the_same_bound(study, tmp_path, command):
     import os

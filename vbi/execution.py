@@ -134,10 +134,29 @@ def sigint_handler(handler):
         signal.signal(signal.SIGINT, previous)
 
 
+@contextlib.contextmanager
+def _sigint_blocked_for_spawned_processes():
+    """SIGINT blocked in this thread inside the block: the signal mask is inherited by the threads it starts and
+    through fork and exec, so the local cluster's event-loop thread, which spawns the workers and respawns a dead
+    one, gives each worker SIGINT blocked from its first instruction, until its preload ignores it
+    (:func:`dask_setup`, which also discards one pending). A SIGINT meanwhile reaches this process when the block
+    ends (the mask is restored). multiprocessing's resource tracker is started first: starting it unblocks SIGINT
+    in the thread that does (``resource_tracker.ensure_running``), else the thread spawning the first worker."""
+    from multiprocessing import resource_tracker
+
+    resource_tracker.ensure_running()
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+
+
 def dask_setup(worker) -> None:
     """Dask's preload hook, run by each worker of a local cluster as it starts (:data:`WORKER_PRELOAD_KEY`): the
-    worker ignores SIGINT, since a Ctrl-C at the terminal reaches the whole process group and it is the command's
-    to handle (it cancels the tasks, waits for them and stops the cluster).
+    worker ignores SIGINT (blocked until then: :func:`_sigint_blocked_for_spawned_processes`), since a Ctrl-C at
+    the terminal reaches the whole process group and it is the command's to handle (it cancels the tasks, waits
+    for them and stops the cluster).
 
     Parameters
     ----------
@@ -151,7 +170,8 @@ def dask_setup(worker) -> None:
 @contextlib.contextmanager
 def sigint_deferred():
     """A Ctrl-C inside the block raises KeyboardInterrupt when the block ends, so the block runs whole (main
-    thread only). The workers a local cluster spawns ignore SIGINT from their start (:func:`dask_setup`)."""
+    thread only). The workers a local cluster spawns block SIGINT from their start, then ignore it
+    (:func:`_sigint_blocked_for_spawned_processes`, :func:`dask_setup`)."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -278,8 +298,8 @@ def dask_client(scheduler: str | None = None, workers: int | None = None,
     Parameters
     ----------
     scheduler : str, optional
-        A Dask scheduler's address; without it a local cluster on 127.0.0.1 whose workers ignore SIGINT
-        (:func:`dask_setup`).
+        A Dask scheduler's address; without it a local cluster on 127.0.0.1 whose workers block SIGINT from their
+        start, then ignore it (:func:`_sigint_blocked_for_spawned_processes`, :func:`dask_setup`).
     workers : int, optional
         The local cluster's worker processes (default: this machine's cores); ignored with a scheduler.
     timeout_s : float
@@ -314,8 +334,8 @@ def dask_client(scheduler: str | None = None, workers: int | None = None,
             # CRITICAL: a task's error reaches the client, and a heartbeat to a scheduler closing first is no error
             cluster = None
             try:
-                with sigint_deferred(), dask.config.set({WORKER_MALLOC_KEY: None, WORKER_PROFILE_KEY: False,
-                                                         WORKER_PRELOAD_KEY: [__name__]}):
+                with sigint_deferred(), _sigint_blocked_for_spawned_processes(), dask.config.set(
+                        {WORKER_MALLOC_KEY: None, WORKER_PROFILE_KEY: False, WORKER_PRELOAD_KEY: [__name__]}):
                     cluster = LocalCluster(n_workers=count, threads_per_worker=1, processes=True, host="127.0.0.1",
                                            dashboard_address=None, silence_logs=logging.CRITICAL,
                                            # no dashboard; the scheduler's health routes on a free port, not 8787
