@@ -86,6 +86,9 @@ def test_the_sensor_noise_function_is_the_documented_rule(paper_scenario):
         assert values.tobytes() == expected[quantity][:, ids.index(pid)].tobytes()
         assert got[pid, quantity][:200].tobytes() == sensor_noise(noise, RATE_HZ, ids, 200)[pid, quantity].tobytes()
     assert sensor_noise(None, RATE_HZ, ids, 10) == {}
+    bias_only = SensorNoise.model_validate({"seed": 3, "velocity": {"density": 0.0, "bias": 0.5}})
+    assert sorted(sensor_noise(bias_only, RATE_HZ, ids, 4)) == [(pid, "velocity") for pid in sorted(ids)]
+    assert sensor_noise(SensorNoise.model_validate({"seed": 3}), RATE_HZ, ids, 4) == {}
 
 
 def test_noise_labels(noisy):

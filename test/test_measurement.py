@@ -14,6 +14,7 @@ from vbi.measurement import (
     PointSensors,
     SensorSamples,
     VehicleSamples,
+    measured_quantities,
     point_maxima,
     points_table,
     sensor_rows,
@@ -96,6 +97,20 @@ def test_the_noise_has_the_configured_bias_and_density_and_follows_the_sample(pa
     split = [run.observe(part, response_of(zero[part])) for part in (steps[:1001], steps[1001:])]
     np.testing.assert_array_equal(np.concatenate([part.values[run.point_ids[2], "displacement"] for part in split]),
                                   whole.values[run.point_ids[2], "displacement"])
+
+
+def test_measured_quantities_add_the_noise_at_the_sample_index_and_g_and_nothing_zero():
+    """Two points, noise on the velocity only, indexed by the sensor sample; g on the acceleration. An exact
+    -0.0 of a noise-free quantity stays -0.0 (nothing zero is added), also without g."""
+    series = {"displacement": np.array([[-0.0, 1.0], [2.0, -0.0]]), "velocity": np.array([[1.0, 2.0], [3.0, 4.0]]),
+              "acceleration": np.array([[-0.0, 0.5], [0.25, 1.0]])}
+    noise = {(7, "velocity"): np.array([10.0, 20.0, 30.0]), (9, "velocity"): np.array([100.0, 200.0, 300.0])}
+    measured = measured_quantities(series, np.array([2, 0]), noise, (7, 9), G)
+    assert measured["velocity"].tolist() == [[31.0, 302.0], [13.0, 104.0]]
+    assert measured["acceleration"].tolist() == [[G, G + 0.5], [G + 0.25, G + 1.0]]
+    assert np.signbit(measured["displacement"]).tolist() == [[True, False], [False, True]]
+    exact = measured_quantities(series, np.array([2, 0]), {}, (7, 9), 0.0)
+    assert np.signbit(exact["acceleration"][0, 0]) and exact["velocity"].tolist() == [[1.0, 2.0], [3.0, 4.0]]
 
 
 def test_a_non_finite_value_names_its_point_and_quantity():

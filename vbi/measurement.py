@@ -192,20 +192,70 @@ class PointSensors:
         if np.any(own):
             self.max_deflection_m = np.maximum(self.max_deflection_m, np.max(-response.displacement_m[own], axis=0))
         rows = sensor_rows(samples, self.own_step_count, self.decimation)
-        index = samples[rows] // self.decimation
-        series = {"displacement": response.displacement_m[rows], "velocity": response.velocity_m_s[rows],
-                  "acceleration": response.acceleration_m_s2[rows]}
-        values = {}
-        for column, point_id in enumerate(self.point_ids):
-            for quantity in SENSOR_QUANTITIES:
-                measured = series[quantity][:, column]
-                noise = self.noise.get((point_id, quantity))
-                if noise is not None:
-                    measured = measured + noise[index]
-                if quantity == "acceleration":
-                    measured = measured + self.acceleration_offset_m_s2
-                values[(point_id, quantity)] = measured
+        measured = measured_quantities(quantity_series(response, rows), samples[rows] // self.decimation, self.noise,
+                                       self.point_ids, self.acceleration_offset_m_s2)
+        values = {(point_id, quantity): measured[quantity][:, column]
+                  for column, point_id in enumerate(self.point_ids) for quantity in SENSOR_QUANTITIES}
         return SensorSamples(samples[rows], values)
+
+
+def quantity_series(response: PointResponse, rows: np.ndarray | slice = slice(None)) -> dict[str, np.ndarray]:
+    """The rows ``rows`` of a point response per sensor quantity (:data:`SENSOR_QUANTITIES`).
+
+    Parameters
+    ----------
+    response : PointResponse
+        Displacement, velocity and acceleration per (sample, point), upwards.
+    rows : numpy.ndarray or slice, optional
+        The rows taken (all by default).
+
+    Returns
+    -------
+    dict
+        ``displacement``, ``velocity``, ``acceleration`` -> (rows, points).
+    """
+    return {"displacement": response.displacement_m[rows], "velocity": response.velocity_m_s[rows],
+            "acceleration": response.acceleration_m_s2[rows]}
+
+
+def measured_quantities(series: dict[str, np.ndarray], sample_index: np.ndarray,
+                        noise: dict[tuple[int, str], np.ndarray], point_ids: Sequence[int],
+                        acceleration_offset_m_s2: float) -> dict[str, np.ndarray]:
+    """What the sensors measure of the points' response at sensor samples: each quantity's noise at those samples
+    added (the quantities with a series in ``noise``, :func:`vbi_common.sensor_noise.sensor_noise`) and the
+    accelerometer's offset added to the acceleration if it is not 0. Nothing zero is added, so a noise-free
+    quantity keeps its exact values (-0.0 included).
+
+    The one rule of the bridge node's streams (:meth:`PointSensors.observe`, after its decimation) and of the
+    dataset store (whose task computes the response at the sensor samples only).
+
+    Parameters
+    ----------
+    series : dict
+        Per quantity of :data:`SENSOR_QUANTITIES`, the response (sensor samples, points), in the order of
+        ``point_ids``.
+    sample_index : numpy.ndarray
+        The sensor sample index (solver step // decimation) of each row, the index into the noise series.
+    noise : dict
+        Noise per (point id, quantity), indexed by sensor sample; empty without noise.
+    point_ids : sequence of int
+        The points of the series' columns.
+    acceleration_offset_m_s2 : float
+        :func:`accelerometer_offset_m_s2`.
+
+    Returns
+    -------
+    dict
+        Per quantity, the measured values (sensor samples, points).
+    """
+    measured = dict(series)
+    for quantity in SENSOR_QUANTITIES:
+        columns = [noise[point_id, quantity][sample_index] for point_id in point_ids if (point_id, quantity) in noise]
+        if columns:
+            measured[quantity] = series[quantity] + np.stack(columns, axis=1)
+    if acceleration_offset_m_s2:
+        measured["acceleration"] = measured["acceleration"] + acceleration_offset_m_s2
+    return measured
 
 
 @dataclass

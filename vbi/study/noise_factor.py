@@ -10,9 +10,9 @@ import numpy as np
 from pydantic import Field, ValidationError
 
 from vbi.study.factor import LEVEL_NAME, SCENARIO_LEVEL, CrossingRun, NamedFactor, NamedLevel, StudyContext, deep_merge
-from vbi_common.choices import SENSOR_QUANTITIES
 from vbi_common.errors import ScenarioError
 from vbi_common.scenario import SensorNoise, _format_error
+from vbi_common.sensor_noise import noisy_quantities
 
 #: Most noise levels of a study.
 MAX_NOISE_LEVELS = 1000
@@ -76,11 +76,6 @@ def _level_noise(base: SensorNoise | None, changes: dict, where: str) -> SensorN
         raise ScenarioError(f"{where}.{first}{more}") from None
 
 
-def is_noisy(noise: SensorNoise | None) -> bool:
-    """The noise adds something (a quantity with a density or a bias)."""
-    return noise is not None and any(getattr(noise, q).density or getattr(noise, q).bias for q in SENSOR_QUANTITIES)
-
-
 class NoiseFactor(NamedFactor):
     """``noise``: each level's sensor noise, ``null`` none or a mapping merged over the scenario's
     ``sensors.noise`` (``{}`` that noise as it is, zero if the scenario has none). Left out: one level,
@@ -116,7 +111,7 @@ class NoiseFactor(NamedFactor):
                 "noise_seed": (seeds, None, "the seed of the crossing's noise (its sensors.noise.seed)")}
 
     def attributes(self, levels: tuple) -> dict:
-        noisy = any(is_noisy(noise) for _, noise in levels)
+        noisy = any(noisy_quantities(noise) for _, noise in levels)
         return {"noise": "displacement, velocity and acceleration as measured: each crossing's noise level "
                          "(noise_name, noise_parameters) with its seed (noise_seed) added" if noisy else
                          "none: the time series are noise-free",

@@ -19,5 +19,7 @@ SERIES = {
     "contact_displacement": ("tyre", "m", "deck displacement under the tyre (drive-by contact-point response)"),
     "vehicle_acceleration": ("dof", "m/s2 or rad/s2", "second derivative of the vehicle's DOFs"),
 }
+#: Whether the store's ``acceleration`` is a + g (no: a, the deck's own; the logs' Imu streams carry a + g).
+ACCELERATION_INCLUDES_GRAVITY = False
 #: The arrays a block writes.
 BLOCK_ARRAYS = (*SERIES, "valid_samples", "error", "completed")

@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from vbi.study.design import crossing_labels, study_crossings
-from vbi.study.series import SERIES, SERIES_COMPRESSOR, SERIES_DTYPE
+from vbi.study.series import ACCELERATION_INCLUDES_GRAVITY, SERIES, SERIES_COMPRESSOR, SERIES_DTYPE
 from vbi.study.size import check_store_space
 from vbi_common.errors import InputError
 
@@ -240,7 +240,7 @@ def store_attributes(study: Study) -> dict:
                   "series_dtype": np.dtype(SERIES_DTYPE).name}
     for factor in study.factors:
         attributes.update(factor.attributes(study.levels[factor.name]))
-    attributes["acceleration_includes_gravity"] = False  # a of `acceleration`; the logs' Imu streams carry a + g
+    attributes["acceleration_includes_gravity"] = ACCELERATION_INCLUDES_GRAVITY
     attributes["description"] = study.spec.description
     return attributes
 

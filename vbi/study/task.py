@@ -9,11 +9,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from vbi.measurement import accelerometer_offset_m_s2, measured_quantities, quantity_series, sensor_rows
 from vbi.study.design import crossing_labels, crossing_run, model_key, study_crossings
 from vbi.study.factor import CrossingRun
-from vbi.study.series import BLOCK_ARRAYS, SERIES, SERIES_DTYPE
+from vbi.study.series import ACCELERATION_INCLUDES_GRAVITY, BLOCK_ARRAYS, SERIES, SERIES_DTYPE
 from vbi.study.store import own_store, write_error
-from vbi_common.choices import SENSOR_QUANTITIES
 from vbi_common.scenario import Scenario
 from vbi_common.sensor_noise import sensor_noise
 
@@ -66,41 +66,27 @@ def crossing_model(study: Study, key: tuple[int, ...]):
     return model
 
 
-def _sample_rows(result, decimation: int) -> dict[str, np.ndarray]:
-    """A crossing's channels at the sensor rate: name -> (samples, channels); the point response computed at the
-    sensor samples only (row by row the same values as ``result.point_response()``)."""
+def _sample_rows(result, run: CrossingRun, scenario: Scenario) -> dict[str, np.ndarray]:
+    """A crossing's channels at the sensor rate (:func:`vbi.measurement.sensor_rows`): name -> (samples,
+    channels). The point response is computed at the sensor samples only (row by row the same values as
+    ``result.point_response()``) and measured as the bridge node's sensors are
+    (:func:`vbi.measurement.measured_quantities`): the run's noise with ``sensors.noise.seed`` = its noise seed,
+    without g (:data:`ACCELERATION_INCLUDES_GRAVITY`)."""
     from bridge_sim.response import point_response
 
-    response = point_response(result.model.modal_model, result.modal_states[::decimation],
-                              result.modal_forces[::decimation], result.model.point_shapes)
-    (accelerations,) = result.vehicle_accelerations.values()
-    return {
-        "displacement": response.displacement_m,
-        "velocity": response.velocity_m_s,
-        "acceleration": response.acceleration_m_s2,
-        "tyre_loads": -result.tyre_loads_n[::decimation],
-        "contact_displacement": result.deflection_under_tyres_m[::decimation],
-        "vehicle_acceleration": accelerations[::decimation],
-    }
-
-
-def _measured(channels: dict[str, np.ndarray], run: CrossingRun, scenario: Scenario) -> dict[str, np.ndarray]:
-    """The sensor channels as the sensors measure them: :func:`sensor_noise` of the run's noise with
-    ``sensors.noise.seed`` = its noise seed added to the displacement, velocity and acceleration; a quantity with
-    density and bias 0 is left exact."""
-    noise = run.noise
-    if noise is None:
-        return channels
+    plan = result.plan
+    rows = sensor_rows(np.arange(plan.sample_count), plan.own_step_count, scenario.sensor_decimation)
+    response = point_response(result.model.modal_model, result.modal_states[rows], result.modal_forces[rows],
+                              result.model.point_shapes)
     ids = [point.id for point in scenario.sensor_points]
-    count = channels["displacement"].shape[0]
-    series = sensor_noise(noise.model_copy(update={"seed": run.noise_seed}), scenario.sensors.sample_rate_hz, ids,
-                          count)
-    measured = dict(channels)
-    for quantity in SENSOR_QUANTITIES:
-        spec = getattr(noise, quantity)
-        if spec.density or spec.bias:
-            measured[quantity] = channels[quantity] + np.stack([series[i, quantity] for i in ids], axis=1)
-    return measured
+    noise = None if run.noise is None else run.noise.model_copy(update={"seed": run.noise_seed})
+    measured = measured_quantities(quantity_series(response), np.arange(rows.size),
+                                   sensor_noise(noise, scenario.sensors.sample_rate_hz, ids, rows.size), ids,
+                                   accelerometer_offset_m_s2(ACCELERATION_INCLUDES_GRAVITY))
+    (accelerations,) = result.vehicle_accelerations.values()
+    return {**measured, "tyre_loads": -result.tyre_loads_n[rows],
+            "contact_displacement": result.deflection_under_tyres_m[rows],
+            "vehicle_acceleration": accelerations[rows]}
 
 
 def _store_arrays(study: Study, store: str) -> dict:
@@ -126,7 +112,7 @@ def _solve_into(study: Study, model, run: CrossingRun, arrays: dict, row: int, s
     from vbi.coupling import solve_crossings
 
     (result,) = solve_crossings(model, [run.speed_m_s], seeds=[run.road_seed], road_surface="rough")
-    channels = _measured(_sample_rows(result, study.scenario.sensor_decimation), run, study.scenario)
+    channels = _sample_rows(result, run, study.scenario)
     count = next(iter(channels.values())).shape[0]
     if count > samples:
         raise RuntimeError(f"{count} samples, more than the store's {samples}")
