@@ -175,6 +175,15 @@ def _sigint_state(pid: int) -> tuple[bool, bool] | None:
     return bool(int(fields["SigBlk"], 16) & _SIGINT_BIT), bool(int(fields["SigIgn"], 16) & _SIGINT_BIT)
 
 
+def _children(pid: int) -> set[int]:
+    """The child processes of process ``pid`` (of each of its threads), from /proc."""
+    children = set()
+    for listing in Path(f"/proc/{pid}/task").glob("*/children"):
+        with contextlib.suppress(OSError):
+            children.update(map(int, listing.read_text().split()))
+    return children
+
+
 class _ChildrenWatch(threading.Thread):
     """Every child process of this one (the local cluster's workers, multiprocessing's resource tracker), looked
     at from the moment it exists until stopped: ``states[pid]`` is its SIGINT (blocked, ignored) at each look."""
@@ -185,12 +194,10 @@ class _ChildrenWatch(threading.Thread):
         self.states: dict[int, list[tuple[bool, bool]]] = {}
 
     def run(self):
+        import os
+
         while not self.stopping.wait(0.002):
-            children = set()
-            for listing in Path("/proc/self/task").glob("*/children"):
-                with contextlib.suppress(OSError):
-                    children.update(map(int, listing.read_text().split()))
-            for pid in children:
+            for pid in _children(os.getpid()):
                 if (state := _sigint_state(pid)) is not None:
                     self.states.setdefault(pid, []).append(state)
 
@@ -311,6 +318,32 @@ def test_ctrl_c_while_the_local_cluster_starts_stops_with_one_line_and_nothing_w
         time.sleep(0.01)
     print(f"Ctrl-C at cluster start: exit {elapsed_s:.2f} s after SIGINT")
 
+
+def _workers_before_their_preload(pid: int) -> list[int]:
+    """The spawned processes (the local cluster's workers) among ``pid``'s children that do not ignore SIGINT
+    yet."""
+    found = []
+    for child in _children(pid):
+        with contextlib.suppress(OSError):
+            spawned = b"spawn_main" in Path(f"/proc/{child}/cmdline").read_bytes()
+            if spawned and (state := _sigint_state(child)) is not None and not state[1]:
+                found.append(child)
+    return found
+
+
+def test_ctrl_c_while_a_worker_starts_before_its_preload_stops_with_one_line(study, tmp_path):
+    """The Ctrl-C of the test above, sent while a worker is spawned but its preload has not yet ignored SIGINT
+    (the second or two it imports Dask): the worker keeps it blocked, and the command's line is the same
+    (without the mask the worker died of it, and the command ended with a traceback, Nanny failed to start, in
+    every run measured)."""
+    out, log = tmp_path / "out.zarr", tmp_path / "run.log"
+    process = start([sys.executable, "-m", "vbi.cli", "dataset", study, "--out", out, "--workers", "2", "--quiet"],
+                    log)
+    _wait_for(lambda: _workers_before_their_preload(process.pid), process, log,
+              "a worker was spawned, not yet ignoring SIGINT")
+    code, _, lines = _interrupt(process, log)
+    assert code == 130 and lines == [f"vbi: interrupted before {out} was created; nothing written"], lines[-20:]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.log"]
 
 def test_ctrl_c_during_store_creation_leaves_nothing_and_no_flood(tmp_path):
     scenario = yaml.safe_load(PAPER_SCENARIO.read_text())
