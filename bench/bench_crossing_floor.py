@@ -42,7 +42,7 @@ FRESH_SEEDS_FROM = 1000
 
 
 #: The tree's functions whose cumulative time the profile reports: the halves, the protocol and the set-up.
-WHERE = ("solve", "prepare_traffic", "traffic_surface", "on_surfaces", "approach_state", "plan_traffic",
+WHERE = ("solve", "vehicle_half", "traffic_surface", "on_surfaces", "approach_state", "plan_traffic",
          "crossing_windows", "run_in_process", "_open_window", "_advance", "_on_deflection", "_on_commit",
          "_check_loads", "deflection_residual", "accelerations", "keep", "states", "modal_forces", "propagate",
          "under_tyres", "_modal_filter", "response", "outputs")

@@ -13,7 +13,7 @@ from vbi.ros.handshake import run_road
 from vbi.ros.lockstep import RawJointState
 from vbi_common.crossing import plan_traffic
 from vbi_common.scenario import load_scenario, with_overrides
-from vehicle_sim.crossing import prepare_traffic
+from vehicle_sim.crossing import traffic_surface
 
 TRAFFIC = PAPER_SCENARIO.parent / "three_vehicle_traffic.yaml"
 
@@ -28,7 +28,8 @@ def test_the_road_messages_are_the_road_input_of_every_vehicle(road):
     names = {motion.name: [tyre.name for tyre in vehicle.tyres]
              for motion, vehicle in zip(plan.vehicles, model.vehicles)}
     messages, record = run_road("run1", scenario.road, plan, names, "/vbi/lockstep/{vehicle}/road")
-    halves, _ = prepare_traffic(model.integrators, [plan], [scenario.road.seed], scenario.road)
+    surface = traffic_surface(scenario.road, plan, scenario.road.seed)
+    halves = [model.vehicle_half(index, plan, surface) for index in range(len(plan.vehicles))]
     assert set(messages) == set(names) and record["road"] == scenario.road.model_dump(mode="json")
     assert {motion.direction for motion in plan.vehicles} == {1.0, -1.0}
     records = {entry["name"]: entry for entry in traffic_records(plan)}

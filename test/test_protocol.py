@@ -8,23 +8,16 @@ import numpy as np
 import pytest
 
 from test.conftest import PAPER_SCENARIO
+from vbi.bridge_session import BridgeSession
 from vbi.coupling import build_crossing_model, solve_traffic
-from vbi.protocol import (
-    BridgeSession,
-    Deflection,
-    Finish,
-    Hello,
-    Loads,
-    ProtocolError,
-    VehicleClient,
-    crossing_windows,
-)
+from vbi.protocol import Deflection, Finish, Hello, Loads, ProtocolError, crossing_windows
 from vbi.ros.lockstep import MessageClock, decode_message, encode_message
+from vbi.vehicle_client import VehicleClient
 from vbi_common.conventions import LockstepKey
 from vbi_common.crossing import plan_traffic
 from vbi_common.scenario import load_scenario, with_overrides
 from vbi_common.threads import one_blas_thread
-from vehicle_sim.crossing import prepare_traffic
+from vehicle_sim.crossing import traffic_surface
 
 TRAFFIC = PAPER_SCENARIO.parent / "three_vehicle_traffic.yaml"
 
@@ -33,7 +26,8 @@ def session_and_clients(scenario, run_id="run1", window_parts=1):
     model = build_crossing_model(scenario)
     motions = model.motions()
     plan = plan_traffic(scenario, motions)
-    halves, _ = prepare_traffic(model.integrators, [plan], [scenario.road.seed], scenario.road)
+    surface = traffic_surface(scenario.road, plan, scenario.road.seed)
+    halves = [model.vehicle_half(index, plan, surface) for index in range(len(motions))]
     tyre_x, speeds = plan.tyre_x_m(), plan.tyre_speed_m_s()
     windows = crossing_windows(tyre_x, scenario.solver.window_steps, scenario.bridge.length_m)
     modal_states = np.zeros((plan.sample_count, 2 * model.modal_model.mode_count))

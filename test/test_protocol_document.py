@@ -23,8 +23,8 @@ from vehicle_sim.models import vehicle_from_config
 PROTOCOL = (ROOT / "docs" / "protocol.md").read_text()
 VEHICLES = (ROOT / "msg_config" / "vehicles" / "README.md").read_text()
 #: Where drop reasons are counted: the state machines, the codec, the nodes, the independent client.
-SOURCES = ["vbi/protocol.py", "vbi/ros/lockstep.py", "vbi/ros/bridge_node.py", "vbi/ros/vehicle_node.py",
-           "test/external_vehicle_client.py"]
+SOURCES = ["vbi/bridge_session.py", "vbi/vehicle_client.py", "vbi/ros/lockstep.py", "vbi/ros/bridge_node.py",
+           "vbi/ros/vehicle_node.py", "test/external_vehicle_client.py"]
 REASON_PATTERNS = [r'dropped\["(\w+)"\]', r'\bdrop\("(\w+)"', r'_drop\("(\w+)"', r'return "(\w+)", (?:0|part)\b',
                    r'return None, "(\w+)"', r'self\.drop\("malformed" if hello is None else "(\w+)"\)']
 

@@ -13,9 +13,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vbi.bridge_session import BridgeSession, SessionStatistics
 from vbi.coupling import CrossingModel, static_envelope
 from vbi.measurement import PointSensors, point_maxima
-from vbi.protocol import BridgeSession, Hello, ProtocolError, SessionStatistics, check_hello, crossing_windows
+from vbi.protocol import Hello, ProtocolError, check_hello, crossing_windows
 from vbi_common.crossing import TrafficPlan, plan_traffic
 from vbi_common.scenario import Road, Scenario, SensorPoint
 from vbi_common.scenario_limits import MAX_SPEED_M_S, MIN_SPEED_M_S
@@ -84,7 +85,7 @@ def plan_bridge_run(model: CrossingModel, speed_m_s: float | None, run_id: str, 
     includes_gravity : bool
         Whether the accelerometers measure a + g.
     on_commit : callable
-        The session's consumer of each commit's new samples (a :class:`vbi.protocol.BridgeCommit`).
+        The session's consumer of each commit's new samples (a :class:`vbi.bridge_session.BridgeCommit`).
 
     Returns
     -------

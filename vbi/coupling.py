@@ -1,6 +1,6 @@
 """The coupled vehicle–bridge solution of a scenario: its model (modes, vehicles, sensor points, the static
 envelope) and the solve of crossings or traffic events, each alone, by the protocol's bridge session and vehicle
-clients connected in one process (:mod:`vbi.protocol`, where the iteration of Figure 4 lives).
+clients connected in one process (:mod:`vbi.protocol`, where the iteration of Figure 4 is described).
 
 A scenario with one ``vehicle:`` crosses at the speeds given; a scenario with ``traffic:`` is one traffic event
 whose vehicles carry their own speeds, lanes, directions and entry times (:mod:`vbi_common.crossing`).
@@ -8,7 +8,8 @@ whose vehicles carry their own speeds, lanes, directions and entry times (:mod:`
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections import deque
+from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
@@ -21,76 +22,60 @@ from bridge_sim.response import (
     static_deflection_envelope,
     static_deflection_history,
 )
-from vbi.protocol import BridgeCommit, BridgeSession, VehicleClient, crossing_windows, run_in_process
+from vbi.bridge_session import BridgeCommit, BridgeSession
+from vbi.protocol import Loads, ProtocolError, crossing_windows
+from vbi.traffic_model import TrafficModel, build_traffic_model, first_contact_loss
+from vbi.vehicle_client import VehicleClient
 from vbi_common.choices import BRIDGE_MODEL, INTEGRATION_METHOD
-from vbi_common.crossing import TrafficPlan, VehicleMotion, check_time_step, plan_traffic, vehicle_motion
+from vbi_common.crossing import TrafficPlan, VehicleMotion, check_time_step, plan_traffic
 from vbi_common.errors import InputError
 from vbi_common.lti import apply_matrix
-from vbi_common.scenario import Scenario, SensorPoint, TrafficVehicle
+from vbi_common.scenario import Scenario, SensorPoint
 from vbi_common.threads import one_blas_thread
-from vehicle_sim.crossing import prepare_traffic
-from vehicle_sim.integrators import VehicleIntegrator
-from vehicle_sim.models import vehicle_from_config
-from vehicle_sim.vehicle import LinearVehicle
+from vehicle_sim.crossing import traffic_surface
 
 #: Spacing of the static load positions of the AF's denominator (§3.2), m.
 STATIC_SPACING_M = 0.02
 
 
 @dataclass
-class CrossingModel:
-    """Everything shared by the crossings of one scenario: the deck's modes, the vehicles (the traffic, or the
-    single vehicle), sensor points, the tyres' deck y and the bridge system on them."""
+class CrossingModel(TrafficModel):
+    """Everything shared by the crossings of one scenario (:func:`build_crossing_model`): the vehicles, the deck's
+    modes, sensor points and their shapes, the tyres' deck y and the bridge system on them."""
 
-    scenario: Scenario
     bridge_model_name: str
     modal_model: object
-    vehicles: list[LinearVehicle]
     points: list[SensorPoint]
     point_shapes: np.ndarray
     tyre_y_m: np.ndarray
     bridge_system: BridgeSystem
-    integrators: list[VehicleIntegrator]
-    damping_scale: float = 1.0
-
-    @property
-    def vehicle(self) -> LinearVehicle:
-        """The only vehicle (a scenario with ``vehicle:`` or a traffic of one)."""
-        if len(self.vehicles) != 1:
-            raise InputError(f"the scenario's traffic has {len(self.vehicles)} vehicles, not one")
-        return self.vehicles[0]
-
-    @property
-    def has_traffic(self) -> bool:
-        return self.scenario.traffic is not None
-
-    def traffic(self, speed_m_s: float | None = None) -> list[TrafficVehicle]:
-        """The scenario's vehicles with their kinematics (the single vehicle at ``speed_m_s``)."""
-        return self.scenario.vehicles(speed_m_s)
-
-    def motions(self, speed_m_s: float | None = None) -> list[VehicleMotion]:
-        return [vehicle_motion(self.scenario, entry, vehicle.tyre_x_offsets_m, vehicle.tyre_y_offsets_m)
-                for entry, vehicle in zip(self.traffic(speed_m_s), self.vehicles)]
 
     @cached_property
     def static_max_deflection_m(self) -> np.ndarray:
         """The AF's denominator for a single vehicle (speed-independent): its static loads moved across the deck
-        (:func:`static_envelope`)."""
+        (:func:`static_envelope`); InputError for a traffic of several vehicles."""
         motions = self.motions(1.0 if not self.has_traffic else None)
         if len(motions) != 1:
             raise InputError("a traffic of several vehicles has a static envelope per event (CrossingResult)")
         return static_envelope(self, motions)
 
-    def tyre_names(self) -> list[str]:
-        """``vehicle/tyre`` of every tyre, in the order of the arrays."""
-        return [f"{entry.name}/{tyre.name}" for entry, vehicle in zip(self.traffic(1.0), self.vehicles)
-                for tyre in vehicle.tyres]
-
 
 def static_envelope(model: CrossingModel, motions: list[VehicleMotion]) -> np.ndarray:
-    """Maximum downward static deflection at each point for the same traffic moved quasi-statically (§3.2): one
-    vehicle's static loads in steps of :data:`STATIC_SPACING_M` along its path; several vehicles with their own
-    speeds and entry times, in time steps in which the fastest moves that far."""
+    """Maximum downward static deflection at each point for the same traffic moved quasi-statically (§3.2).
+
+    Parameters
+    ----------
+    model : CrossingModel
+        The scenario's model.
+    motions : list of vbi_common.crossing.VehicleMotion
+        The traffic: one vehicle's static loads move in steps of :data:`STATIC_SPACING_M` along its path;
+        several vehicles with their own speeds and entry times, in time steps in which the fastest moves that far.
+
+    Returns
+    -------
+    numpy.ndarray
+        Per sensor point, m (positive down).
+    """
     if len(motions) == 1:
         motion = motions[0]
         vehicle = model.vehicles[0]
@@ -115,7 +100,18 @@ LANE_CHECK_STEP_S = 0.01
 def lane_conflicts(model: CrossingModel) -> list[str]:
     """Pairs of traffic vehicles whose wheel lines overlap across the deck and whose axle spans (first to last axle)
     overlap along it at some time: one following through another, or two meeting head-on in one lane. The model
-    superposes their loads all the same; a real traffic cannot, so callers say so. One sentence per pair."""
+    superposes their loads all the same; a real traffic cannot, so callers say so.
+
+    Parameters
+    ----------
+    model : CrossingModel
+        The scenario's model.
+
+    Returns
+    -------
+    list of str
+        One sentence per pair (none for a single vehicle).
+    """
     if not model.has_traffic or len(model.vehicles) < 2:
         return []
     motions = model.motions()
@@ -149,31 +145,48 @@ def build_crossing_model(
     integration_method: str = INTEGRATION_METHOD.default,
     extra_points: list[SensorPoint] | None = None,
 ) -> CrossingModel:
-    """Modal model, vehicles, sensor point shapes and the bridge system on the tyres' lines for a scenario."""
+    """Modal model, vehicles, sensor point shapes and the bridge system on the tyres' lines for a scenario.
+
+    Parameters
+    ----------
+    scenario : vbi_common.scenario.Scenario
+        The scenario.
+    bridge_model : str
+        The deck's model (:data:`vbi_common.choices.BRIDGE_MODEL`).
+    damping_scale : float
+        Every vehicle's damping times this.
+    integration_method : str
+        The vehicles' integrator, ``exact`` or ``rk4``.
+    extra_points : list of vbi_common.scenario.SensorPoint, optional
+        Points to observe beside the scenario's sensors.
+
+    Returns
+    -------
+    CrossingModel
+
+    Raises
+    ------
+    InputError
+        For a vehicle that cannot be built, or a bridge or vehicle mode ``solver.time_step_s`` cannot resolve.
+    """
     modal_model = bridge_modal_model(scenario.bridge, bridge_model)
-    try:
-        vehicles = [vehicle_from_config(entry.vehicle, damping_scale) for entry in scenario.vehicles(1.0)]
-    except ValueError as error:
-        raise InputError(str(error)) from None
     dt = scenario.solver.time_step_s
     check_time_step(dt, modal_model.modal_frequencies_hz, "the bridge")
-    for entry, vehicle in zip(scenario.vehicles(1.0), vehicles):
-        what = "the vehicle" if scenario.traffic is None else f"vehicle {entry.name!r}"
-        check_time_step(dt, [mode.frequency_hz for mode in vehicle.modal_analysis()], what)
+    traffic = build_traffic_model(scenario, damping_scale, integration_method)
     points = scenario.sensor_points + list(extra_points or [])
     point_shapes = modal_model.shapes([p.x_m for p in points], [p.y_m for p in points])
-    tyre_y = np.concatenate([
-        vehicle_motion(scenario, entry, vehicle.tyre_x_offsets_m, vehicle.tyre_y_offsets_m).tyre_y_m
-        for entry, vehicle in zip(scenario.vehicles(1.0), vehicles)])
-    integrators = [VehicleIntegrator(vehicle, dt, integration_method) for vehicle in vehicles]
-    return CrossingModel(scenario, bridge_model, modal_model, vehicles, points, point_shapes, tyre_y,
-                         BridgeSystem(modal_model, dt, tyre_y), integrators, damping_scale)
+    tyre_y = np.concatenate([motion.tyre_y_m for motion in traffic.motions(1.0)])
+    return CrossingModel(scenario=scenario, vehicles=traffic.vehicles, integrators=traffic.integrators,
+                         damping_scale=damping_scale, bridge_model_name=bridge_model, modal_model=modal_model,
+                         points=points, point_shapes=point_shapes, tyre_y_m=tyre_y,
+                         bridge_system=BridgeSystem(modal_model, dt, tyre_y))
 
 
 @dataclass
 class CrossingResult:
     """One crossing or traffic event: time histories at the samples of its own window (first entry to the tail's
-    end); tyre arrays over every vehicle's tyres (:meth:`CrossingModel.tyre_names`), vehicle arrays by name."""
+    end); tyre arrays over every vehicle's tyres (:meth:`vbi.traffic_model.TrafficModel.tyre_names`), vehicle
+    arrays by name."""
 
     model: CrossingModel
     plan: TrafficPlan
@@ -192,12 +205,34 @@ class CrossingResult:
     windows: int
 
     def point_response(self, point_shapes: np.ndarray | None = None) -> PointResponse:
-        """Displacement, velocity and acceleration at the sensor points (or at given shapes (points, M))."""
+        """Displacement, velocity and acceleration at the sensor points (eq 2).
+
+        Parameters
+        ----------
+        point_shapes : numpy.ndarray, optional
+            Other points' mode shapes (points, M) instead of the sensors'.
+
+        Returns
+        -------
+        bridge_sim.response.PointResponse
+            (samples, points) each.
+        """
         shapes = self.model.point_shapes if point_shapes is None else point_shapes
         return point_response(self.model.modal_model, self.modal_states, self.modal_forces, shapes)
 
     def mode_contributions(self, point_index: int) -> np.ndarray:
-        """Phi_k(p) T_k(t) of every mode at one sensor point: (samples, modes) (Figures 11, 12)."""
+        """Phi_k(p) T_k(t) of every mode at one sensor point (Figures 11, 12).
+
+        Parameters
+        ----------
+        point_index : int
+            The sensor point's place among the model's points.
+
+        Returns
+        -------
+        numpy.ndarray
+            (samples, modes), m.
+        """
         count = self.model.modal_model.mode_count
         return self.modal_states[:, :count] * self.model.point_shapes[point_index]
 
@@ -221,17 +256,14 @@ class CrossingResult:
 
     @property
     def contact_loss(self) -> tuple[str, float] | None:
-        """The first tyre (name) and time t (s) whose load P_l = -N_l (positive upwards, eq 8) turns upward: the
-        tyre would pull the deck up, i.e. it has left the surface, which the linear model cannot represent; None
-        while every tyre presses on the road."""
-        upward = self.tyre_loads_n > 0.0
-        samples = np.flatnonzero(upward.any(axis=1))
-        if samples.size == 0:
+        """The first tyre (name; ``vehicle/tyre`` in a traffic) and time t (s) whose load turns upward
+        (:func:`vbi.traffic_model.first_contact_loss`); None while every tyre presses on the road."""
+        lost = first_contact_loss(self.tyre_loads_n)
+        if lost is None:
             return None
-        tyre = int(np.argmax(upward[samples[0]]))
-        names = self.model.tyre_names()
-        name = names[tyre] if self.model.has_traffic else names[tyre].split("/", 1)[1]
-        return name, float(self.times_s[samples[0]])
+        sample, tyre = lost
+        name = self.model.tyre_names()[tyre]
+        return name if self.model.has_traffic else name.split("/", 1)[1], float(self.times_s[sample])
 
 
 def solve_crossings(
@@ -241,7 +273,33 @@ def solve_crossings(
     road_surface: str | None = None,
     window_steps: int | None = None,
 ) -> list[CrossingResult]:
-    """Solve single-vehicle crossings (same scenario; one speed and road seed each)."""
+    """Solve single-vehicle crossings of the scenario, each alone.
+
+    Parameters
+    ----------
+    model : CrossingModel
+        A scenario with one ``vehicle:``.
+    speeds_m_s : float or array_like
+        One crossing per speed.
+    seeds : list of int or None, optional
+        The road seed of each crossing (default: the scenario's).
+    road_surface : str, optional
+        Another surface than the scenario's (``smooth``, ``rough``, ``profile``).
+    window_steps : int, optional
+        W instead of ``solver.window_steps``.
+
+    Returns
+    -------
+    list of CrossingResult
+        One per speed.
+
+    Raises
+    ------
+    InputError
+        For a traffic scenario, no speeds or one not positive and finite, or as many seeds as speeds not given.
+    vbi_common.convergence.CouplingError
+        If the iteration of a window diverges.
+    """
     if model.has_traffic:
         raise InputError("solve_crossings: the scenario's traffic: gives every vehicle's speed; solve it with "
                          "vbi.coupling.solve_traffic (vbi simulate)")
@@ -256,15 +314,61 @@ def solve_crossings(
 
 def solve_traffic(model: CrossingModel, seeds: list[int | None] | None = None, road_surface: str | None = None,
                   window_steps: int | None = None) -> list[CrossingResult]:
-    """Solve the scenario's traffic event once per road seed (one, the scenario's, by default)."""
+    """Solve the scenario's traffic event once per road seed.
+
+    Parameters
+    ----------
+    model : CrossingModel
+        The scenario's model.
+    seeds : list of int or None, optional
+        One event per seed (default: one, the scenario's).
+    road_surface, window_steps : optional
+        As for :func:`solve_events`.
+
+    Returns
+    -------
+    list of CrossingResult
+        One per seed.
+
+    Raises
+    ------
+    vbi_common.convergence.CouplingError
+        If the iteration of a window diverges.
+    """
     count = 1 if seeds is None else len(seeds)
     return solve_events(model, [model.motions()] * count, seeds, road_surface, window_steps)
 
 
 def solve_events(model: CrossingModel, events: list[list[VehicleMotion]], seeds: list[int | None] | None = None,
                  road_surface: str | None = None, window_steps: int | None = None) -> list[CrossingResult]:
-    """Events (the same vehicles, each event its own kinematics and road seed), each solved alone through one
-    bridge session and one client per vehicle, in one process."""
+    """Solve traffic events of the same vehicles, each alone through one bridge session and one client per vehicle,
+    in one process, with BLAS on one thread.
+
+    Parameters
+    ----------
+    model : CrossingModel
+        The scenario's model.
+    events : list of list of vbi_common.crossing.VehicleMotion
+        Each event's motions (:meth:`vbi.traffic_model.TrafficModel.motions`).
+    seeds : list of int or None, optional
+        Each event's road seed (default: the scenario's).
+    road_surface : str, optional
+        Another surface than the scenario's.
+    window_steps : int, optional
+        W instead of ``solver.window_steps``.
+
+    Returns
+    -------
+    list of CrossingResult
+        One per event.
+
+    Raises
+    ------
+    InputError
+        If the seeds are not one per event.
+    vbi_common.convergence.CouplingError
+        If the iteration of a window diverges.
+    """
     scenario = model.scenario
     seeds = list(seeds) if seeds is not None else [scenario.road.seed] * len(events)
     if len(seeds) != len(events):
@@ -280,7 +384,8 @@ def _solve_event(model: CrossingModel, motions: list[VehicleMotion], seed: int |
     """One event through one bridge session and one client per vehicle."""
     scenario = model.scenario
     plan = plan_traffic(scenario, motions)
-    halves, _ = prepare_traffic(model.integrators, [plan], [seed], road)
+    surface = traffic_surface(road, plan, seed)
+    halves = [model.vehicle_half(index, plan, surface) for index in range(len(model.vehicles))]
     tyre_x, speeds = plan.tyre_x_m(), plan.tyre_speed_m_s()
     modal_states = np.zeros((plan.sample_count, 2 * model.modal_model.mode_count))
     modal_forces = np.zeros((plan.sample_count, model.modal_model.mode_count))
@@ -309,3 +414,61 @@ def _solve_event(model: CrossingModel, motions: list[VehicleMotion], seed: int |
         iterations=statistics.iterations, max_window_iterations=statistics.max_window_iterations,
         residual=statistics.max_residual, windows=statistics.windows,
     )
+
+
+@dataclass
+class InProcessTransport:
+    """Delivers messages between a session and its clients at once, in order (``vbi simulate``).
+
+    Parameters
+    ----------
+    session : vbi.bridge_session.BridgeSession
+        The bridge's side.
+    clients : dict
+        Vehicle name -> its :class:`vbi.vehicle_client.VehicleClient`.
+    """
+
+    session: BridgeSession
+    clients: dict[str, VehicleClient]
+    delivered: int = 0
+    queue: deque = field(default_factory=deque)
+
+    def run(self) -> None:
+        """Join every client, start, and deliver until the session has finished.
+
+        Raises
+        ------
+        ProtocolError
+            If the session stops before it finished (naming the vehicles it waits for).
+        """
+        for client in self.clients.values():
+            self.session.join(client.hello())
+        self.queue.extend(self.session.start())
+        while self.queue:
+            message = self.queue.popleft()
+            self.delivered += 1
+            if isinstance(message, Loads):
+                self.queue.extend(self.session.on_loads(message))
+            else:
+                self.queue.extend(self.clients[message.vehicle].handle(message))
+        if self.session.state != "finished":
+            raise ProtocolError(f"the session stopped in state {self.session.state!r} (missing: "
+                                f"{', '.join(self.session.missing) or 'none'})")
+
+
+def run_in_process(session: BridgeSession, clients: list[VehicleClient]) -> None:
+    """The whole coupled solution in one process (:class:`InProcessTransport`).
+
+    Parameters
+    ----------
+    session : vbi.bridge_session.BridgeSession
+        The bridge's side, not started.
+    clients : list of vbi.vehicle_client.VehicleClient
+        One per vehicle of the session.
+
+    Raises
+    ------
+    ProtocolError
+        If the session stops before it finished.
+    """
+    InProcessTransport(session, {client.name: client for client in clients}).run()

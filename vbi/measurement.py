@@ -277,7 +277,7 @@ class VehicleSamples:
 
         Parameters
         ----------
-        commits : sequence of vbi.protocol.VehicleCommit
+        commits : sequence of vbi.vehicle_client.VehicleCommit
             Each with ``samples``, ``states``, ``accelerations``, ``contact_displacement_m``,
             ``contact_velocity_m_s`` and ``tyre_loads_n`` (P, positive upwards), the new samples of a window.
         own_step_count, decimation : int

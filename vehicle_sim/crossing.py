@@ -154,11 +154,3 @@ def approach_state(integrator: VehicleIntegrator, surface: RoadSurface, motion: 
         return start
     return integrator.simulate(elevation, rate, initial_state=start).final_state
 
-
-def prepare_traffic(integrators: list[VehicleIntegrator], plans: list[TrafficPlan], seeds: list[int | None],
-                    road: Road) -> tuple[list[VehicleHalf], list[RoadSurface]]:
-    """The vehicle halves (one per vehicle, batched over the events) and the events' road surfaces."""
-    surfaces = [traffic_surface(road, plan, seed) for plan, seed in zip(plans, seeds)]
-    halves = [VehicleHalf.on_surfaces(integrator, plans, index, surfaces)
-              for index, integrator in enumerate(integrators)]
-    return halves, surfaces

@@ -3,7 +3,7 @@ master and the virtual sensors.
 
 It owns the deck's modal model (``bridge_sim``) and the traffic's kinematics (the scenario). Every vehicle of
 the scenario joins with its hello on the status topic; once all have joined (and the awaited subscribers are
-there) it runs the protocol's :class:`vbi.protocol.BridgeSession` over each vehicle's deflection and loads topics
+there) it runs the protocol's :class:`vbi.bridge_session.BridgeSession` over each vehicle's deflection and loads topics
 (docs/protocol.md). Committed windows are published in batches: ``/clock`` and, per sensor point, displacement
 (Vector3Stamped), velocity (TwistStamped) and acceleration (Imu), decimated to ``sensors.sample_rate_hz``. Only
 committed data is ever published.
@@ -26,10 +26,11 @@ from std_msgs.msg import String
 
 from bridge_sim.response import point_response
 from vbi.bridge_run import BridgeHandshake, BridgeRun, plan_bridge_run, run_statistics
+from vbi.bridge_session import BridgeCommit, BridgeSession
 from vbi.coupling import build_crossing_model
 from vbi.ground_truth import modal_ground_truth
 from vbi.measurement import points_table
-from vbi.protocol import BridgeCommit, BridgeSession, Finish, ProtocolError
+from vbi.protocol import Finish, ProtocolError
 from vbi.ros.batch_serializer import PUBLISH_SLICE_STEPS
 from vbi.ros.common import (
     BUSY,

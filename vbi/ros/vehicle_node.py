@@ -1,7 +1,7 @@
 """vehicle_node: one vehicle of the scenario's traffic as a ROS 2 node, the vehicle half of Figure 4.
 
 It owns its vehicle and the road surface (``vehicle_sim``; every vehicle node builds the same surface over all
-wheel lines) and answers the bridge node with the protocol's :class:`vbi.protocol.VehicleClient`: each
+wheel lines) and answers the bridge node with the protocol's :class:`vbi.vehicle_client.VehicleClient`: each
 deflection under its tyres with its tyre loads, until the bridge commits (docs/protocol.md). It publishes the
 committed samples of its own streams under ``/vehicle/NAME/``, in batches: body and axle accelerations (Imu,
 vehicles with those DOFs), its DOFs (JointState: q, q', q'') and tyre loads (JointState), decimated to
@@ -24,7 +24,6 @@ from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import String
 
 from vbi.measurement import NonFiniteMeasurement, VehicleSamples
-from vbi.protocol import VehicleClient, VehicleCommit
 from vbi.ros.batch_serializer import PUBLISH_SLICE_STEPS
 from vbi.ros.common import (
     NodeFailure,
@@ -40,13 +39,13 @@ from vbi.ros.common import (
 from vbi.ros.lockstep import MessageClock, decode_message, decode_status, encode_message, hello_status, status_message
 from vbi.ros.parameters import declare_from_table
 from vbi.ros.streams import SampleStreams
+from vbi.traffic_model import build_traffic_model, first_contact_loss
+from vbi.vehicle_client import VehicleClient, VehicleCommit
 from vbi_common.conventions import IMU_STREAM_DOFS, load_conventions, vehicle_streams
-from vbi_common.crossing import check_time_step, plan_traffic, vehicle_motion
+from vbi_common.crossing import plan_traffic
 from vbi_common.errors import InputError
 from vbi_common.scenario import load_scenario, with_overrides
-from vehicle_sim.crossing import VehicleHalf, traffic_surface
-from vehicle_sim.integrators import VehicleIntegrator
-from vehicle_sim.models import vehicle_from_config
+from vehicle_sim.crossing import traffic_surface
 
 #: How often the hello is repeated until the bridge lists this vehicle as joined (s).
 HELLO_INTERVAL_S = 0.5
@@ -129,17 +128,13 @@ class VehicleNode(VbiNode):
         if self.name not in names:
             raise InputError(f"parameter vehicle: must be one of {', '.join(names)}, got {self.name!r}")
         self.index = names.index(self.name)
-        vehicles = [vehicle_from_config(entry.vehicle, settings["vehicle_damping_scale"]) for entry in traffic]
-        self.vehicle = vehicles[self.index]
-        dt = self.scenario.solver.time_step_s
-        check_time_step(dt, [m.frequency_hz for m in self.vehicle.modal_analysis()], f"vehicle {self.name!r}")
-        motions = [vehicle_motion(self.scenario, entry, v.tyre_x_offsets_m, v.tyre_y_offsets_m)
-                   for entry, v in zip(traffic, vehicles)]
+        model = build_traffic_model(self.scenario, settings["vehicle_damping_scale"], settings["integration_method"])
+        self.vehicle = model.vehicles[self.index]
+        motions = model.motions(speed)
         self.motion = motions[self.index]
         self.plan = plan_traffic(self.scenario, motions)
         surface = traffic_surface(self.scenario.road, self.plan, self.scenario.road.seed)
-        self.half = VehicleHalf.on_surfaces(VehicleIntegrator(self.vehicle, dt, settings["integration_method"]),
-                                            [self.plan], self.index, [surface])
+        self.half = model.vehicle_half(self.index, self.plan, surface)
         self.tyre_x = self.motion.tyre_x_m(self.plan.times_s)
         self.tyre_names = [tyre.name for tyre in self.vehicle.tyres]
 
@@ -335,11 +330,11 @@ class VehicleNode(VbiNode):
     def _note_contact_loss(self, commit: VehicleCommit) -> None:
         """Keep the first committed sample where a tyre load P = -N (positive upwards, eq 8) turns upward: the tyre
         has left the surface, which the linear model cannot represent."""
-        upward = np.flatnonzero((commit.tyre_loads_n > 0.0).any(axis=1))
-        if self.contact_loss is None and upward.size:
-            tyre = int(np.argmax(commit.tyre_loads_n[upward[0]] > 0.0))
+        lost = first_contact_loss(commit.tyre_loads_n)
+        if self.contact_loss is None and lost is not None:
+            row, tyre = lost
             self.contact_loss = {"tyre": self.tyre_names[tyre],
-                                 "time_s": self.clock.stamp_ns(int(commit.samples[upward[0]])) / 1e9}
+                                 "time_s": self.clock.stamp_ns(int(commit.samples[row])) / 1e9}
 
     def _commit_rows(self, commits: list[VehicleCommit]) -> list[dict]:
         """Committed windows' samples at the sensor rate: their stamps and the values of every stream
