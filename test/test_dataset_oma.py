@@ -120,16 +120,21 @@ def pyoma2_modes(data: np.ndarray, fs: float, method: str, block_rows: int = 20,
     ``fs``) in a ``SingleSetup``, orders 0 to ``max_order`` in steps of 2: the poles its soft criteria label stable
     (``result.Lab == 1``: frequency 5 %, damping 10 %, MAC 0.05 between orders) sorted by frequency, split where
     neighbours differ by more than ``group_tolerance`` (groups of fewer than ``min_poles`` dropped). Returns the
-    groups' median frequencies (Hz) and damping ratios; nothing in it knows the ground truth."""
+    groups' median frequencies (Hz) and damping ratios; nothing in it knows the ground truth. Run on one BLAS
+    thread: threaded BLAS rounds the SVD differently with the thread count and the machine, and at the stability
+    criteria's edge that flipped one crossing's third mode between stable and not (one thread is also faster)."""
     import logging
 
     from pyoma2.algorithms import SSI
     from pyoma2.setup import SingleSetup
 
+    from vbi_common.threads import one_blas_thread
+
     logging.getLogger("pyoma2").setLevel(logging.WARNING)
     setup = SingleSetup(data, fs)
     setup.add_algorithms(SSI(name="ssi", method=method, br=block_rows, ordmax=max_order, step=2))
-    setup.run_by_name("ssi")
+    with one_blas_thread():
+        setup.run_by_name("ssi")
     result = setup["ssi"].result
     stable = (result.Lab == 1) & np.isfinite(result.Fn_poles)
     frequencies, damping = result.Fn_poles[stable], result.Xi_poles[stable]
