@@ -186,20 +186,8 @@ class ContinuousBeamModalModel(_ModalBase):
     coefficients: np.ndarray  # (I, modes): mode k = sum_i phi_i C_ik (the identity for a uniform beam)
 
     def shapes(self, x_m, y_m, x_order: int = 0, y_order: int = 0) -> np.ndarray:
-        """Phi_k(x) / sqrt(m b L)-normalised beam modes, constant across the width (zero for y_order > 0).
-
-        Parameters
-        ----------
-        x_m, y_m : array_like
-            Points on the deck [m] (broadcast together).
-        x_order, y_order : int
-            Derivative orders.
-
-        Returns
-        -------
-        numpy.ndarray
-            Shape (points, modes).
-        """
+        """Phi_k(x) / sqrt(m b L)-normalised beam modes, constant across the width (zero for y_order > 0); the
+        parameters and the returned shape as :meth:`PlateModalModel.shapes`."""
         x_m, _ = np.broadcast_arrays(np.asarray(x_m, float).ravel(), np.asarray(y_m, float).ravel())
         if y_order > 0:
             return np.zeros((x_m.size, self.mode_count))
