@@ -20,26 +20,28 @@ import sys
 import time
 import uuid
 
-from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import String
 
-from bridge_sim.response import point_response
-from vbi.bridge_run import BridgeHandshake, BridgeRun, plan_bridge_run, run_statistics
-from vbi.bridge_session import BridgeCommit, BridgeSession
-from vbi.coupling import build_crossing_model
-from vbi.ground_truth import modal_ground_truth
-from vbi.measurement import points_table
+from vbi.bridge_run import (
+    BridgeHandshake,
+    BridgeRun,
+    bridge_crossing_model,
+    finish_report,
+    lost_vehicles_reason,
+    plan_bridge_run,
+    run_statistics,
+    startup_texts,
+)
+from vbi.node_timing import Pacer, Ticker, Wait
 from vbi.protocol import Finish, ProtocolError
 from vbi.ros.batch_serializer import PUBLISH_SLICE_STEPS
 from vbi.ros.common import (
     BUSY,
     RECORDER_DISCOVERY_S,
     NodeFailure,
+    ProducerNode,
     PublishQueue,
-    VbiNode,
     awaited_subscribers,
-    message_class,
     resolve_config_path,
     ros_qos,
     run_node,
@@ -47,153 +49,75 @@ from vbi.ros.common import (
     write_summary,
 )
 from vbi.ros.handshake import run_road
-from vbi.ros.lockstep import MessageClock, decode_hello, decode_message, decode_status, encode_message, status_message
-from vbi.ros.parameters import declare_from_table
+from vbi.ros.lockstep import MessageClock, VehicleLinks, decode_hello, decode_message, decode_status, status_message
+from vbi.ros.parameters import declare_table
 from vbi.ros.streams import SampleStreams
-from vbi_common.choices import SENSOR_QUANTITIES
-from vbi_common.constants import GRAVITY_M_S2
 from vbi_common.conventions import load_conventions
 from vbi_common.errors import VbiError
-from vbi_common.node_parameters import check_suite_points
-from vbi_common.scenario import Road, load_scenario, with_overrides
-
-#: The varying field of each sensor message type of msg_config/topics.yaml (vertical, z up).
-SENSOR_FIELDS = {"geometry_msgs/msg/Vector3Stamped": "vector.z", "geometry_msgs/msg/TwistStamped": "twist.linear.z",
-                 "sensor_msgs/msg/Imu": "linear_acceleration.z"}
+from vbi_common.scenario import Road
 
 
-def sensor_template(type_name: str, frame_id: str):
-    """A sensor message of type ``type_name`` with its frame id; an Imu has no orientation or rate (an
-    accelerometer)."""
-    template = message_class(type_name)()
-    template.header.frame_id = frame_id
-    if isinstance(template, Imu):
-        template.orientation_covariance[0] = -1.0
-        template.angular_velocity_covariance[0] = -1.0
-    return template
-
-
-class BridgeNode(VbiNode):
+class BridgeNode(ProducerNode):
     label = "bridge_node"
 
     def __init__(self):
         super().__init__("bridge_node")
-        self._declare_parameters()
-        scenario = load_scenario(resolve_config_path(self.scenario_path))
-        check_suite_points(len(scenario.sensor_points), self.scenario_path)
-        self.scenario_hash = scenario.content_hash()
-        self.scenario = scenario if self.window_steps < 0 else \
-            with_overrides(scenario, solver={"window_steps": self.window_steps})
-        self.crossing_model = build_crossing_model(self.scenario, self.bridge_model)
-        self.model = self.crossing_model.modal_model
-        self.points = self.scenario.sensor_points
-        self.vehicle_names = [entry.name for entry in self.scenario.vehicles(1.0)]
-        self.tyre_names = {name: [tyre.name for tyre in vehicle.tyres]
-                           for name, vehicle in zip(self.vehicle_names, self.crossing_model.vehicles)}
-        self.run_id = self.expected_run_id or uuid.uuid4().hex[:12]
+        self.parameters = parameters = declare_table(self, "bridge_node")
+        self.hold_low_latency(parameters.low_latency)
+        self.pin_cpu(parameters.cpu)
+        self.summary_path = parameters.summary_path
+        self.crossing_model, self.scenario_hash = bridge_crossing_model(
+            resolve_config_path(parameters.scenario), parameters.scenario, parameters.bridge_model,
+            parameters.window_steps)
+        self.scenario = self.crossing_model.scenario
+        self.handshake = BridgeHandshake.of_model(self.crossing_model, self.scenario_hash, self._plan,
+                                                  self._publish_road)
+        self.vehicle_names, self.tyre_names = self.handshake.vehicle_names, self.handshake.tyre_names
+        self.run_id = self.parameters.run_id or uuid.uuid4().hex[:12]
         self.conventions = load_conventions()
-        self._create_lockstep_topics()
-        self._create_sensor_streams()
-        self.queue = PublishQueue(self._commit_rows, self._publish_rows, PUBLISH_SLICE_STEPS)
-        self.published: dict[str, int] = {}
-        self.recorder_topics: set[str] | None = None  # what a running recorder announced it records
+        lockstep, qos = self.conventions.lockstep, lambda spec: ros_qos(self.conventions.qos(spec))
+        self.status_pub = self.create_publisher(String, lockstep.status.topic, qos(lockstep.status))
+        self.create_subscription(String, lockstep.status.topic, self.on_status, qos(lockstep.status))
+        self.links = VehicleLinks(self, self.conventions, self.tyre_names, self.on_loads)  # each vehicle's topics
+        self.streams = SampleStreams.of_sensor_points(self, self.conventions, self.scenario.sensor_points)
+        self.queue = PublishQueue(BridgeRun.commit_rows, self._publish_rows, PUBLISH_SLICE_STEPS)
         self.awaited: list | None = []  # (publisher, subscribers) to wait for before accepting the run
-        self.handshake = BridgeHandshake(self.scenario, self.scenario_hash, self.vehicle_names, self.tyre_names,
-                                         self._plan, self._publish_road)
         self.clock: MessageClock | None = None
-        self.wall_start: float | None = None  # the wall time of t = 0 when paced (real_time_factor)
+        self.pacer = Pacer(self.parameters.real_time_factor)
+        self.eager_publish = self.pacer.paced
         self.state = "waiting"
         self.done = False
-        self.created = self.last_message = self.last_heartbeat = self.last_hello = time.monotonic()
-        self.heartbeats = 0
+        self.created = self.last_message = time.monotonic()
+        self.startup = Wait(self.parameters.startup_timeout_s, self.created)
+        self.heartbeat, self.repeat_status = Ticker(0.5, self.created), Ticker(0.5, self.created)
         self.lockstep_started = self.lockstep_wall_s = None
         if self.scenario.traffic is not None:
             self.handshake.plan_traffic()
         self._announce()
 
-    def _declare_parameters(self) -> None:
-        """The node's parameters (docs/nodes.md), in the order of the table."""
-        self.scenario_path = declare_from_table(self, "bridge_node", "scenario")
-        self.bridge_model = declare_from_table(self, "bridge_node", "bridge_model")
-        self.real_time_factor = declare_from_table(self, "bridge_node", "real_time_factor")
-        self.step_timeout_s = declare_from_table(self, "bridge_node", "step_timeout_s")
-        self.startup_timeout_s = declare_from_table(self, "bridge_node", "startup_timeout_s")
-        self.wait_for_subscribers = declare_from_table(self, "bridge_node", "wait_for_subscribers")
-        self.hold_low_latency(declare_from_table(self, "bridge_node", "low_latency"))
-        self.pin_cpu(declare_from_table(self, "bridge_node", "cpu"))
-        self.gravity_in_acceleration = declare_from_table(self, "bridge_node", "accelerometer_includes_gravity")
-        self.summary_path = declare_from_table(self, "bridge_node", "summary_path")
-        self.expected_run_id = declare_from_table(self, "bridge_node", "run_id")
-        self.window_steps = declare_from_table(self, "bridge_node", "window_steps")
-        self.window_parts = declare_from_table(self, "bridge_node", "window_parts")
-
-    def _create_lockstep_topics(self) -> None:
-        """The status topic, each vehicle's deflection, road and loads topics."""
-        lockstep = self.conventions.lockstep
-        qos = lambda spec: ros_qos(self.conventions.qos(spec))  # noqa: E731
-        self.status_pub = self.create_publisher(String, lockstep.status.topic, qos(lockstep.status))
-        self.create_subscription(String, lockstep.status.topic, self.on_status, qos(lockstep.status))
-        self.deflection_pubs, self.loads_subs, self.road_pubs = {}, {}, {}
-        for name in self.vehicle_names:
-            spec = self.conventions.lockstep_topic("deflection", name)
-            self.deflection_pubs[name] = self.create_publisher(JointState, spec.topic, qos(spec))
-            spec = self.conventions.lockstep_topic("road", name)
-            self.road_pubs[name] = self.create_publisher(JointState, spec.topic, qos(spec))
-            spec = self.conventions.lockstep_topic("loads", name)
-            self.loads_subs[name] = self.create_subscription(
-                JointState, spec.topic, lambda raw, vehicle=name: self.on_loads(vehicle, raw), qos(spec), raw=True)
-
-    def _create_sensor_streams(self) -> None:
-        """A stream per (point id, quantity), the message types of msg_config/topics.yaml, then /clock."""
-        qos = lambda spec: ros_qos(self.conventions.qos(spec))  # noqa: E731
-        self.streams = SampleStreams(self)
-        for point in self.points:
-            for quantity in SENSOR_QUANTITIES:
-                spec = self.conventions.sensor(point.id, quantity)
-                self.streams.add((point.id, quantity), sensor_template(spec.type, f"p{point.id}"),
-                                 [SENSOR_FIELDS[spec.type]], spec.topic, qos(spec))
-        self.streams.add("clock", Clock(), [], self.conventions.clock.topic, qos(self.conventions.clock), stamp="clock")
-        self.clock_pub = self.streams.streams["clock"][0]
-
-    @property
-    def active(self) -> BridgeRun | None:
-        """The run, once planned (:class:`vbi.bridge_run.BridgeHandshake`)."""
-        return self.handshake.run
-
-    @property
-    def session(self) -> BridgeSession | None:
-        """The protocol's session of the run, once planned."""
-        return self.active.session if self.active is not None else None
-
     # --- handshake -------------------------------------------------------------------------------------
     def _announce(self, state: str | None = None, **extra) -> None:
         """The bridge's status (docs/protocol.md): once the run is planned with its timing and traffic, once the
         road is fixed with its record."""
-        joined = sorted(self.session.joined) if self.session is not None else []
-        planned = self.active.planned_record(self.scenario.bridge.length_m) if self.active is not None else {}
-        if self.handshake.road is not None:
-            planned["road"] = self.handshake.road
         self.status_pub.publish(status_message(
             node="bridge", state=state or self.state, run_id=self.run_id, scenario_hash=self.scenario_hash,
-            vehicles=self.vehicle_names, joined=joined, step_timeout_s=self.step_timeout_s,
-            startup_timeout_s=self.startup_timeout_s, **planned, **extra))
+            vehicles=self.vehicle_names, step_timeout_s=self.parameters.step_timeout_s,
+            startup_timeout_s=self.parameters.startup_timeout_s,
+            **self.handshake.status_record(self.scenario.bridge.length_m), **extra))
 
     def on_status(self, message: String) -> None:
         status = decode_status(message)
         if status is None:
             return
-        if status.get("node") == "recorder" and status.get("state") == "recording":
-            if self.recorder_topics is None:
-                self.get_logger().info(f"a recorder records {len(status.get('topics', []))} topics")
-            self.recorder_topics = set(status.get("topics", []))
+        if self.note_recorder(status):
+            self.get_logger().info(f"a recorder records {len(self.recorder_topics)} topics")
         if status.get("node") != "vehicle" or status.get("run_id") != self.run_id:
             return
-        vehicle = status.get("vehicle")
-        if status.get("state") in ("failed", "interrupted") and vehicle in self.vehicle_names:
-            reason = f"vehicle {vehicle!r} {status['state']}: {status.get('reason', 'no reason given')}"
-            if self.session is not None and vehicle in self.session.joined:
-                raise NodeFailure(reason)
-            self.get_logger().warning(f"{reason} (not joined: still waiting for a valid hello of it)")
+        stopped = self.handshake.stopped_vehicle(status)
+        if stopped is not None and stopped[1]:
+            raise NodeFailure(stopped[0])
+        if stopped is not None:
+            self.get_logger().warning(f"{stopped[0]} (not joined: still waiting for a valid hello of it)")
         if status.get("state") == "hello" and self.state == "waiting":
             self._hello(status)
 
@@ -212,10 +136,10 @@ class BridgeNode(VbiNode):
             return self.drop("unknown_vehicle")
         if outcome != "joined":
             return self._announce() if outcome == "plan_request" else None  # a plan request: timing and road
-        self.get_logger().info(f"vehicle {hello.vehicle!r} joined ({len(self.session.joined)} of "
+        self.get_logger().info(f"vehicle {hello.vehicle!r} joined ({len(self.handshake.session.joined)} of "
                                f"{len(self.vehicle_names)})")
         self._announce()
-        if self.session.ready:
+        if self.handshake.session.ready:
             self.state = "preparing"
             self.awaited = None  # decided in the main loop (_decide_wait)
 
@@ -223,12 +147,11 @@ class BridgeNode(VbiNode):
         """Publish each vehicle's road message of the run's road on its latched road topic
         (:func:`vbi.ros.handshake.run_road`); the road's record."""
         try:
-            messages, record = run_road(self.run_id, road, self.active.plan, self.tyre_names,
+            messages, record = run_road(self.run_id, road, self.handshake.run.plan, self.tyre_names,
                                         self.conventions.lockstep.road.topic)
         except VbiError as error:
             raise NodeFailure(f"the run's road: {error}") from None
-        for name, message in messages.items():
-            self.road_pubs[name].publish(message)
+        self.links.publish_road(messages)
         self.get_logger().info(f"road: {road.surface}, seed {road.seed}, {record['station_count']} stations from "
                                f"x = {record['x_m'][0]:g} to {record['x_m'][1]:g} m")
         return record
@@ -245,81 +168,58 @@ class BridgeNode(VbiNode):
     def _plan(self, speed_m_s: float | None) -> BridgeRun:
         """The run (:func:`vbi.bridge_run.plan_bridge_run`) and its clock."""
         run = plan_bridge_run(
-            self.crossing_model, speed_m_s, self.run_id, self.scenario_hash, self.tyre_names, self.window_parts,
-            self.gravity_in_acceleration,
+            self.crossing_model, speed_m_s, self.run_id, self.scenario_hash, self.tyre_names,
+            self.parameters.window_parts, self.parameters.accelerometer_includes_gravity,
             on_commit=lambda commit: self.queue.add(commit, commit.samples.size))
         self.clock = MessageClock(run.plan.start_time_s, run.plan.time_step_s)
         self.get_logger().info(f"run {self.run_id}: {run.plan.step_count} steps, {len(run.windows)} window(s), "
                                f"{len(run.plan.vehicles)} vehicle(s)")
         return run
 
-    def _lockstep_matched(self) -> bool:
-        """Every vehicle's deflection topic has its subscriber and its loads topic its publisher."""
-        return all(self.deflection_pubs[name].get_subscription_count() >= 1 and
-                   self.loads_subs[name].get_publisher_count() >= 1 for name in self.vehicle_names)
-
     def _decide_wait(self, now: float) -> None:
         """Decide what to wait for; with -1 and no recorder seen, not before RECORDER_DISCOVERY_S after this node
         started (a recorder started just before it may not be discovered yet)."""
-        if self.wait_for_subscribers < 0 and self.recorder_topics is None and now - self.created < RECORDER_DISCOVERY_S:
+        wait_for = self.parameters.wait_for_subscribers
+        if wait_for < 0 and self.recorder_topics is None and now - self.created < RECORDER_DISCOVERY_S:
             return
-        self.awaited, waiting = awaited_subscribers(self.streams.topics(), self.wait_for_subscribers,
-                                                    self.recorder_topics, at_most_one=self.clock_pub)
+        self.awaited, waiting = awaited_subscribers(self.streams.topics(), wait_for,
+                                                    self.recorder_topics, at_most_one=self.streams.publisher("clock"))
         self.get_logger().info(waiting)
 
     # --- lockstep --------------------------------------------------------------------------------------
     def _start(self) -> None:
         self.lockstep_started = time.monotonic()
         self.state = "accepted"
-        self._announce(recorder=self.recorder_topics is not None, window_steps=self.scenario.solver.window_steps,
-                       speed_m_s=self.active.speed_m_s, tyre_names=self.tyre_names, gravity_m_s2=GRAVITY_M_S2,
-                       bridge_acceleration_includes_gravity=self.gravity_in_acceleration,
-                       ground_truth=modal_ground_truth(self.model, self.points, self.bridge_model))
-        self._send(self.session.start())
+        self._announce(recorder=self.recorder_topics is not None, tyre_names=self.tyre_names,
+                       **self.handshake.run.accepted_record(self.parameters.accelerometer_includes_gravity))
+        self._send(self.handshake.session.start())
 
     def on_loads(self, vehicle: str, raw: bytes) -> None:
-        session = self.session
+        session = self.handshake.session
         if session is None or session.state == "joining":
             return self.drop("unexpected_window_or_iteration")
         tyres = len(self.tyre_names[vehicle])
         message, reason = decode_message(raw, vehicle, tyres, ("loads",))
         if message is None:
             return self.drop(reason)
-        dropped = sum(session.dropped.values())
-        outgoing = session.on_loads(message)
-        if sum(session.dropped.values()) > dropped or not (outgoing or session.state == "running"):
-            return None
-        self.last_message = time.monotonic()
-        self.active.answered = True
-        self._send(outgoing)
+        outgoing = self.handshake.run.on_loads(message)
+        if outgoing is not None:
+            self.last_message = time.monotonic()
+            self._send(outgoing)
 
     def _send(self, messages: list) -> None:
         """Publish the session's messages; the committed samples are published after a window's commit, while the
         vehicles compute the next window."""
-        for message in messages:
-            names = self.tyre_names[message.vehicle]
-            self.deflection_pubs[message.vehicle].publish(encode_message(message, names, self.clock))
-        self._publish_committed()
+        self.links.send(messages, self.clock)
+        self.publish_committed()
         if messages and isinstance(messages[-1], Finish):
             self._finish()
-
-    def _publish_committed(self, force: bool = False) -> bool:
-        """Publish committed samples (:class:`PublishQueue`): once the batch is due, or when ``force``d, or paced to
-        the wall clock. Returns whether samples are still pending."""
-        return self.queue.publish(force=force, eager=self.real_time_factor > 0)
-
-    @staticmethod
-    def _commit_rows(commits: list[BridgeCommit]) -> list[dict]:
-        """The new samples of committed windows."""
-        return [{"samples": commit.samples, "states": commit.modal_states, "forces": commit.modal_forces}
-                for commit in commits]
 
     def _publish_rows(self, rows: dict) -> None:
         """Committed samples at the sensor rate (:meth:`vbi.measurement.PointSensors.observe`): every point's
         displacement, velocity and acceleration, then /clock, sample by sample."""
         self._heartbeat()
-        response = point_response(self.model, rows["states"], rows["forces"], self.crossing_model.point_shapes)
-        measured = self.active.sensors.observe(rows["samples"], response)
+        measured = self.handshake.run.measure(rows)
         if measured.samples.size == 0:
             return
         times = self.clock.stamp_ns(measured.samples)
@@ -329,61 +229,43 @@ class BridgeNode(VbiNode):
         self.last_message = time.monotonic()
 
     def _heartbeat(self) -> None:
-        """From the last vehicle's hello to the end, while waiting (for subscribers, for the vehicles' answers) and
-        while publishing committed samples for long (many topics, slow subscribers), say so every 0.5 s on the
-        status topic with a growing count: the peers' waits restart on progress instead of timing out, and a
-        vehicle's own timeout only detects a bridge that is gone."""
-        now = time.monotonic()
-        if now - self.last_heartbeat < 0.5:
-            return
-        self.last_heartbeat = now
-        self.heartbeats += 1
-        self._announce(progress=self.heartbeats)
+        """Every 0.5 s from the last vehicle's hello to the end, a status with a growing ``progress``: the peers'
+        waits restart on it instead of timing out (docs/protocol.md, "Timeouts")."""
+        if self.heartbeat.due(time.monotonic()):
+            self._announce(progress=self.heartbeat.count)
 
     def _pace(self, time_ns: int) -> None:
+        """Publish at the wall clock's pace (:class:`vbi.node_timing.Pacer`), heartbeats meanwhile."""
         self._heartbeat()
-        if self.real_time_factor <= 0:
+        if not self.pacer.paced:
             return
-        now = time.monotonic()
-        if self.wall_start is None:
-            self.wall_start = now - time_ns / 1e9 / self.real_time_factor
-        delay = self.wall_start + time_ns / 1e9 / self.real_time_factor - now
+        delay = self.pacer.delay_s(time_ns, time.monotonic())
         if delay > 0:
             time.sleep(delay)
         self.last_message = time.monotonic()
 
     def _finish(self) -> None:
         self.lockstep_wall_s = time.monotonic() - self.lockstep_started
-        self._publish_committed(force=True)
+        self.publish_committed(force=True)
         self.state = "finished"
-        self._announce(published=self.published, dropped=self.dropped_with(self.session), statistics=self._statistics())
-        if not self.flush_publishers(self.final_flush_s()):
-            self.get_logger().warning("some subscribers did not acknowledge every sample before the timeout")
         summary = self.summary()
+        self._announce(published=summary["published"], dropped=summary["dropped"], statistics=summary["statistics"])
+        if not self.flush_publishers(self.final_flush_s(self.parameters.step_timeout_s)):
+            self.get_logger().warning("some subscribers did not acknowledge every sample before the timeout")
         write_summary(self.summary_path, summary)
-        statistics = summary["statistics"]
-        self.get_logger().info("\n".join([
-            f"run {self.run_id} finished: {statistics['windows']} window(s), {statistics['iterations']} iterations, "
-            f"residual {statistics['residual']:.2e}, published {sum(self.published.values())} messages on "
-            f"{len(self.published)} topics, wall time {time.monotonic() - self.created:.1f} s",
-            *points_table(summary["points"])]))
+        self.get_logger().info(finish_report(summary, time.monotonic() - self.created))
         self.done = True
 
-    def _statistics(self) -> dict:
-        return run_statistics(self.session.statistics if self.session is not None else None, self.lockstep_wall_s)
-
     def summary(self) -> dict:
-        run = self.active
         return {"node": "bridge", "state": self.state, "run_id": self.run_id,
-                "speed_m_s": run.speed_m_s if run is not None else None, "vehicles": self.vehicle_names,
-                "points": run.points(self.points) if run is not None else [], "published": self.published,
-                "dropped": self.dropped_with(self.session), "statistics": self._statistics()}
+                **self.handshake.summary_record(self.scenario.sensor_points), "published": self.published,
+                "dropped": self.dropped_with(self.handshake.session),
+                "statistics": run_statistics(self.handshake.session, self.lockstep_wall_s)}
 
     # --- main loop -------------------------------------------------------------------------------------
     def run(self) -> int:
-        self.next_log = self.created + 2.0
         self.spin_loop(self._step)
-        self._linger()
+        self.spin_for(0.3)
         return 0
 
     def _step(self, now: float):
@@ -391,60 +273,39 @@ class BridgeNode(VbiNode):
         and the timeouts (:meth:`VbiNode.spin_loop`)."""
         if self.done:
             return True
-        if self.state == "waiting" and now - self.last_hello > 0.5:
-            self.last_hello = now
-            self._announce()
-        if self.state in ("waiting", "preparing") and now > self.next_log:
-            waited = self.session.missing if self.session is not None else self.vehicle_names
-            waited = f"the vehicle node of {', '.join(waited)}" if self.state == "waiting" else \
-                "the awaited subscriptions"
-            self.get_logger().info(f"waiting for {waited}")
-            self.next_log = now + 5.0
-        if self.state == "preparing" and self.awaited is None:
-            self._decide_wait(now)
-        if self.state == "preparing" and self.awaited is not None and subscribers_ready(self.awaited) and \
-                self._lockstep_matched():
-            self.last_message = now
-            self._start()
-        if self.state in ("waiting", "preparing") and now - self.created > self.startup_timeout_s:
-            waited = self.session.missing if self.session is not None else self.vehicle_names
-            waited = f"vehicle node of {', '.join(waited)} joined" if self.state == "waiting" else \
-                "subscriber on every awaited stream"
-            raise NodeFailure(f"no {waited} within startup_timeout_s = {self.startup_timeout_s:g} s")
+        if self.state in ("waiting", "preparing"):
+            self._prepare(now)
         if self.state in ("preparing", "accepted"):
             self._heartbeat()
         if self.state != "accepted" or self.done:
             return True if self.done else None
-        limit = self.step_timeout_s if self.active.answered else self.startup_timeout_s
+        limit = self.parameters.step_timeout_s if self.handshake.run.answered else self.parameters.startup_timeout_s
         if now - self.last_message > limit:
-            raise NodeFailure(
-                f"lost the vehicle node of {', '.join(self.session.missing)}: no answer for {limit:g} s "
-                f"(run {self.run_id}, window {self.session.window}, iteration {self.session.iteration})")
-        return BUSY if self._publish_committed() else None
+            raise NodeFailure(lost_vehicles_reason(self.handshake.session, self.run_id, limit))
+        return BUSY if self.publish_committed() else None
 
-    def _linger(self, seconds: float = 0.3) -> None:
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            self.spin_executor.spin_once(timeout_sec=0.05)
+    def _prepare(self, now: float) -> None:
+        """The handshake's repeated status, what it waits for, the start once the vehicles have joined and the
+        awaited subscribers are there, and the startup timeout."""
+        if self.state == "waiting" and self.repeat_status.due(now):
+            self._announce()
+        awaited, timed_out = startup_texts(self.state, self.handshake.missing())
+        if self.startup.report_due(now):
+            self.get_logger().info(f"waiting for {awaited}")
+        if self.state == "preparing" and self.awaited is None:
+            self._decide_wait(now)
+        if self.state == "preparing" and self.awaited is not None and subscribers_ready(self.awaited) and \
+                self.links.matched():
+            self.last_message = now
+            return self._start()
+        if self.startup.expired(now):
+            raise NodeFailure(f"no {timed_out} within startup_timeout_s = {self.parameters.startup_timeout_s:g} s")
 
-    def _final_status(self, state: str, reason: str) -> None:
-        """Publish what was committed, then the final status of an interrupted or failed run."""
-        if self.active is not None:
-            self._publish_committed(force=True)
+    def final_status(self, state: str, reason: str) -> None:
+        if self.handshake.run is not None:
+            self.publish_committed(force=True)
         self.state = state
-        self._announce(reason=reason, published=self.published, dropped=self.dropped_with(self.session))
-
-    def interrupted(self, number: int) -> int:
-        self._final_status("interrupted", f"signal {number}")
-        self.flush_publishers(self.flush_budget_s(2.0))
-        write_summary(self.summary_path, self.summary())
-        return super().interrupted(number)
-
-    def failed(self, reason: str) -> int:
-        self._final_status("failed", reason)
-        write_summary(self.summary_path, {**self.summary(), "reason": reason})
-        self.flush_publishers(self.flush_budget_s(1.0))
-        return 1
+        self._announce(reason=reason, published=self.published, dropped=self.dropped_with(self.handshake.session))
 
 
 def main(args=None) -> int:

@@ -33,6 +33,7 @@ from rclpy.qos import (
 )
 from rclpy.signals import SignalHandlerOptions
 
+from vbi.node_timing import Wait
 from vbi.ros.batch_serializer import CommittedBatch
 from vbi.ros.latency import CpuLatencyRequest, pin_process
 from vbi.ros.ros_env import DOMAIN_ID_RANGE, STOP_SIGNALS, fastdds_profile, record_stop_signal
@@ -355,23 +356,27 @@ class VbiNode(Node):
         if given, does a slice of pending work between spins and returns whether more is pending."""
         if condition():
             return
-        start = time.monotonic()
-        state = {"deadline": start + timeout_s, "next_log": start + 2.0, "seen": progress() if progress else None}
+        wait = Wait(timeout_s, time.monotonic(), progress() if progress else None)
 
         def step(now: float):
             if condition():
                 return True
-            if progress is not None and progress() != state["seen"]:
-                state["seen"], state["deadline"] = progress(), now + timeout_s
-            if now > state["deadline"]:
+            if progress is not None:
+                wait.progressed(progress(), now)
+            if wait.expired(now):
                 silent = " without progress" if progress else ""
                 raise NodeFailure(f"timed out after {timeout_s:g} s{silent} waiting for {waiting_for}")
-            if now > state["next_log"]:
+            if wait.report_due(now):
                 self.get_logger().info(f"waiting for {waiting_for}")
-                state["next_log"] = now + 5.0
             return BUSY if idle is not None and idle() else None
 
         self.spin_loop(step)
+
+    def spin_for(self, seconds: float) -> None:
+        """Spin for ``seconds`` (the last messages' acknowledgements, a peer's last status)."""
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.spin_executor.spin_once(timeout_sec=0.05)
 
     def wait_until_recorded(self, producer: str, timeout_s: float) -> None:
         """With a recorder running (``self.recorder_topics`` set from its status), spin until its status lists
@@ -385,12 +390,12 @@ class VbiNode(Node):
         except NodeFailure as failure:
             self.get_logger().warning(str(failure))
 
-    def final_flush_s(self) -> float:
+    def final_flush_s(self, step_timeout_s: float) -> float:
         """The wait for acknowledgements at a run's end: :meth:`flush_budget_s` from the longer of this node's
         ``step_timeout_s`` and the recorder's default ``finish_timeout_s`` (the silence a recorder waits through for
         missing messages): a recorder still draining 300 topics is not cut off by a short lockstep timeout."""
         finish_s = NODE_PARAMETERS["recorder_node"]["finish_timeout_s"].default
-        return self.flush_budget_s(max(self.step_timeout_s, finish_s))
+        return self.flush_budget_s(max(step_timeout_s, finish_s))
 
     def flush_budget_s(self, base_s: float) -> float:
         """How long to wait for acknowledgements: ``base_s`` plus 0.1 ms per message published (several times what
@@ -424,3 +429,54 @@ class VbiNode(Node):
         """Release resources (files, the latency request); called on every exit path."""
         if self.latency_request is not None:
             self.latency_request.close()
+
+
+class ProducerNode(VbiNode):
+    """A node that produces a run's streams (the bridge and vehicle nodes): the recorder's word on what it records,
+    the counts of what it published, and its exit after a stop or a failure: its final status
+    (:meth:`final_status`), the flush of its publishers but ``flush_skip``, its summary (:meth:`summary`) written
+    to ``summary_path``."""
+
+    def __init__(self, name: str):
+        super().__init__(name)
+        self.published: dict[str, int] = {}
+        self.summary_path = ""
+        self.flush_skip: tuple = ()
+        self.queue: PublishQueue | None = None  # the committed samples on their way to the streams
+        self.streams_ready = True  # whether the streams have the subscribers they wait for
+        self.eager_publish = False  # whether committed samples go out at once (paced to the wall clock)
+
+    def note_recorder(self, status: dict) -> bool:
+        """A recorder's ``recording`` status: the topics it records and the producers it has the end status of.
+        Returns whether it is the first such status seen."""
+        if status.get("node") != "recorder" or status.get("state") != "recording":
+            return False
+        first = self.recorder_topics is None
+        self.recorder_topics = set(status.get("topics", []))
+        self.recorder_ended = set(status.get("ended", []))
+        return first
+
+    def publish_committed(self, force: bool = False) -> bool:
+        """Publish committed samples (:class:`PublishQueue`) once the batch is due (or ``force``d, or at once with
+        ``eager_publish``), at most a slice per call unless ``force``d, so that the next lockstep message is handled
+        between slices; nothing before ``streams_ready``. Returns whether samples are still pending."""
+        return self.queue.publish(force=force, eager=self.eager_publish) if self.streams_ready else False
+
+    def final_status(self, state: str, reason: str) -> None:
+        """Publish what was committed, then the final status of an interrupted or failed run."""
+        raise NotImplementedError
+
+    def summary(self) -> dict:
+        raise NotImplementedError
+
+    def interrupted(self, number: int) -> int:
+        self.final_status("interrupted", f"signal {number}")
+        self.flush_publishers(self.flush_budget_s(2.0), skip=self.flush_skip)
+        write_summary(self.summary_path, self.summary())
+        return super().interrupted(number)
+
+    def failed(self, reason: str) -> int:
+        self.final_status("failed", reason)
+        write_summary(self.summary_path, {**self.summary(), "reason": reason})
+        self.flush_publishers(self.flush_budget_s(1.0), skip=self.flush_skip)
+        return 1

@@ -15,7 +15,8 @@ The messages are written and read as their CDR bytes (``Publisher.publish(bytes)
 encoding puts the arrays straight into the serialised message and decoding reads them in place, instead of
 converting a Python message with thousands of floats (about half the cost of a W = 1 round trip;
 bench/README.md). The layout is plain CDR (XCDR1) of ``sensor_msgs/JointState``, checked byte for byte against
-rclpy's serializer in the tests; a node may still receive messages from any publisher of the type.
+rclpy's serializer in the tests; a node may still receive messages from any publisher of the type. The bridge's
+topics of each vehicle are :class:`VehicleLinks`.
 """
 
 from __future__ import annotations
@@ -25,11 +26,13 @@ import struct
 from functools import lru_cache
 
 import numpy as np
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from vbi.protocol import Commit, Deflection, Finish, Hello, Loads, Message
-from vbi.ros.common import NANOSECONDS
-from vbi_common.conventions import LockstepKey
+from vbi.ros.common import NANOSECONDS, ros_qos
+from vbi_common.conventions import Conventions, LockstepKey
 
 _LITTLE_ENDIAN_CDR = b"\x00\x01\x00\x00"
 
@@ -239,3 +242,36 @@ def decode_hello(status: dict, scenario_hash: str) -> Hello | None:
                      names, loads)
     except (KeyError, TypeError, ValueError):
         return None
+
+
+class VehicleLinks:
+    """The bridge's lockstep topics of each vehicle (docs/protocol.md): its deflection and road publishers and its
+    loads subscription, which calls ``on_loads(vehicle, raw)``; with the QoS of msg_config/topics.yaml."""
+
+    def __init__(self, node: Node, conventions: Conventions, tyre_names: dict[str, list[str]], on_loads):
+        self.tyre_names = tyre_names
+        self.deflection, self.road, self.loads = {}, {}, {}
+        for name in tyre_names:
+            spec = conventions.lockstep_topic("deflection", name)
+            self.deflection[name] = node.create_publisher(JointState, spec.topic, ros_qos(conventions.qos(spec)))
+            spec = conventions.lockstep_topic("road", name)
+            self.road[name] = node.create_publisher(JointState, spec.topic, ros_qos(conventions.qos(spec)))
+            spec = conventions.lockstep_topic("loads", name)
+            self.loads[name] = node.create_subscription(JointState, spec.topic,
+                                                        lambda raw, vehicle=name: on_loads(vehicle, raw),
+                                                        ros_qos(conventions.qos(spec)), raw=True)
+
+    def matched(self) -> bool:
+        """Every vehicle's deflection topic has its subscriber and its loads topic its publisher."""
+        return all(self.deflection[name].get_subscription_count() >= 1 and self.loads[name].get_publisher_count() >= 1
+                   for name in self.tyre_names)
+
+    def send(self, messages: list[Message], clock: MessageClock) -> None:
+        """Publish the session's messages on their vehicles' deflection topics (:func:`encode_message`)."""
+        for message in messages:
+            self.deflection[message.vehicle].publish(encode_message(message, self.tyre_names[message.vehicle], clock))
+
+    def publish_road(self, messages: dict[str, bytes]) -> None:
+        """Publish each vehicle's road message (:func:`vbi.ros.handshake.run_road`) on its latched road topic."""
+        for name, message in messages.items():
+            self.road[name].publish(message)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 from rclpy.node import Node
 
 from vbi.ros.common import declare
@@ -16,3 +18,9 @@ def declare_from_table(node: Node, table: str, name: str):
     if parameter.choices:
         parameter.check(value, f"parameter {name}")
     return value
+
+
+def declare_table(node: Node, table: str) -> SimpleNamespace:
+    """Declare every parameter of node ``table`` in the order of the table (:func:`declare_from_table`); their
+    values as attributes named like the parameters (docs/nodes.md)."""
+    return SimpleNamespace(**{name: declare_from_table(node, table, name) for name in NODE_PARAMETERS[table]})

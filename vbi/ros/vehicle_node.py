@@ -20,15 +20,16 @@ import time
 import uuid
 
 import numpy as np
-from sensor_msgs.msg import Imu, JointState
+from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from vbi.measurement import NonFiniteMeasurement, VehicleSamples
+from vbi.node_timing import Pacer, Ticker
 from vbi.ros.batch_serializer import PUBLISH_SLICE_STEPS
 from vbi.ros.common import (
     NodeFailure,
+    ProducerNode,
     PublishQueue,
-    VbiNode,
     awaited_subscribers,
     resolve_config_path,
     ros_qos,
@@ -37,11 +38,11 @@ from vbi.ros.common import (
     write_summary,
 )
 from vbi.ros.lockstep import MessageClock, decode_message, decode_status, encode_message, hello_status, status_message
-from vbi.ros.parameters import declare_from_table
+from vbi.ros.parameters import declare_table
 from vbi.ros.streams import SampleStreams
 from vbi.traffic_model import build_traffic_model, first_contact_loss
 from vbi.vehicle_client import VehicleClient, VehicleCommit
-from vbi_common.conventions import IMU_STREAM_DOFS, load_conventions, vehicle_streams
+from vbi_common.conventions import load_conventions
 from vbi_common.crossing import plan_traffic
 from vbi_common.errors import InputError
 from vbi_common.scenario import load_scenario, with_overrides
@@ -51,36 +52,22 @@ from vehicle_sim.crossing import traffic_surface
 HELLO_INTERVAL_S = 0.5
 
 
-def stream_template(stream: str, vehicle: str, dof_names, tyre_names: list[str]) -> tuple:
-    """A stream's message template and its varying fields: an Imu per body or axle (vertical acceleration, roll
-    and pitch rates; no orientation estimate), a JointState of the DOFs or of the tyres (q, q', q'' or u, u', N)."""
-    if stream in IMU_STREAM_DOFS:
-        template = Imu()
-        template.header.frame_id = f"{vehicle}/{stream}"
-        template.orientation_covariance[0] = -1.0
-        return template, ["linear_acceleration.z", "angular_velocity.x", "angular_velocity.y"]
-    names = list(dof_names) if stream == "dofs" else tyre_names
-    template = JointState()
-    template.header.frame_id = vehicle if stream == "dofs" else "deck"
-    template.name = names
-    template.position, template.velocity, template.effort = ([0.0] * len(names) for _ in range(3))
-    return template, [f"{array}[{index}]" for array in ("position", "velocity", "effort")
-                      for index in range(len(names))]
-
-
-class VehicleNode(VbiNode):
+class VehicleNode(ProducerNode):
     label = "vehicle_node"
 
     def __init__(self):
         super().__init__("vehicle_node")
-        settings = self._declare_parameters()
-        if "/" in self.expected_run_id:
-            raise InputError(f"parameter run_id must not contain '/', got {self.expected_run_id!r}")
-        scenario = load_scenario(resolve_config_path(settings["scenario"]))
+        self.parameters = settings = declare_table(self, "vehicle_node")
+        self.hold_low_latency(settings.low_latency)
+        self.pin_cpu(settings.cpu)
+        self.summary_path = settings.summary_path
+        if "/" in self.parameters.run_id:
+            raise InputError(f"parameter run_id must not contain '/', got {self.parameters.run_id!r}")
+        scenario = load_scenario(resolve_config_path(settings.scenario))
         self.scenario_hash = scenario.content_hash()
-        road_changes = {} if settings["road"] == "scenario" else {"surface": settings["road"]}
-        if settings["seed"] >= 0:
-            road_changes["seed"] = settings["seed"]
+        road_changes = {} if settings.road == "scenario" else {"surface": settings.road}
+        if settings.seed >= 0:
+            road_changes["seed"] = settings.seed
         self.scenario = with_overrides(scenario, road=road_changes)
         self._build_vehicle(settings)
         self.clock = MessageClock(self.plan.start_time_s, self.plan.time_step_s)
@@ -89,36 +76,17 @@ class VehicleNode(VbiNode):
         self.queue = PublishQueue(self._commit_rows, self._publish_rows,
                                   PUBLISH_SLICE_STEPS // self.scenario.sensor_decimation + 1)
         self.bridge_state: dict | None = None
-        self.recorder_topics: set[str] | None = None  # what a running recorder announced it records
         self.bridge_saw_recorder: bool | None = None  # the bridge's word on a recorder, in its accepted status
-        self.streams_ready = False  # the streams have the subscribers they wait for: committed samples may go out
-        self.published: dict[str, int] = {}
+        self.streams_ready = False  # until the stream subscribers are there (_wait_for_stream_subscribers)
         self.stream_publish_s = 0.0
         self.contact_loss: dict | None = None
         self.last_message = time.monotonic()
         self.instance = uuid.uuid4().hex  # names this node's hellos: a rejection echoes it
         self.state = "hello"
 
-    def _declare_parameters(self) -> dict:
-        """The node's parameters (docs/nodes.md), in the order of the table: the node's settings as attributes,
-        those that choose the vehicle and its road returned."""
-        settings = {name: declare_from_table(self, "vehicle_node", name)
-                    for name in ("scenario", "vehicle", "speed_m_s", "road", "seed")}
-        self.expected_run_id = declare_from_table(self, "vehicle_node", "run_id")
-        self.step_timeout_s = declare_from_table(self, "vehicle_node", "step_timeout_s")
-        self.hold_low_latency(declare_from_table(self, "vehicle_node", "low_latency"))
-        self.pin_cpu(declare_from_table(self, "vehicle_node", "cpu"))
-        self.startup_timeout_s = declare_from_table(self, "vehicle_node", "startup_timeout_s")
-        for name in ("integration_method", "vehicle_damping_scale"):
-            settings[name] = declare_from_table(self, "vehicle_node", name)
-        self.real_time_factor = declare_from_table(self, "vehicle_node", "real_time_factor")
-        self.summary_path = declare_from_table(self, "vehicle_node", "summary_path")
-        self.wait_for_subscribers = declare_from_table(self, "vehicle_node", "wait_for_subscribers")
-        return settings
-
-    def _build_vehicle(self, settings: dict) -> None:
+    def _build_vehicle(self, settings) -> None:
         """This node's vehicle of the traffic, the traffic's plan and its vehicle half on the run's road."""
-        name, speed = settings["vehicle"], settings["speed_m_s"]
+        name, speed = settings.vehicle, settings.speed_m_s
         traffic = self.scenario.vehicles(speed)
         names = [entry.name for entry in traffic]
         if not name and len(names) > 1:
@@ -128,7 +96,7 @@ class VehicleNode(VbiNode):
         if self.name not in names:
             raise InputError(f"parameter vehicle: must be one of {', '.join(names)}, got {self.name!r}")
         self.index = names.index(self.name)
-        model = build_traffic_model(self.scenario, settings["vehicle_damping_scale"], settings["integration_method"])
+        model = build_traffic_model(self.scenario, settings.vehicle_damping_scale, settings.integration_method)
         self.vehicle = model.vehicles[self.index]
         motions = model.motions(speed)
         self.motion = motions[self.index]
@@ -139,35 +107,30 @@ class VehicleNode(VbiNode):
         self.tyre_names = [tyre.name for tyre in self.vehicle.tyres]
 
     def _create_topics(self) -> None:
-        """The status topic, this vehicle's loads and deflection topics, its streams (:func:`vehicle_streams`)."""
+        """The status topic, this vehicle's loads and deflection topics, its streams."""
         conventions = load_conventions()
         lockstep = conventions.lockstep
         qos = lambda spec: ros_qos(conventions.qos(spec))  # noqa: E731
         self.status_pub = self.create_publisher(String, lockstep.status.topic, qos(lockstep.status))
         spec = conventions.lockstep_topic("loads", self.name)
         self.loads_pub = self.create_publisher(JointState, spec.topic, qos(spec))
+        self.flush_skip = (self.loads_pub,)  # the lockstep's answers are not waited for at the end
         spec = conventions.lockstep_topic("deflection", self.name)
         self.deflection_sub = self.create_subscription(JointState, spec.topic, self.on_deflection, qos(spec), raw=True)
         self.create_subscription(String, lockstep.status.topic, self.on_status, qos(lockstep.status))
-        self.streams = SampleStreams(self)
-        for stream in vehicle_streams(self.vehicle.dof_names):
-            spec = conventions.vehicle_stream(self.name, stream)
-            self.streams.add(stream, *stream_template(stream, self.name, self.vehicle.dof_names, self.tyre_names),
-                             spec.topic, qos(spec))
+        self.streams = SampleStreams.of_vehicle(self, conventions, self.name, self.vehicle.dof_names, self.tyre_names)
 
     # --- wiring ----------------------------------------------------------------------------------------
     def on_status(self, message: String) -> None:
         status = decode_status(message)
         if status is None:
             return
-        if status.get("node") == "recorder" and status.get("state") == "recording":
-            self.recorder_topics = set(status.get("topics", []))
-            self.recorder_ended = set(status.get("ended", []))
+        self.note_recorder(status)
         if status.get("node") != "bridge" or status.get("scenario_hash") not in (None, self.scenario_hash):
             if status.get("node") == "bridge" and self.client is None:
                 raise NodeFailure("the bridge node loaded a different scenario (hash mismatch)")
             return
-        if self.expected_run_id and status.get("run_id") != self.expected_run_id:
+        if self.parameters.run_id and status.get("run_id") != self.parameters.run_id:
             return
         if self.client is not None and status.get("run_id") != self.client.run_id:
             return
@@ -207,14 +170,7 @@ class VehicleNode(VbiNode):
         self.last_message = time.monotonic()
         for answer in self.client.handle(message):
             self.loads_pub.publish(encode_message(answer, self.tyre_names, self.clock))
-        self._publish_committed()
-
-    def _publish_committed(self, force: bool = False) -> bool:
-        """Publish committed samples (:class:`PublishQueue`) once the batch is due (or ``force``d), at most
-        :data:`PUBLISH_SLICE_STEPS` solver steps per call unless ``force``d, so that the next deflection is answered
-        between slices. Returns whether samples are still pending. Nothing goes out before the streams have their
-        subscribers (run)."""
-        return self.queue.publish(force=force) if self.streams_ready else False
+        self.publish_committed()
 
     # --- main loop -------------------------------------------------------------------------------------
     def _joined(self) -> bool:
@@ -226,19 +182,19 @@ class VehicleNode(VbiNode):
         self._join_run()
         self.state = "running"
         started = time.monotonic()
-        remaining = (self.plan.step_count * self.plan.time_step_s / self.real_time_factor
-                     if self.real_time_factor else 0.0)
+        timeout_s = self.parameters.step_timeout_s + \
+            Pacer(self.parameters.real_time_factor).wall_duration_s(self.plan.step_count * self.plan.time_step_s)
         try:
-            self.spin_until(lambda: self.client.state == "finished", self.step_timeout_s + remaining,
+            self.spin_until(lambda: self.client.state == "finished", timeout_s,
                             "the bridge node's next deflection", progress=self._lockstep_progress,
-                            idle=self._publish_committed)
+                            idle=self.publish_committed)
         except NodeFailure as failure:
             raise NodeFailure(f"lost the bridge node: {failure}") from None
-        self._publish_committed(force=True)
+        self.publish_committed(force=True)
         solve_wall_s = time.monotonic() - started
         # the bridge still publishes (and flushes) its last samples: a recorder busy with them acknowledges this
         # node's streams late, so its own flush waits for the bridge's end
-        self.spin_until(lambda: (self.bridge_state or {}).get("state") == "finished", self.step_timeout_s + remaining,
+        self.spin_until(lambda: (self.bridge_state or {}).get("state") == "finished", timeout_s,
                         "the bridge node to finish", progress=self.bridge_progress)
         self._finish(wall_start, solve_wall_s)
         return 0
@@ -246,27 +202,25 @@ class VehicleNode(VbiNode):
     def _join_run(self) -> None:
         """Wait for the bridge's status, hello until it accepts this vehicle, and wait for the stream subscribers
         (before the hello with wait_for_subscribers >= 0, after it with -1)."""
-        self.spin_until(lambda: self.client is not None, self.startup_timeout_s, "the bridge node's status")
-        if self.wait_for_subscribers >= 0:
+        self.spin_until(lambda: self.client is not None, self.parameters.startup_timeout_s, "the bridge node's status")
+        if self.parameters.wait_for_subscribers >= 0:
             self._wait_for_stream_subscribers()
-        last_hello = 0.0
+        hello = Ticker(HELLO_INTERVAL_S)
 
         def joined() -> bool:
-            nonlocal last_hello
-            if not self._joined() and time.monotonic() - last_hello > HELLO_INTERVAL_S:
-                last_hello = time.monotonic()
+            if not self._joined() and hello.due(time.monotonic()):
                 self._hello()
             return self._joined()
 
-        self.spin_until(joined, self.startup_timeout_s, "the bridge node to accept this vehicle",
+        self.spin_until(joined, self.parameters.startup_timeout_s, "the bridge node to accept this vehicle",
                         progress=self.bridge_progress)
-        if self.wait_for_subscribers < 0:
+        if self.parameters.wait_for_subscribers < 0:
             # whether a recorder runs is the bridge's word (it looks for one for RECORDER_DISCOVERY_S from its own
             # start, while the vehicles join), in its accepted status; the answers go out meanwhile, the streams wait
-            self.spin_until(lambda: self.bridge_saw_recorder is not None, self.startup_timeout_s,
+            self.spin_until(lambda: self.bridge_saw_recorder is not None, self.parameters.startup_timeout_s,
                             "the bridge node to start the run", progress=self.bridge_progress)
             if self.bridge_saw_recorder:
-                self.spin_until(lambda: self.recorder_topics is not None, self.startup_timeout_s,
+                self.spin_until(lambda: self.recorder_topics is not None, self.parameters.startup_timeout_s,
                                 "the recorder's status")
             self._wait_for_stream_subscribers()
 
@@ -276,9 +230,9 @@ class VehicleNode(VbiNode):
         self.status_pub.publish(status_message(node="vehicle", vehicle=self.name, state="finished",
                                                run_id=self.client.run_id, published=self.published,
                                                dropped=self.dropped_with(self.client)))
-        if not self.flush_publishers(self.final_flush_s(), skip=(self.loads_pub,)):
+        if not self.flush_publishers(self.final_flush_s(self.parameters.step_timeout_s), skip=self.flush_skip):
             self.get_logger().warning("some subscribers did not acknowledge every sample before the timeout")
-        self.wait_until_recorded(f"vehicle/{self.name}", self.step_timeout_s)
+        self.wait_until_recorded(f"vehicle/{self.name}", self.parameters.step_timeout_s)
         summary = self.summary()
         write_summary(self.summary_path, {**summary, "solve_wall_s": solve_wall_s})
         self.get_logger().info(
@@ -287,10 +241,10 @@ class VehicleNode(VbiNode):
             f"{time.monotonic() - wall_start:.1f} s (lockstep {solve_wall_s:.2f} s)")
 
     def _wait_for_stream_subscribers(self) -> None:
-        awaited, waiting = awaited_subscribers(self.streams.topics(), self.wait_for_subscribers, self.recorder_topics)
+        awaited, waiting = awaited_subscribers(self.streams.topics(), self.parameters.wait_for_subscribers,
+                                               self.recorder_topics)
         self.get_logger().info(waiting)
-        self.spin_until(lambda: subscribers_ready(awaited),
-                        self.startup_timeout_s, "the stream subscribers")
+        self.spin_until(lambda: subscribers_ready(awaited), self.parameters.startup_timeout_s, "the stream subscribers")
         self.streams_ready = True
 
     def _lockstep_progress(self):
@@ -307,24 +261,12 @@ class VehicleNode(VbiNode):
             "contact_loss": self.contact_loss,
         }
 
-    def _final_status(self, state: str, reason: str) -> None:
-        self._publish_committed(force=True)
+    def final_status(self, state: str, reason: str) -> None:
+        self.publish_committed(force=True)
         self.state = state
         self.status_pub.publish(status_message(node="vehicle", vehicle=self.name, state=state,
                                                run_id=self.client.run_id if self.client else None, reason=reason,
                                                published=self.published, dropped=self.dropped_with(self.client)))
-
-    def interrupted(self, number: int) -> int:
-        self._final_status("interrupted", f"signal {number}")
-        self.flush_publishers(self.flush_budget_s(2.0), skip=(self.loads_pub,))
-        write_summary(self.summary_path, self.summary())
-        return super().interrupted(number)
-
-    def failed(self, reason: str) -> int:
-        self._final_status("failed", reason)
-        write_summary(self.summary_path, {**self.summary(), "reason": reason})
-        self.flush_publishers(self.flush_budget_s(1.0), skip=(self.loads_pub,))
-        return 1
 
     # --- streams ---------------------------------------------------------------------------------------
     def _note_contact_loss(self, commit: VehicleCommit) -> None:
