@@ -19,6 +19,7 @@ if __name__ == "__main__":  # before the heavy imports: a signal during start-up
 import sys
 import time
 import uuid
+from functools import partial
 
 from std_msgs.msg import String
 
@@ -43,9 +44,9 @@ from vbi.ros.common import (
     PublishQueue,
     awaited_subscribers,
     resolve_config_path,
-    ros_qos,
     run_node,
     subscribers_ready,
+    topic_qos,
     write_summary,
 )
 from vbi.ros.handshake import run_road
@@ -75,7 +76,7 @@ class BridgeNode(ProducerNode):
         self.vehicle_names, self.tyre_names = self.handshake.vehicle_names, self.handshake.tyre_names
         self.run_id = self.parameters.run_id or uuid.uuid4().hex[:12]
         self.conventions = load_conventions()
-        lockstep, qos = self.conventions.lockstep, lambda spec: ros_qos(self.conventions.qos(spec))
+        lockstep, qos = self.conventions.lockstep, partial(topic_qos, self.conventions)
         self.status_pub = self.create_publisher(String, lockstep.status.topic, qos(lockstep.status))
         self.create_subscription(String, lockstep.status.topic, self.on_status, qos(lockstep.status))
         self.links = VehicleLinks(self, self.conventions, self.tyre_names, self.on_loads)  # each vehicle's topics

@@ -86,6 +86,11 @@ def ros_qos(spec: QosSpec) -> QoSProfile:
     return profile
 
 
+def topic_qos(conventions, spec) -> QoSProfile:
+    """The rclpy QoS of a topic of msg_config/topics.yaml (``conventions.qos(spec)`` as :func:`ros_qos`)."""
+    return ros_qos(conventions.qos(spec))
+
+
 def message_class(type_name: str):
     """'sensor_msgs/msg/Imu' -> the rclpy message class."""
     package, kind, name = type_name.split("/")

@@ -18,6 +18,7 @@ if __name__ == "__main__":  # before the heavy imports: a signal during start-up
 import sys
 import time
 import uuid
+from functools import partial
 
 import numpy as np
 from sensor_msgs.msg import JointState
@@ -32,9 +33,9 @@ from vbi.ros.common import (
     PublishQueue,
     awaited_subscribers,
     resolve_config_path,
-    ros_qos,
     run_node,
     subscribers_ready,
+    topic_qos,
     write_summary,
 )
 from vbi.ros.lockstep import MessageClock, decode_message, decode_status, encode_message, hello_status, status_message
@@ -110,7 +111,7 @@ class VehicleNode(ProducerNode):
         """The status topic, this vehicle's loads and deflection topics, its streams."""
         conventions = load_conventions()
         lockstep = conventions.lockstep
-        qos = lambda spec: ros_qos(conventions.qos(spec))  # noqa: E731
+        qos = partial(topic_qos, conventions)
         self.status_pub = self.create_publisher(String, lockstep.status.topic, qos(lockstep.status))
         spec = conventions.lockstep_topic("loads", self.name)
         self.loads_pub = self.create_publisher(JointState, spec.topic, qos(spec))
