@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from vbi.ros.batch_serializer import PUBLISH_BATCH_STEPS
-from vbi.ros.common import PublishQueue, awaited_subscribers, subscribers_ready
+from vbi.ros.publishing import PublishQueue, awaited_subscribers, subscribers_ready
 
 
 class FakePublisher:

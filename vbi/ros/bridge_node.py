@@ -41,17 +41,15 @@ from vbi.ros.common import (
     RECORDER_DISCOVERY_S,
     NodeFailure,
     ProducerNode,
-    PublishQueue,
-    awaited_subscribers,
     resolve_config_path,
     run_node,
-    subscribers_ready,
     topic_qos,
     write_summary,
 )
 from vbi.ros.handshake import run_road
 from vbi.ros.lockstep import MessageClock, VehicleLinks, decode_hello, decode_message, decode_status, status_message
 from vbi.ros.parameters import declare_table
+from vbi.ros.publishing import PublishQueue, awaited_subscribers, subscribers_ready
 from vbi.ros.streams import SampleStreams
 from vbi_common.conventions import load_conventions
 from vbi_common.errors import VbiError
@@ -63,10 +61,7 @@ class BridgeNode(ProducerNode):
 
     def __init__(self):
         super().__init__("bridge_node")
-        self.parameters = parameters = declare_table(self, "bridge_node")
-        self.hold_low_latency(parameters.low_latency)
-        self.pin_cpu(parameters.cpu)
-        self.summary_path = parameters.summary_path
+        parameters = self.take_parameters(declare_table(self, "bridge_node"))
         self.crossing_model, self.scenario_hash = bridge_crossing_model(
             resolve_config_path(parameters.scenario), parameters.scenario, parameters.bridge_model,
             parameters.window_steps)

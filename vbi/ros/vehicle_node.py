@@ -27,19 +27,10 @@ from std_msgs.msg import String
 from vbi.measurement import NonFiniteMeasurement, VehicleSamples
 from vbi.node_timing import Pacer, Ticker
 from vbi.ros.batch_serializer import PUBLISH_SLICE_STEPS
-from vbi.ros.common import (
-    NodeFailure,
-    ProducerNode,
-    PublishQueue,
-    awaited_subscribers,
-    resolve_config_path,
-    run_node,
-    subscribers_ready,
-    topic_qos,
-    write_summary,
-)
+from vbi.ros.common import NodeFailure, ProducerNode, resolve_config_path, run_node, topic_qos, write_summary
 from vbi.ros.lockstep import MessageClock, decode_message, decode_status, encode_message, hello_status, status_message
 from vbi.ros.parameters import declare_table
+from vbi.ros.publishing import PublishQueue, awaited_subscribers, subscribers_ready
 from vbi.ros.streams import SampleStreams
 from vbi.traffic_model import build_traffic_model, first_contact_loss
 from vbi.vehicle_client import VehicleClient, VehicleCommit
@@ -58,10 +49,7 @@ class VehicleNode(ProducerNode):
 
     def __init__(self):
         super().__init__("vehicle_node")
-        self.parameters = settings = declare_table(self, "vehicle_node")
-        self.hold_low_latency(settings.low_latency)
-        self.pin_cpu(settings.cpu)
-        self.summary_path = settings.summary_path
+        settings = self.take_parameters(declare_table(self, "vehicle_node"))
         if "/" in self.parameters.run_id:
             raise InputError(f"parameter run_id must not contain '/', got {self.parameters.run_id!r}")
         scenario = load_scenario(resolve_config_path(settings.scenario))
