@@ -10,6 +10,7 @@ import pytest
 from scipy import stats
 
 from vbi.monitor.schedule import (
+    FLOW_STREAM_KEY,
     SCHEDULED,
     flow_arrival_times_s,
     flow_speeds_m_s,
@@ -47,6 +48,16 @@ def test_constant_rate_counts_and_exponential_gaps():
     assert times.min() >= 0.0 and times.max() < duration_s and np.all(np.diff(times) >= 0.0)
     gaps = np.diff(np.concatenate(([0.0], times))) * rate_per_h / HOUR_S
     assert stats.kstest(gaps, "expon").pvalue > P_MIN
+
+
+def test_counts_are_poisson():
+    """Counts of many short windows: mean and dispersion of a Poisson law (a fixed count would fail)."""
+    rng, rate_per_h, windows, window_s = np.random.default_rng(10), 300.0, 4000, 60.0
+    counts = np.array([flow_arrival_times_s(rng, rate_per_h, window_s, 0.0).size for _ in range(windows)])
+    mean = rate_per_h * window_s / HOUR_S
+    assert abs(counts.mean() - mean) < SIGMAS * np.sqrt(mean / windows)
+    dispersion = np.sum((counts - mean) ** 2) / mean
+    assert P_MIN < stats.chi2.cdf(dispersion, windows) < 1.0 - P_MIN
 
 
 def test_daily_profile_counts_per_clock_hour():
@@ -201,3 +212,18 @@ def test_streams_are_independent():
     for before, after in zip(columns(table, theirs)[:4], columns(new_mix, other)[:4]):
         np.testing.assert_array_equal(before, after)
     assert not np.array_equal(table.variant[theirs], new_mix.variant[other])
+
+
+def test_streams_follow_the_documented_rule():
+    """Flow f's arrivals, speeds and variants from default_rng([seed, FLOW_STREAM_KEY, f, 0 | 1 | 2])."""
+    seed, flows, duration_s = 21, [flow(), flow(vehicles_per_hour=600.0, min_headway_s=0.0)], HOUR_S
+    table = flow_vehicles(seed, flows, duration_s, 0.0)
+    for index, entry in enumerate(flows):
+        arrivals_rng, speeds_rng, variants_rng = (np.random.default_rng([seed, FLOW_STREAM_KEY, index, purpose])
+                                                  for purpose in range(3))
+        times = push_back(flow_arrival_times_s(arrivals_rng, entry["vehicles_per_hour"], duration_s, 0.0),
+                          entry["min_headway_s"], duration_s)
+        rows = table.flow_index == index
+        np.testing.assert_array_equal(table.entry_time_s[rows], times)
+        np.testing.assert_array_equal(table.speed_m_s[rows], flow_speeds_m_s(speeds_rng, times.size, SPEED))
+        np.testing.assert_array_equal(table.variant[rows], flow_variants(variants_rng, times.size, entry["mix"]))
