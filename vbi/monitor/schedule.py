@@ -194,7 +194,7 @@ def flow_variants(rng: np.random.Generator, count: int, mix: Mapping[str, float]
     rng : numpy.random.Generator
         The flow's variants stream (:attr:`Purpose.VARIANTS`).
     count : int
-        The number of vehicles.
+        How many variants to draw, one per vehicle of the flow.
     mix : mapping
         Variant name → probability (the timeline's schema checks they sum to 1; they are divided by their sum here
         only to absorb rounding), in the file's order.
