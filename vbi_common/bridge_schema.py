@@ -8,7 +8,13 @@ from typing import Annotated, Literal
 from pydantic import Field, field_validator, model_validator
 
 from vbi_common.choices import DAMPING_KIND
-from vbi_common.scenario_limits import MAX_DAMAGE_REGIONS, MAX_LONGITUDINAL_TERMS, MAX_TRANSVERSE_TERMS
+from vbi_common.scenario_limits import (
+    MAX_DAMAGE_REGIONS,
+    MAX_DECK_TEMPERATURE_C,
+    MAX_LONGITUDINAL_TERMS,
+    MAX_TRANSVERSE_TERMS,
+    MIN_DECK_TEMPERATURE_C,
+)
 from vbi_common.schema_types import FiniteFloat, PositiveFloat, Strict
 
 
@@ -110,8 +116,8 @@ class Temperature(Strict):
     """A uniform deck temperature: E(T) = E (1 + modulus_coefficient_per_c (deck_c - reference_c)); the default
     coefficient 0 changes nothing."""
 
-    reference_c: float = Field(20.0, ge=-100.0, le=100.0, allow_inf_nan=False)
-    deck_c: float = Field(20.0, ge=-100.0, le=100.0, allow_inf_nan=False)
+    reference_c: float = Field(20.0, ge=MIN_DECK_TEMPERATURE_C, le=MAX_DECK_TEMPERATURE_C, allow_inf_nan=False)
+    deck_c: float = Field(20.0, ge=MIN_DECK_TEMPERATURE_C, le=MAX_DECK_TEMPERATURE_C, allow_inf_nan=False)
     modulus_coefficient_per_c: float = Field(0.0, ge=-0.05, le=0.05, allow_inf_nan=False)
 
     @property

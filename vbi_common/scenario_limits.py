@@ -19,3 +19,7 @@ MAX_TRAFFIC_VEHICLES = 32
 MAX_ENTRY_TIME_S = 3600.0
 #: Most DOFs of a ``linear`` vehicle.
 MAX_LINEAR_DOFS = 200
+#: Range of a deck temperature and of its reference [degC] (the scenario's temperature, a monitoring profile).
+MIN_DECK_TEMPERATURE_C, MAX_DECK_TEMPERATURE_C = -100.0, 100.0
+#: Longest interval a monitoring timeline holds the deck temperature (and so E(T)) constant [s].
+MAX_TEMPERATURE_INTERVAL_S = 60.0
