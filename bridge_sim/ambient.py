@@ -24,6 +24,7 @@ for the band [0.5, 50] Hz, after which the impulse response's remaining energy i
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -34,6 +35,9 @@ from vbi_common.errors import InputError
 
 BLOCK_DURATION_S = 60.0
 """The duration of one block of the noise (the last block of a range is generated whole)."""
+
+BLOCKS_KEPT = 4
+"""Filtered blocks an ambient load keeps (a record's stretches ask for them in time order)."""
 
 FILTER_ORDER = 4
 """Order of the Butterworth band-pass's low-pass prototype (8 poles: a roll-off of 24 dB per octave at each edge)."""
@@ -120,14 +124,14 @@ class AmbientLoad:
         return int(np.ceil(np.log(TRANSIENT_TOLERANCE) / np.log(np.abs(poles).max())))
 
     def _noise_block(self, mode_count: int, block: int) -> np.ndarray:
-        """The white noise of block b for modes 0..mode_count-1, (modes, block_steps)."""
+        """The white noise of block b for modes 0..mode_count-1, (modes, block_steps): drawn in single precision
+        (twice as fast; seven digits of a random number are as random as sixteen), scaled in double."""
         sigma = np.sqrt(self.modal_force_psd_n2_per_kg_hz / (2.0 * self.time_step_s))
-        noise = np.empty((mode_count, self.block_steps))
+        noise = np.empty((mode_count, self.block_steps), dtype=np.float32)
         for mode in range(mode_count):
             generator = np.random.default_rng([self.seed, NOISE_STREAM_KEY, mode, _block_key(block)])
-            generator.standard_normal(out=noise[mode])
-        noise *= sigma
-        return noise
+            generator.standard_normal(out=noise[mode], dtype=np.float32)
+        return noise * sigma
 
     def modal_forces(self, mode_count: int, first_step: int, step_count: int) -> np.ndarray:
         """F_k at the solver steps n = first_step .. first_step + step_count - 1, the same values whatever the range.
@@ -157,18 +161,34 @@ class AmbientLoad:
         forces = np.empty((mode_count, step_count))
         if mode_count == 0 or step_count == 0:
             return forces
-        size, warmup = self.block_steps, self.warmup_steps
-        before = -(-warmup // size)
-        stop_step = first_step + step_count
-        first_block, last_block = first_step // size, (stop_step - 1) // size
-        noise = {block: self._noise_block(mode_count, block) for block in range(first_block - before, first_block)}
-        for block in range(first_block, last_block + 1):
-            noise[block] = self._noise_block(mode_count, block)
+        size, stop_step = self.block_steps, first_step + step_count
+        for block in range(first_step // size, (stop_step - 1) // size + 1):
             start = block * size
             low, high = max(first_step, start), min(stop_step, start + size)
-            history = np.concatenate([noise[index] for index in range(block - before, block + 1)], axis=1)
-            history = history[:, before * size - warmup : before * size + high - start]
-            filtered = scipy.signal.sosfilt(self.filter_sos, history, axis=-1)
-            forces[:, low - first_step : high - first_step] = filtered[:, warmup + low - start :]
-            del noise[block - before]
+            forces[:, low - first_step : high - first_step] = self.block_forces(mode_count, block)[:, low - start :
+                                                                                                   high - start]
         return forces
+
+    @functools.lru_cache(maxsize=BLOCKS_KEPT)  # noqa: B019 (a few blocks of one load: a record asks in time order)
+    def block_forces(self, mode_count: int, block: int) -> np.ndarray:
+        """F_k over block b's steps: its noise and the W steps before it filtered from rest, the warm-up dropped.
+
+        Parameters
+        ----------
+        mode_count : int
+            Modes 0..mode_count-1.
+        block : int
+            The block (steps b B .. (b + 1) B - 1).
+
+        Returns
+        -------
+        numpy.ndarray
+            (mode_count, B), read-only (kept for the next range asked).
+        """
+        size, warmup = self.block_steps, self.warmup_steps
+        before = -(-warmup // size)
+        history = np.concatenate([self._noise_block(mode_count, index) for index in range(block - before, block + 1)],
+                                 axis=1)[:, before * size - warmup :]
+        filtered = scipy.signal.sosfilt(self.filter_sos, history, axis=-1)[:, warmup:]
+        filtered.flags.writeable = False
+        return filtered

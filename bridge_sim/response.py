@@ -10,6 +10,7 @@ d/dt w(x_l(t), t) = sum_k [Phi_k(x_l) T_k' + x_l' dPhi_k/dx(x_l) T_k], go back t
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 
 import numpy as np
@@ -288,6 +289,14 @@ class BridgeSystem:
         self.path_shapes = TyrePathShapes(model, self.tyre_y_m)
         self._crossing: tuple[np.ndarray, TyreShapes] | None = None
 
+    def at_model(self, model) -> BridgeSystem:
+        """The same tyre paths with another model of the same shapes (the deck at another temperature): its modal
+        equations, the path shapes and the last crossing's shapes shared."""
+        other = copy.copy(self)
+        other.model = model
+        other.oscillators = ModalOscillators(model, self.time_step_s)
+        return other
+
     def crossing_shapes(self, tyre_x_m: np.ndarray) -> TyreShapes:
         """The shapes under the tyres at positions (batch, samples, tyres); the last answer is reused while the
         positions repeat (every road profile at one speed, every iteration of a window off the crossing plan)."""
@@ -347,13 +356,18 @@ class BridgeHalf:
     """The committed modal state of a batch of crossings; solves windows of the iteration.
 
     ``tyre_x_m`` (batch, samples, tyres), when the whole crossing's tyre positions are known in advance,
-    tabulates the shapes under the tyres once; windows whose positions match are sliced from it."""
+    tabulates the shapes under the tyres once; windows whose positions match are sliced from it. A
+    ``background`` [T, T'] (samples, 2M) over the crossing's samples is the response the deck has besides the
+    tyres' (its free vibration and other loads, e.g. :mod:`bridge_sim.ambient`): by superposition (the model is
+    linear) the tyres see its deflection added to their own response's, which the half solves from rest."""
 
-    def __init__(self, system: BridgeSystem, batch: int = 1, tyre_x_m: np.ndarray | None = None):
+    def __init__(self, system: BridgeSystem, batch: int = 1, tyre_x_m: np.ndarray | None = None,
+                 background: np.ndarray | None = None):
         self.system = system
         self.model = system.model
         self.batch = batch
         self.state = np.zeros((batch, 2 * system.model.mode_count))
+        self.background = None if background is None else np.asarray(background, dtype=float).T[None]
         self._crossing_x = None if tyre_x_m is None else np.asarray(tyre_x_m, dtype=float)
         self._crossing_shapes = None if tyre_x_m is None else system.crossing_shapes(self._crossing_x)
         self._crossing_dense: tuple[np.ndarray, np.ndarray] | None = None
@@ -392,8 +406,20 @@ class BridgeHalf:
         shapes = self.tyre_shapes(tyre_x, start)
         forces = modal_forces(shapes, tyre_loads_n)
         displacement, velocity = self.system.oscillators.propagate(state, forces)
-        deflection, rate = under_tyres(shapes, displacement, velocity, tyre_speed_m_s)
+        deflection, rate = under_tyres(shapes, *self._with_background(displacement, velocity, start),
+                                       tyre_speed_m_s)
         return BridgeWindow(displacement, velocity, forces, deflection, rate)
+
+    def _with_background(self, displacement: np.ndarray, velocity: np.ndarray,
+                         start: int | None) -> tuple[np.ndarray, np.ndarray]:
+        """T and T' (batch, modes, samples) of a window from sample ``start`` with the background added."""
+        if self.background is None:
+            return displacement, velocity
+        if start is None:
+            raise ValueError("a bridge half with a background solves windows at known samples (start)")
+        count, stop = self.mode_count, start + displacement.shape[2]
+        return (displacement + self.background[:, :count, start:stop],
+                velocity + self.background[:, count:, start:stop])
 
     def _solve_short(self, start: int, samples: int, tyre_speed_m_s, tyre_loads_n, state) -> BridgeWindow:
         """The same sums as :func:`modal_forces` and :func:`under_tyres`, in the same order, over dense shapes:
@@ -404,12 +430,13 @@ class BridgeHalf:
         loads = np.asarray(tyre_loads_n, dtype=float).transpose(0, 2, 1)[:, :, None, :]
         forces = (values * loads).sum(axis=1)
         displacement, velocity = self.system.oscillators.propagate(state, forces)
-        position = displacement[:, None]
+        seen_displacement, seen_velocity = self._with_background(displacement, velocity, start)
+        position = seen_displacement[:, None]
         deflection = (values * position).sum(axis=2)
         convective = (slopes * position).sum(axis=2)
         speed = np.asarray(tyre_speed_m_s, dtype=float)
         convective *= speed.reshape(-1, 1, 1) if speed.ndim <= 1 else speed.transpose(0, 2, 1)
-        rate = (values * velocity[:, None]).sum(axis=2) + convective
+        rate = (values * seen_velocity[:, None]).sum(axis=2) + convective
         return BridgeWindow(displacement, velocity, forces, deflection.transpose(0, 2, 1), rate.transpose(0, 2, 1))
 
     def commit(self, window: BridgeWindow) -> None:

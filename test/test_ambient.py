@@ -57,14 +57,15 @@ def test_any_range_gives_the_same_values_bit_for_bit(band_hz):
 
 def test_series_is_the_seeded_noise_through_the_band_pass_continuously():
     """The documented definition rebuilt here: block b of mode k is sqrt(S_F / (2 dt)) times standard normals of
-    default_rng([seed, NOISE_STREAM_KEY, k, 2 b + 1 (b >= 0) or -2 b]); one filter run over all blocks from far back
-    agrees with the block-wise series up to rounding (the warm-up's transient is below 1e-12)."""
+    default_rng([seed, NOISE_STREAM_KEY, k, 2 b + 1 (b >= 0) or -2 b]), drawn in single precision; one filter run
+    over all blocks from far back agrees with the block-wise series up to rounding (the warm-up's transient is
+    below 1e-12)."""
     load = ambient(band_hz=(0.5, 20.0), time_step_s=0.01)
     size, modes = load.block_steps, 3
     sigma = np.sqrt(load.modal_force_psd_n2_per_kg_hz / (2.0 * 0.01))
     blocks = range(-3, 3)
     noise = np.concatenate([[np.random.default_rng([11, NOISE_STREAM_KEY, k, 2 * b + 1 if b >= 0 else -2 * b])
-                             .standard_normal(size) for k in range(modes)] for b in blocks], axis=1)
+                             .standard_normal(size, dtype=np.float32) for k in range(modes)] for b in blocks], axis=1)
     band_pass = scipy.signal.butter(FILTER_ORDER, [0.5, 20.0], btype="bandpass", fs=100.0, output="sos")
     continuous = scipy.signal.sosfilt(band_pass, sigma * noise, axis=-1)[:, 3 * size :]
     blockwise = load.modal_forces(modes, 0, 3 * size)

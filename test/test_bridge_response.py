@@ -75,6 +75,8 @@ def test_short_windows_sum_like_long_ones(paper_scenario):
         speed = np.full((1, 3, 4), 20.0)
         short = half.solve(x, speed, loads, start, initial_state=state)
         long = half.solve(x, speed, loads, None, initial_state=state)  # evaluated along the tyres, per tyre
-        assert np.array_equal(short.deflection_m, long.deflection_m)
-        assert np.array_equal(short.deflection_rate_m_s, long.deflection_rate_m_s)
-        assert np.array_equal(short.final_state, long.final_state)
+        # The same sums in the same order; numpy's vector loops may still round one product's last bit
+        # differently on some CPUs (seen: 4e-22 on a rate of 1e-6 on an AMD EPYC), so equal to 1e-14 of the scale.
+        for mine, theirs in ((short.deflection_m, long.deflection_m), (short.deflection_rate_m_s,
+                             long.deflection_rate_m_s), (short.final_state, long.final_state)):
+            assert np.abs(mine - theirs).max() <= 1e-14 * np.abs(theirs).max()

@@ -106,6 +106,10 @@ class BridgeSession:
         L, to commit the free-vibration tail at once.
     tyre_names : dict, optional
         Vehicle -> its tyre names, checked against each hello's.
+    half : object, optional
+        What solves and commits the windows, as :class:`bridge_sim.response.BridgeHalf` (default: one on
+        ``system``, from rest; a monitoring timeline's changes state and carries a background,
+        :class:`vbi.monitor.group.TimelineBridgeHalf`).
 
     Raises
     ------
@@ -117,7 +121,8 @@ class BridgeSession:
                  tyre_speed_m_s: np.ndarray, vehicles: list[str], tyre_slices: list[slice],
                  windows: list[tuple[int, int]], tolerance: float, max_iterations: int,
                  on_commit: Callable[[BridgeCommit], None] | None = None, window_parts: int = 1,
-                 deck_length_m: float | None = None, tyre_names: dict[str, list[str]] | None = None):
+                 deck_length_m: float | None = None, tyre_names: dict[str, list[str]] | None = None,
+                 half: BridgeHalf | None = None):
         if not (tolerance > 0 and np.isfinite(tolerance)):
             raise InputError(f"tolerance must be positive, got {tolerance}")
         if max_iterations < 1:
@@ -126,7 +131,7 @@ class BridgeSession:
             raise InputError(f"window_parts must be at least 1, got {window_parts}")
         self.run_id, self.scenario_hash = run_id, scenario_hash
         self.tyre_x_m = np.asarray(tyre_x_m, dtype=float)
-        self.half = BridgeHalf(system, 1, self.tyre_x_m[None])  # the bridge half solves a batch: of this event
+        self.half = half or BridgeHalf(system, 1, self.tyre_x_m[None])  # it solves a batch: of this event
         self.tyre_speed_m_s = np.broadcast_to(np.asarray(tyre_speed_m_s, dtype=float), tyre_x_m.shape[1:]).copy()
         self.vehicles = list(vehicles)
         self.slices = dict(zip(self.vehicles, tyre_slices))

@@ -161,8 +161,8 @@ def _study_error(error: ValidationError, source: str, factors: tuple[Factor, ...
     return ScenarioError(f"{source}: {first}{more}")
 
 
-def _scenario_path(study_path: Path, text: str) -> Path:
-    """The study's scenario: relative to the study file, or a name in msg_config/."""
+def scenario_path(study_path: Path, text: str) -> Path:
+    """The scenario a study (or timeline) file names: relative to that file, or a name in msg_config/."""
     path = Path(text)
     if not path.is_absolute():
         path = study_path.resolve().parent / path
@@ -180,16 +180,16 @@ def _scenario_path(study_path: Path, text: str) -> Path:
 
 def _base_scenario(spec: StudyFile, path: Path, source: str) -> Scenario:
     """The study's scenario, of one vehicle, its road made rough (the road profiles are a factor)."""
-    scenario_path = _scenario_path(path, spec.scenario)
+    found = scenario_path(path, spec.scenario)
     try:
-        scenario = load_scenario(scenario_path)
+        scenario = load_scenario(found)
     except ScenarioError as error:
         raise ScenarioError(f"{source}: scenario: {error}") from None
     if scenario.traffic is not None or scenario.vehicle is None:
-        raise ScenarioError(f"{source}: scenario: {scenario_path} has a traffic; a study needs a scenario with one "
+        raise ScenarioError(f"{source}: scenario: {found} has a traffic; a study needs a scenario with one "
                             "vehicle: (its speeds are the factor speed_m_s)")
     if scenario.road.surface == "csv":
-        raise ScenarioError(f"{source}: scenario: {scenario_path} has road.surface csv (one measured profile); a "
+        raise ScenarioError(f"{source}: scenario: {found} has road.surface csv (one measured profile); a "
                             "study generates rough roads (factors.road_profiles): use smooth or rough")
     try:
         return parse_scenario(deep_merge(scenario.model_dump(), {"road": {"surface": "rough"}}), source)
