@@ -25,6 +25,7 @@ from vbi.commands.arguments import (
 from vbi.commands.campaign import command_campaign
 from vbi.commands.dataset import command_dataset
 from vbi.commands.modes import command_modes, command_vehicle_modes
+from vbi.commands.monitor import command_monitor
 from vbi.commands.road import command_road
 from vbi.commands.ros_tools import command_bag_repair, command_export, command_run
 from vbi.commands.simulate import command_simulate
@@ -154,6 +155,27 @@ def build_parser() -> argparse.ArgumentParser:
     dataset.add_argument("--resume", action="store_true", help="continue the store the same study made: only "
                          "the blocks not completed are run")
     dataset.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    monitor = _command(
+        commands, "monitor", command_monitor,
+        "a timeline of traffic, ambient vibration, temperature and damage to one continuous Zarr store, on Dask",
+        "TIMELINE.yaml (docs/monitoring.md): hours of a bridge under traffic flow (Poisson arrivals per lane) and "
+        "scheduled vehicles, an ambient load, a daily temperature cycle and damage events, solved record by record "
+        "(the records in parallel, joined without a seam) into one Zarr v3 store: every sensor point's "
+        "displacement, velocity and acceleration over time, with the ground truth of every vehicle (its static "
+        "axle loads), every state interval (its temperature and modes) and every event. Runs on a local Dask "
+        "cluster of --workers processes, or on the Dask cluster at --scheduler. Ctrl-C keeps the records "
+        "completed and exits 130; --resume finishes it. Exit 1 if a record failed (the store's record_error).",
+        scenario=None,
+    )
+    monitor.add_argument("timeline", metavar="TIMELINE.yaml", help="timeline file (scenario, seed, duration_s, "
+                         "record_s, vehicles, traffic_flow, scheduled, ambient, temperature, events)")
+    monitor.add_argument("--out", required=True, metavar="DIR.zarr", help="the store to write (must not exist "
+                         "unless --resume)")
+    add_execution_options(monitor, "(they must reach --out; default: a local cluster on 127.0.0.1)", "the cores")
+    monitor.add_argument("--resume", action="store_true", help="continue the store the same timeline made: only "
+                         "the records not completed are run")
+    monitor.add_argument("--quiet", action="store_true", help="no progress bar")
 
     from vbi.ros.run_nodes import default, run_node
 
