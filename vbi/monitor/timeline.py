@@ -106,7 +106,7 @@ class Timeline:
 def _whole(value: float, unit: float, where: str, what: str, source: str) -> None:
     count = value / unit
     if abs(count - round(count)) > WHOLE_TOLERANCE * max(1.0, count) or round(count) < 1:
-        raise ScenarioError(f"{source}: {where} must be a whole number of {what} ({unit:g} s), got {value:g}")
+        raise ScenarioError(f"{source}: {where} must be a whole number of {what} ({unit:g} s), got {value:.12g}")
 
 
 def _vehicle_file(timeline_path: Path, text: str) -> Path:
@@ -194,18 +194,20 @@ def _check_sizes(spec: TimelineFile, scenario: Scenario, source: str) -> None:
 
 def _check_profile(timeline: Timeline, source: str) -> None:
     """A temperature profile read, covering the timeline, with a positive modulus over its range."""
-    from vbi.monitor.temperature import check_profile_covers, load_temperature_profile
+    from vbi.monitor.temperature import PROFILE_FIELD, check_profile_covers, load_temperature_profile
     from vbi.monitor.timeline_schema import check_modulus_factor
 
     if timeline.profile_path is None:
         return
-    profile = load_temperature_profile(timeline.profile_path)
     try:
+        profile = load_temperature_profile(timeline.profile_path)
         check_profile_covers(profile, timeline.spec.duration_s)
         for deck_c in (float(profile.deck_c.min()), float(profile.deck_c.max())):
             check_modulus_factor(timeline.spec.temperature, deck_c)
     except (ScenarioError, ValueError) as error:
-        raise ScenarioError(f"{source}: temperature.profile_csv: {error}") from None
+        message = str(error)
+        field = "" if message.startswith(f"{PROFILE_FIELD}: ") else f"{PROFILE_FIELD}: "
+        raise ScenarioError(f"{source}: {field}{message}") from None
 
 
 def _scenario(spec: TimelineFile, path: Path, source: str) -> Scenario:

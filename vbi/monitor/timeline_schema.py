@@ -38,7 +38,6 @@ MIX_SUM_TOLERANCE = 1e-9
 Direction = Literal["+x", "-x"]
 Speed = Annotated[float, Field(ge=MIN_SPEED_M_S, le=MAX_SPEED_M_S, allow_inf_nan=False)]
 Celsius = Annotated[float, Field(ge=MIN_DECK_TEMPERATURE_C, le=MAX_DECK_TEMPERATURE_C, allow_inf_nan=False)]
-Rate = Annotated[float, Field(ge=0.0, le=MAX_VEHICLES_PER_HOUR, allow_inf_nan=False)]
 
 
 class SpeedDistribution(Strict):
@@ -63,7 +62,7 @@ class TrafficFlow(Strict):
 
     lane_offset_m: NonNegativeFloat
     direction: Direction = "+x"
-    vehicles_per_hour: Rate | list[Rate]
+    vehicles_per_hour: float | list[float]
     mix: dict[Annotated[str, Field(pattern=VARIANT_NAME)], Annotated[float, Field(ge=0.0, le=1.0)]] = Field(
         min_length=1, max_length=MAX_VARIANTS)
     speed_m_s: SpeedDistribution
@@ -72,13 +71,16 @@ class TrafficFlow(Strict):
     @field_validator("vehicles_per_hour", mode="before")
     @classmethod
     def _rates(cls, value):
+        """One rate or 24, each 0 to MAX_VEHICLES_PER_HOUR (one message whichever form is wrong)."""
         if isinstance(value, list) and len(value) != 24:
             raise ValueError(f"must be one rate or a list of 24 hourly rates (a daily profile), got {len(value)}")
-        if isinstance(value, int) and not isinstance(value, bool):
-            return float(value)
-        if isinstance(value, list):
-            return [float(v) if isinstance(v, int) and not isinstance(v, bool) else v for v in value]
-        return value
+        for hour, rate in enumerate(value if isinstance(value, list) else [value]):
+            number = isinstance(rate, (int, float)) and not isinstance(rate, bool)
+            if not (number and 0.0 <= rate <= MAX_VEHICLES_PER_HOUR):
+                which = f"the rate of hour {hour}" if isinstance(value, list) else "the rate"
+                raise ValueError(f"{which} must be 0 to {MAX_VEHICLES_PER_HOUR:g} vehicles/h (or give a list of 24 "
+                                 f"hourly rates), got {rate!r}")
+        return [float(rate) for rate in value] if isinstance(value, list) else float(value)
 
     @field_validator("mix", mode="before")
     @classmethod
