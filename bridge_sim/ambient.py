@@ -123,15 +123,24 @@ class AmbientLoad:
         _, poles, _ = scipy.signal.sos2zpk(self.filter_sos)
         return int(np.ceil(np.log(TRANSIENT_TOLERANCE) / np.log(np.abs(poles).max())))
 
+    @cached_property
+    def scaled_sos(self) -> np.ndarray:
+        """:attr:`filter_sos` with the noise's standard deviation sqrt(S_F / (2 dt)) folded into its first section's
+        numerator (the filter is linear: the same series, one pass over the noise fewer)."""
+        sos = self.filter_sos.copy()
+        sos[0, :3] *= np.sqrt(self.modal_force_psd_n2_per_kg_hz / (2.0 * self.time_step_s))
+        return sos
+
+    @functools.lru_cache(maxsize=BLOCKS_KEPT)  # noqa: B019 (a block is the next block's warm-up: drawn once)
     def _noise_block(self, mode_count: int, block: int) -> np.ndarray:
-        """The white noise of block b for modes 0..mode_count-1, (modes, block_steps): drawn in single precision
-        (twice as fast; seven digits of a random number are as random as sixteen), scaled in double."""
-        sigma = np.sqrt(self.modal_force_psd_n2_per_kg_hz / (2.0 * self.time_step_s))
+        """The standard normals of block b for modes 0..mode_count-1, (modes, block_steps), drawn in single
+        precision (twice as fast; seven digits of a random number are as random as sixteen), read-only."""
         noise = np.empty((mode_count, self.block_steps), dtype=np.float32)
         for mode in range(mode_count):
             generator = np.random.default_rng([self.seed, NOISE_STREAM_KEY, mode, _block_key(block)])
             generator.standard_normal(out=noise[mode], dtype=np.float32)
-        return noise * sigma
+        noise.flags.writeable = False
+        return noise
 
     def modal_forces(self, mode_count: int, first_step: int, step_count: int) -> np.ndarray:
         """F_k at the solver steps n = first_step .. first_step + step_count - 1, the same values whatever the range.
@@ -187,8 +196,8 @@ class AmbientLoad:
         """
         size, warmup = self.block_steps, self.warmup_steps
         before = -(-warmup // size)
-        history = np.concatenate([self._noise_block(mode_count, index) for index in range(block - before, block + 1)],
-                                 axis=1)[:, before * size - warmup :]
-        filtered = scipy.signal.sosfilt(self.filter_sos, history, axis=-1)[:, warmup:]
+        pieces = [self._noise_block(mode_count, index) for index in range(block - before, block + 1)]
+        pieces[0] = pieces[0][:, before * size - warmup :]
+        filtered = scipy.signal.sosfilt(self.scaled_sos, np.concatenate(pieces, axis=1), axis=-1)[:, warmup:]
         filtered.flags.writeable = False
         return filtered

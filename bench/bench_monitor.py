@@ -1,0 +1,138 @@
+"""The speed of ``vbi monitor`` (issue 24): the 1 h timeline (300 vehicles/h on one lane, 80 % cars and 20 %
+five-axle trucks, ambient load, daily temperature, a damage event at 1800 s) solved in this process on one core
+(its records one after another, :func:`vbi.monitor.record.solve_record`) against the same vehicles' crossings one
+by one (:func:`vbi.coupling.solve_events`, each vehicle alone on a deck at rest, its own crossing model per variant
+and lane), alternating, several repeats: the median of the paired ratios timeline / crossings (target <= 1.5) and
+the timeline's multiple of real time; a breakdown of one timeline run (groups, ambient forces, free runs, sensor
+samples); then the whole command ``vbi monitor --workers 2`` (a local cluster's start included). Asserts nothing.
+
+Run: .venv/bin/python bench/bench_monitor.py [REPEATS] [DURATION_S]   (default 3 repeats of the 3600 s timeline)
+"""
+
+import cProfile
+import dataclasses
+import os
+import pstats
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import yaml
+
+from vbi.coupling import build_crossing_model, solve_events
+from vbi.monitor.model import TimelineModel
+from vbi.monitor.record import solve_record
+from vbi.monitor.timeline import load_timeline
+from vbi_common.scenario import parse_scenario
+from vbi_common.threads import one_blas_thread
+
+ROOT = Path(__file__).resolve().parent.parent
+TIMELINE = {
+    "scenario": str(ROOT / "msg_config" / "paper_three_span.yaml"),
+    "seed": 0, "duration_s": 3600.0, "record_s": 600.0,
+    "vehicles": {"car": {"model": "seven_dof"},
+                 "truck": str(ROOT / "msg_config" / "vehicles" / "five_axle_articulated.yaml")},
+    "traffic_flow": [{"lane_offset_m": 1.0, "direction": "+x", "vehicles_per_hour": 300,
+                      "mix": {"car": 0.8, "truck": 0.2},
+                      "speed_m_s": {"mean": 22.0, "std": 2.0, "min": 12.0, "max": 32.0}, "min_headway_s": 1.5}],
+    "scheduled": [{"time_s": 120.0, "variant": "truck", "lane_offset_m": 1.0, "direction": "+x", "speed_m_s": 20.0}],
+    "ambient": {"pressure_psd_pa2_per_hz": 1.0, "band_hz": [0.5, 50.0]},
+    "temperature": {"reference_c": 20.0, "modulus_coefficient_per_c": -0.003, "mean_c": 12.0,
+                    "daily_amplitude_c": 8.0, "start_time_of_day_h": 0.0},
+    "events": [{"time_s": 1800.0, "damage": [{"x_m": [33.0, 46.2], "y_m": [0.0, 10.7], "stiffness_factor": 0.7}]}],
+}
+#: Where the breakdown's time goes: a profile's functions, by the name of the part they belong to.
+PARTS = {
+    "groups": ("vbi/monitor/group.py", "solve_group"),
+    "ambient forces": ("bridge_sim/ambient.py", "modal_forces"),
+    "sensor samples": ("vbi/monitor/record.py", "take"),
+    "free runs (propagate)": ("bridge_sim/response.py", "propagate"),
+}
+
+
+def crossing_models(model: TimelineModel) -> dict:
+    """A crossing model per (variant, lane) of the timeline's vehicles, from the timeline's scenario."""
+    base, models = model.timeline.scenario.model_dump(), {}
+    for row in range(len(model.motions)):
+        key = (model.variant(row), float(model.events.lane_offset_m[row]))
+        if key not in models:
+            data = {**base, "vehicle": model.timeline.variants[key[0]].model_dump(),
+                    "crossing": {**base["crossing"], "right_tyre_offset_m": key[1]}}
+            models[key] = build_crossing_model(parse_scenario(data))
+    return models
+
+
+def crossings_seconds(model: TimelineModel, models: dict) -> float:
+    start = time.perf_counter()
+    for row, motion in enumerate(model.motions):
+        key = (model.variant(row), float(model.events.lane_offset_m[row]))
+        solve_events(models[key], [[dataclasses.replace(motion, entry_time_s=0.0)]])
+    return time.perf_counter() - start
+
+
+def timeline_seconds(model: TimelineModel) -> float:
+    start = time.perf_counter()
+    for record in range(model.timeline.record_count):
+        solve_record(model, record)
+    return time.perf_counter() - start
+
+
+def breakdown(model: TimelineModel) -> None:
+    """One timeline run under cProfile: the cumulative time of each part (profiling slows the many small calls)."""
+    profile = cProfile.Profile()
+    profile.runcall(timeline_seconds, model)
+    stats = pstats.Stats(profile).stats
+    total = max(entry[3] for entry in stats.values())
+    print(f"breakdown (cProfile, {total:.1f} s in all):")
+    for part, (path, name) in PARTS.items():
+        seconds = sum(entry[3] for (file, _, function), entry in stats.items()
+                      if file.endswith(path) and function == name)
+        print(f"  {part:24s} {seconds:7.1f} s  {100 * seconds / total:4.0f} %")
+
+
+def command_seconds(timeline: Path, out: Path) -> float:
+    command = [sys.executable, "-m", "vbi.cli", "monitor", str(timeline), "--out", str(out), "--workers", "2",
+               "--quiet"]
+    start = time.perf_counter()
+    subprocess.run(command, check=True, capture_output=True, cwd=ROOT, timeout=3600)
+    return time.perf_counter() - start
+
+
+def main() -> None:
+    repeats = int(sys.argv[1]) if len(sys.argv) > 1 else 3
+    duration_s = float(sys.argv[2]) if len(sys.argv) > 2 else TIMELINE["duration_s"]
+    load = os.getloadavg()
+    print(f"load average at start {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}; {os.cpu_count()} cores")
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / "timeline.yaml"
+        events = [event for event in TIMELINE["events"] if event["time_s"] < duration_s]
+        path.write_text(yaml.safe_dump({**TIMELINE, "duration_s": duration_s, "events": events}))
+        model = TimelineModel(load_timeline(path))
+        groups = [len(group.vehicles) for group in model.groups]
+        print(f"{duration_s:g} s: {len(model.motions)} vehicles in {len(groups)} groups "
+              f"({sum(size > 1 for size in groups)} of several vehicles, the largest {max(groups)}), "
+              f"{model.timeline.record_count} records")
+        with one_blas_thread():
+            models = crossing_models(model)
+            timeline_seconds(model)  # warm-up: the states' modes, shapes and oscillators built once
+            crossings_seconds(model, models)
+            pairs = []
+            for repeat in range(repeats):
+                alone, timeline = crossings_seconds(model, models), timeline_seconds(model)
+                pairs.append((alone, timeline))
+                print(f"  repeat {repeat + 1}: crossings one by one {alone:.1f} s, timeline {timeline:.1f} s, "
+                      f"ratio {timeline / alone:.2f}, real time x{duration_s / timeline:.0f}")
+            ratio = statistics.median(timeline / alone for alone, timeline in pairs)
+            timeline = statistics.median(timeline for _, timeline in pairs)
+            print(f"median of {repeats} paired ratios timeline / crossings: {ratio:.2f} (target <= 1.5); "
+                  f"timeline median {timeline:.1f} s, x{duration_s / timeline:.0f} real time on one core")
+            breakdown(model)
+        seconds = command_seconds(path, Path(folder) / "monitor.zarr")
+        print(f"vbi monitor --workers 2 (whole command): {seconds:.1f} s, x{duration_s / seconds:.0f} real time")
+
+
+if __name__ == "__main__":
+    main()
