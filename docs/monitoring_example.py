@@ -8,7 +8,7 @@
    traffic and a damage event (span 2's middle third at 70 % stiffness) at hour ``--damage-hour``.
 2. Runs ``vbi monitor TIMELINE.yaml --out DIR.zarr``.
 3. Opens the store with ``xarray.open_zarr`` and, per hour, hands the accelerations at the 9 sensor points
-   (decimated before SSI) to pyOMA2's covariance-driven SSI (``pyoma2.algorithms.SSI``, method ``cov``); the stable
+   (decimated before SSI) to pyOMA2's covariance-driven SSI (``pyoma2.algorithms.SSI``, method ``cov_R``); the stable
    poles grouped into modes, the one nearest the hour's true f1 is its identified f1.
 4. The truth of an hour: the mean of ``state_frequencies_hz[:, 0]`` over the state intervals, weighted by their
    time in the hour. Prints identified against true f1 per hour, and the damage's f1 shift (temperature compensated:
@@ -96,14 +96,17 @@ def run_store(timeline: Path, store: Path, workers: int, quiet: bool = False) ->
 
 
 def identify_frequencies(acceleration: np.ndarray, sample_rate_hz: float, decimation: int = 1, block_rows: int = 20,
-                         max_order: int = 40, group_tolerance: float = 0.005,
+                         max_order: int = 40, method: str = "cov_R", group_tolerance: float = 0.005,
                          min_poles: int = 4) -> tuple[np.ndarray, np.ndarray]:
-    """pyOMA2's covariance-driven SSI (``pyoma2.algorithms.SSI``, method ``cov``, orders 0 to ``max_order`` in steps
-    of 2) on ``acceleration`` (samples x channels at ``sample_rate_hz``), decimated first by ``decimation``
-    (``scipy.signal.decimate``: an anti-alias filter, then every n-th sample). The poles its soft criteria label
-    stable (frequency 5 %, damping 10 %, MAC 0.05 between orders) sorted by frequency, split where neighbours differ
-    by more than ``group_tolerance``, groups of fewer than ``min_poles`` dropped. Run on one BLAS thread (threaded
-    BLAS rounds the SVD differently with the thread count, which flips poles at the criteria's edge).
+    """pyOMA2's covariance-driven SSI (``pyoma2.algorithms.SSI``, orders 0 to ``max_order`` in steps of 2) on
+    ``acceleration`` (samples x channels at ``sample_rate_hz``), decimated first by ``decimation``
+    (``scipy.signal.decimate``: an anti-alias filter, then every n-th sample). ``method`` ``cov_R`` builds the block
+    Toeplitz matrix from the output correlations R_k, an hour in a few MB (``cov``, the same matrix from the stacked
+    past and future outputs, holds 2 block_rows copies of the data: ~260 MB an hour at 25 Hz, and is 4x slower;
+    both give f1 per hour to 1e-4 of each other here). The poles its soft criteria label stable (frequency 5 %,
+    damping 10 %, MAC 0.05 between orders) sorted by frequency, split where neighbours differ by more than
+    ``group_tolerance``, groups of fewer than ``min_poles`` dropped. Run on one BLAS thread (threaded BLAS rounds the
+    SVD differently with the thread count, which flips poles at the criteria's edge).
 
     Returns
     -------
@@ -122,7 +125,7 @@ def identify_frequencies(acceleration: np.ndarray, sample_rate_hz: float, decima
     if decimation > 1:
         data = scipy.signal.decimate(data, decimation, axis=0, zero_phase=True)
     setup = SingleSetup(data, sample_rate_hz / decimation)
-    setup.add_algorithms(SSI(name="ssi", method="cov", br=block_rows, ordmax=max_order, step=2))
+    setup.add_algorithms(SSI(name="ssi", method=method, br=block_rows, ordmax=max_order, step=2))
     with one_blas_thread():
         setup.run_by_name("ssi")
     result = setup["ssi"].result
@@ -219,35 +222,39 @@ def print_table(rows: dict) -> None:
           f"{int(np.isfinite(errors).sum())} of {len(errors)} hours identified")
 
 
-def plot(rows: dict, path: Path, event_s: float | None = None) -> None:
-    """f1 per hour, identified (markers) and true (line, the band +/- TOLERANCE), the deck temperature on the
-    right axis; below, the identification error."""
+def plot(dataset, rows: dict, path: Path) -> None:
+    """f1 per hour, identified (markers) and true (steps, the band +/- TOLERANCE), the deck temperature of the
+    state intervals on the right axis, the damage event dotted; below, the identification error."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    hours = (rows["start_s"] + 0.5 * np.diff(rows["start_s"][:2])[0]) / SECONDS_PER_HOUR
+    window_h = np.diff(rows["start_s"][:2])[0] / SECONDS_PER_HOUR if len(rows["start_s"]) > 1 else 1.0
+    starts_h = rows["start_s"] / SECONDS_PER_HOUR
     truth, found = rows["frequencies_hz"][:, 0], rows["identified_hz"][:, 0]
+    steps_h, steps_hz = np.repeat(np.append(starts_h, starts_h[-1] + window_h), 2)[1:-1], np.repeat(truth, 2)
     figure, (top, bottom) = plt.subplots(2, 1, figsize=(7.5, 5.5), sharex=True, height_ratios=[3, 1],
                                          constrained_layout=True)
-    top.plot(hours, truth, "-", color="C0", lw=1.2, label="true f1 (the hour's state intervals)")
-    top.fill_between(hours, truth * (1 - TOLERANCE), truth * (1 + TOLERANCE), color="C0", alpha=0.15, lw=0,
+    top.plot(steps_h, steps_hz, "-", color="C0", lw=1.2, label="true f1 (the hour's mean over its state intervals)")
+    top.fill_between(steps_h, steps_hz * (1 - TOLERANCE), steps_hz * (1 + TOLERANCE), color="C0", alpha=0.15, lw=0,
                      label=f"true f1 +/- {100 * TOLERANCE:g} %")
-    top.plot(hours, found, "o", color="C1", ms=4, label="identified f1 (pyOMA2 SSI-cov, one hour)")
-    if event_s is not None:
+    top.plot(starts_h + 0.5 * window_h, found, "o", color="C1", ms=4,
+             label="identified f1 (pyOMA2 SSI-cov, an hour each)")
+    for event_s in dataset["event_time_s"].values:
         for axes in (top, bottom):
             axes.axvline(event_s / SECONDS_PER_HOUR, color="k", ls=":", lw=1.0)
-        top.annotate("damage: span 2 at 70 %", (event_s / SECONDS_PER_HOUR, truth.min()), fontsize=7,
-                     textcoords="offset points", xytext=(4, 0))
+        top.annotate("damage: span 2 at 70 %", (event_s / SECONDS_PER_HOUR, steps_hz.max()), fontsize=7,
+                     textcoords="offset points", xytext=(4, 0), va="top")
     top.set_ylabel("f1 (Hz)")
     right = top.twinx()
-    right.plot(hours, rows["deck_c"], "--", color="C3", lw=1.0, label="deck temperature")
+    middles_h = 0.5 * (dataset["interval_start_s"].values + dataset["interval_end_s"].values) / SECONDS_PER_HOUR
+    right.plot(middles_h, dataset["deck_c"].values, "--", color="C3", lw=1.0, label="deck temperature")
     right.set_ylabel("deck temperature (degC)", color="C3")
     lines = top.get_legend_handles_labels()[0] + right.get_legend_handles_labels()[0]
-    top.legend(lines, [line.get_label() for line in lines], fontsize=7, loc="lower left")
+    top.legend(lines, [line.get_label() for line in lines], fontsize=7, loc="center left")
     top.set_title("f1 identified hour by hour from the monitoring store against its ground truth")
-    bottom.plot(hours, 100 * (found / truth - 1), "o-", color="C1", ms=3, lw=0.8)
+    bottom.plot(starts_h + 0.5 * window_h, 100 * (found / truth - 1), "o-", color="C1", ms=3, lw=0.8)
     bottom.axhspan(-100 * TOLERANCE, 100 * TOLERANCE, color="C0", alpha=0.15, lw=0)
     bottom.axhline(0.0, color="k", lw=0.5)
     bottom.set_ylabel("error (%)")
@@ -293,18 +300,17 @@ def main(argv: list[str] | None = None) -> int:
     print(f"store: {store}: {dataset.sizes['time']} samples x {dataset.sizes['point']} points at "
           f"{dataset.attrs['sample_rate_hz']:g} Hz, {dataset.sizes['state_interval']} state intervals, "
           f"{dataset.sizes['vehicle_event']} vehicles", flush=True)
-    print(f"SSI (pyoma2, cov) per hour on the accelerations, decimated by {args.decimation}:", flush=True)
+    print(f"SSI (pyoma2, cov_R) per hour on the accelerations, decimated by {args.decimation}:", flush=True)
     rows = identify_windows(dataset, decimation=args.decimation)
     print_table(rows)
-    event_s = float(dataset["event_time_s"].values[0]) if dataset.sizes.get("event", 0) else None
-    if event_s is not None:
+    if dataset.sizes.get("event", 0):
         shift = damage_shift(dataset, rows)
         error = shift["identified_hz"] - shift["true_hz"]
         print(f"damage f1 shift (temperature compensated, {shift['windows'][0]} h before, {shift['windows'][1]} h "
               f"after): identified {shift['identified_hz']:+.4f} Hz, true {shift['true_hz']:+.4f} Hz, difference "
               f"{error:+.5f} Hz ({100 * error / shift['f1_hz']:+.3f} % of f1)")
     figure = args.out / "f1_per_hour.png"
-    plot(rows, figure, event_s)
+    plot(dataset, rows, figure)
     print(f"\nfigure: {figure}; {time.perf_counter() - start:.1f} s in all")
     return 0
 

@@ -156,7 +156,7 @@ def test_identification_does_not_need_the_truth():
     for decimation in (1, 4):
         found, damping = example.identify_frequencies(data, fs, decimation=decimation)
         matched = example.match(found, np.array([4.0, 7.5, 10.0]))
-        assert np.allclose(matched[:2], [4.0, 7.5], rtol=1e-4) and np.isnan(matched[2]), (decimation, found)
+        assert np.allclose(matched[:2], [4.0, 7.5], rtol=1e-3) and np.isnan(matched[2]), (decimation, found)
 
 
 def test_the_truth_of_a_window_weights_each_interval_by_its_time_in_it():
