@@ -21,9 +21,8 @@ Run from the checkout: ``.venv/bin/python docs/monitoring_example.py --out out/m
 from __future__ import annotations
 
 import argparse
-import logging
+import importlib.util
 import shutil
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -32,6 +31,12 @@ import numpy as np
 import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
+#: docs/oma_example.py, whose helpers this example shares: pyOMA2's stable poles, their grouping into modes, the
+#: matching of modes to the truth, the CLI run
+_SPEC = importlib.util.spec_from_file_location("oma_example", Path(__file__).with_name("oma_example.py"))
+oma_example = importlib.util.module_from_spec(_SPEC)
+_SPEC.loader.exec_module(oma_example)
+match = oma_example.match
 SCENARIO = ROOT / "msg_config" / "paper_three_span.yaml"
 #: the event's damage: span 2's middle third at 70 % stiffness (f1 falls by ~4.8 %)
 DAMAGE = [{"x_m": [33.0, 46.2], "y_m": [0.0, 10.7], "stiffness_factor": 0.7}]
@@ -86,15 +91,6 @@ def write_timeline(folder: Path, hours: float, time_step_s: float = 0.01, sample
     return path
 
 
-def run_store(timeline: Path, store: Path, workers: int, quiet: bool = False) -> None:
-    """``vbi monitor TIMELINE.yaml --out DIR.zarr --workers N`` (the CLI beside this interpreter)."""
-    vbi = Path(sys.executable).with_name("vbi")
-    command = [str(vbi) if vbi.exists() else "vbi", "monitor", str(timeline), "--out", str(store),
-               "--workers", str(workers)] + (["--quiet"] if quiet else [])
-    print("$", " ".join(command), flush=True)
-    subprocess.run(command, check=True)
-
-
 def identify_frequencies(acceleration: np.ndarray, sample_rate_hz: float, decimation: int = 1, block_rows: int = 20,
                          max_order: int = 40, method: str = "cov_R", group_tolerance: float = 0.005,
                          min_poles: int = 4) -> tuple[np.ndarray, np.ndarray]:
@@ -115,39 +111,12 @@ def identify_frequencies(acceleration: np.ndarray, sample_rate_hz: float, decima
         ground truth.
     """
     import scipy.signal
-    from pyoma2.algorithms import SSI
-    from pyoma2.setup import SingleSetup
 
-    from vbi_common.threads import one_blas_thread
-
-    logging.getLogger("pyoma2").setLevel(logging.WARNING)
     data = np.asarray(acceleration, dtype=float)
     if decimation > 1:
         data = scipy.signal.decimate(data, decimation, axis=0, zero_phase=True)
-    setup = SingleSetup(data, sample_rate_hz / decimation)
-    setup.add_algorithms(SSI(name="ssi", method=method, br=block_rows, ordmax=max_order, step=2))
-    with one_blas_thread():
-        setup.run_by_name("ssi")
-    result = setup["ssi"].result
-    stable = (result.Lab == 1) & np.isfinite(result.Fn_poles)
-    frequencies, damping = result.Fn_poles[stable], result.Xi_poles[stable]
-    order = np.argsort(frequencies)
-    frequencies, damping = frequencies[order], damping[order]
-    splits = np.flatnonzero(np.diff(frequencies) / frequencies[:-1] > group_tolerance) + 1
-    groups = [(np.median(f), np.median(z)) for f, z in zip(np.split(frequencies, splits), np.split(damping, splits))
-              if f.size >= min_poles]
-    return np.array([g[0] for g in groups]), np.array([g[1] for g in groups])
-
-
-def match(identified_hz: np.ndarray, true_hz: np.ndarray, window: float = 0.02) -> np.ndarray:
-    """For each true frequency, the identified mode nearest it (NaN if none is within ``window`` of it)."""
-    out = np.full(len(true_hz), np.nan)
-    for index, truth in enumerate(true_hz):
-        if identified_hz.size:
-            nearest = identified_hz[np.argmin(np.abs(identified_hz - truth))]
-            if abs(nearest - truth) <= window * truth:
-                out[index] = nearest
-    return out
+    poles = oma_example.pyoma2_poles(data, sample_rate_hz / decimation, method, block_rows, max_order)
+    return oma_example.group_poles(*poles, group_tolerance, min_poles)
 
 
 def window_mean(dataset, start_s: float, stop_s: float, values: np.ndarray) -> np.ndarray:
@@ -268,9 +237,9 @@ def _parser() -> argparse.ArgumentParser:
                                      formatter_class=argparse.RawDescriptionHelpFormatter,
                                      epilog="Writes OUT/timeline.yaml, OUT/scenario.yaml, OUT/monitor.zarr and "
                                             "OUT/f1_per_hour.png; prints the table of docs/monitoring.md.")
+    parser.add_argument("--hours", type=float, default=24.0, help="the timeline's length in hours (default 24)")
     parser.add_argument("--out", type=Path, default=ROOT / "out" / "monitoring_example", help="working folder "
                         "(default out/monitoring_example); its monitor.zarr is replaced")
-    parser.add_argument("--hours", type=float, default=24.0, help="the timeline's length in hours (default 24)")
     parser.add_argument("--damage-hour", type=float, default=12.0, help="when the damage event comes, in hours "
                         "(default 12; a negative value: none)")
     parser.add_argument("--vehicles-per-hour", type=float, default=60.0, help="traffic in one lane (default 60)")
@@ -295,7 +264,7 @@ def main(argv: list[str] | None = None) -> int:
         timeline = write_timeline(args.out, args.hours, args.time_step, args.sample_rate, tuple(args.band),
                                   args.vehicles_per_hour, damage_hour)
         shutil.rmtree(store, ignore_errors=True)
-        run_store(timeline, store, args.workers)
+        oma_example.run_vbi("monitor", timeline, store, args.workers)
     dataset = xr.open_zarr(store)
     print(f"store: {store}: {dataset.sizes['time']} samples x {dataset.sizes['point']} points at "
           f"{dataset.attrs['sample_rate_hz']:g} Hz, {dataset.sizes['state_interval']} state intervals, "

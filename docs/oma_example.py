@@ -65,10 +65,11 @@ def write_study(folder: Path, speeds_m_s: list[float], road_profiles: int, tail_
     return path
 
 
-def run_dataset(study: Path, store: Path, workers: int, quiet: bool = False) -> None:
-    """``vbi dataset STUDY.yaml --out DIR.zarr --workers N`` (the CLI beside this interpreter)."""
+def run_vbi(command_name: str, path: Path, store: Path, workers: int, quiet: bool = False) -> None:
+    """``vbi COMMAND FILE --out DIR.zarr --workers N`` (``dataset STUDY.yaml``, ``monitor TIMELINE.yaml``; the CLI
+    beside this interpreter)."""
     vbi = Path(sys.executable).with_name("vbi")
-    command = [str(vbi) if vbi.exists() else "vbi", "dataset", str(study), "--out", str(store),
+    command = [str(vbi) if vbi.exists() else "vbi", command_name, str(path), "--out", str(store),
                "--workers", str(workers)] + (["--quiet"] if quiet else [])
     print("$", " ".join(command), flush=True)
     subprocess.run(command, check=True)
@@ -106,18 +107,44 @@ def identify(data: np.ndarray, fs: float, block_rows: int = 20, max_order: int =
         stable, _, _, _ = koma.oma.find_stable_poles(
             lambd, phi, pole_orders, s=stability_level, stabcrit={"freq": 0.01, "damping": 0.1, "mac": 0.02},
             valid_range={"freq": [0.0, np.inf], "damping": [0.0, 0.2], "mpc": [0.0, 1.0]}, indicator="freq")
-    if stable.size == 0:
-        return np.zeros(0), np.zeros(0)
-    frequencies = np.abs(stable) / (2.0 * np.pi)
-    damping = -np.real(stable) / np.abs(stable)
-    order = np.argsort(frequencies)
-    frequencies, damping = frequencies[order], damping[order]
+    return group_poles(np.abs(stable) / (2.0 * np.pi), -np.real(stable) / np.abs(stable), group_tolerance, min_poles)
+
+
+def group_poles(frequencies_hz: np.ndarray, damping_ratios: np.ndarray, group_tolerance: float = 0.005,
+                min_poles: int = 4) -> tuple[np.ndarray, np.ndarray]:
+    """Stable poles grouped into modes: sorted by frequency, split where neighbours differ by more than
+    ``group_tolerance``, groups of fewer than ``min_poles`` poles dropped. Returns the modes' frequencies (Hz, the
+    group medians) and damping ratios, ascending (empty if none)."""
+    order = np.argsort(frequencies_hz)
+    frequencies, damping = np.asarray(frequencies_hz)[order], np.asarray(damping_ratios)[order]
     splits = np.flatnonzero(np.diff(frequencies) / frequencies[:-1] > group_tolerance) + 1
     modes = [(np.median(f), np.median(z)) for f, z in zip(np.split(frequencies, splits), np.split(damping, splits))
              if f.size >= min_poles]
-    if not modes:
-        return np.zeros(0), np.zeros(0)
     return np.array([m[0] for m in modes]), np.array([m[1] for m in modes])
+
+
+def pyoma2_poles(data: np.ndarray, fs: float, method: str = "cov", block_rows: int = 20,
+                 max_order: int = 40) -> tuple[np.ndarray, np.ndarray]:
+    """pyOMA2's SSI (``pyoma2.algorithms.SSI``, ``method`` 'cov', 'cov_R' or 'dat') on ``data`` (samples x channels
+    at ``fs``) in a ``SingleSetup``, orders 0 to ``max_order`` in steps of 2: the poles its soft criteria label
+    stable (``result.Lab == 1``: frequency 5 %, damping 10 %, MAC 0.05 between orders), their frequencies (Hz) and
+    damping ratios. Run on one BLAS thread: threaded BLAS rounds the SVD differently with the thread count and the
+    machine, and at the stability criteria's edge that flips poles between stable and not."""
+    import logging
+
+    from pyoma2.algorithms import SSI
+    from pyoma2.setup import SingleSetup
+
+    from vbi_common.threads import one_blas_thread
+
+    logging.getLogger("pyoma2").setLevel(logging.WARNING)
+    setup = SingleSetup(data, fs)
+    setup.add_algorithms(SSI(name="ssi", method=method, br=block_rows, ordmax=max_order, step=2))
+    with one_blas_thread():
+        setup.run_by_name("ssi")
+    result = setup["ssi"].result
+    stable = (result.Lab == 1) & np.isfinite(result.Fn_poles)
+    return result.Fn_poles[stable], result.Xi_poles[stable]
 
 
 def match(identified_hz: np.ndarray, true_hz: np.ndarray, window: float = 0.02) -> np.ndarray:
@@ -246,7 +273,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"study: {study} ({len(STATES)} states x {len(args.speeds)} speeds x {args.road_profiles} road "
               f"profiles, tail {args.tail:g} s)", flush=True)
         shutil.rmtree(store, ignore_errors=True)
-        run_dataset(study, store, args.workers)
+        run_vbi("dataset", study, store, args.workers)
     dataset = xr.open_zarr(store)
     print(f"store: {store}: {dataset.sizes['crossing']} crossings x {dataset.sizes['sample']} samples x "
           f"{dataset.sizes['point']} points at {dataset.attrs['sample_rate_hz']:g} Hz", flush=True)

@@ -114,36 +114,14 @@ PYOMA2_FREQUENCY_TOLERANCE = 1e-4
 PYOMA2_DAMPING_TOLERANCE = 0.05
 
 
-def pyoma2_modes(data: np.ndarray, fs: float, method: str, block_rows: int = 20, max_order: int = 40,
-                 group_tolerance: float = 0.005, min_poles: int = 4) -> tuple[np.ndarray, np.ndarray]:
-    """pyOMA2's SSI (``pyoma2.algorithms.SSI``, ``method`` 'cov' or 'dat') on ``data`` (samples x channels at
-    ``fs``) in a ``SingleSetup``, orders 0 to ``max_order`` in steps of 2: the poles its soft criteria label stable
-    (``result.Lab == 1``: frequency 5 %, damping 10 %, MAC 0.05 between orders) sorted by frequency, split where
-    neighbours differ by more than ``group_tolerance`` (groups of fewer than ``min_poles`` dropped). Returns the
-    groups' median frequencies (Hz) and damping ratios; nothing in it knows the ground truth. Run on one BLAS
-    thread: threaded BLAS rounds the SVD differently with the thread count and the machine, and at the stability
-    criteria's edge that flipped one crossing's third mode between stable and not (one thread is also faster)."""
-    import logging
-
-    from pyoma2.algorithms import SSI
-    from pyoma2.setup import SingleSetup
-
-    from vbi_common.threads import one_blas_thread
-
-    logging.getLogger("pyoma2").setLevel(logging.WARNING)
-    setup = SingleSetup(data, fs)
-    setup.add_algorithms(SSI(name="ssi", method=method, br=block_rows, ordmax=max_order, step=2))
-    with one_blas_thread():
-        setup.run_by_name("ssi")
-    result = setup["ssi"].result
-    stable = (result.Lab == 1) & np.isfinite(result.Fn_poles)
-    frequencies, damping = result.Fn_poles[stable], result.Xi_poles[stable]
-    order = np.argsort(frequencies)
-    frequencies, damping = frequencies[order], damping[order]
-    splits = np.flatnonzero(np.diff(frequencies) / frequencies[:-1] > group_tolerance) + 1
-    groups = [(np.median(f), np.median(z)) for f, z in zip(np.split(frequencies, splits), np.split(damping, splits))
-              if f.size >= min_poles]
-    return np.array([g[0] for g in groups]), np.array([g[1] for g in groups])
+def pyoma2_modes(data: np.ndarray, fs: float, method: str, block_rows: int = 20,
+                 max_order: int = 40) -> tuple[np.ndarray, np.ndarray]:
+    """pyOMA2's SSI (``method`` 'cov' or 'dat', docs/oma_example.py's ``pyoma2_poles``: its stable poles, on one BLAS
+    thread) on ``data`` (samples x channels at ``fs``), grouped into modes (``group_poles``: split where neighbours
+    differ by more than 0.5 %, groups of fewer than 4 dropped). Returns the groups' median frequencies (Hz) and
+    damping ratios; nothing in it knows the ground truth."""
+    example = _example()
+    return example.group_poles(*example.pyoma2_poles(data, fs, method, block_rows, max_order))
 
 
 @pytest.fixture(scope="module")
