@@ -75,7 +75,7 @@ def check_out(path: str | Path, resume: bool) -> Path:
     path = Path(path)
     check_output_folder(path.parent if str(path.parent) else Path("."), "--out")
     if path.exists() and not resume:
-        raise InputError(f"--out: {text} already exists; give --resume to continue its study, or another path")
+        raise InputError(f"--out: {text} already exists; give --resume to continue it, or another path")
     if path.exists() and not path.is_dir():
         raise InputError(f"--out: {text} exists and is not a store folder")
     return path
