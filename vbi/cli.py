@@ -15,6 +15,7 @@ import sys
 from vbi.commands.arguments import (
     MAX_SUBSCRIBERS,
     add_execution_options,
+    add_store_options,
     int_in,
     positive,
     seed,
@@ -149,12 +150,7 @@ def build_parser() -> argparse.ArgumentParser:
         scenario=None,
     )
     dataset.add_argument("study", metavar="STUDY.yaml", help="study file (scenario, seed, crossings, factors)")
-    dataset.add_argument("--out", required=True, metavar="DIR.zarr", help="the store to write (must not exist "
-                         "unless --resume)")
-    add_execution_options(dataset, "(they must reach --out; default: a local cluster on 127.0.0.1)", "the cores")
-    dataset.add_argument("--resume", action="store_true", help="continue the store the same study made: only "
-                         "the blocks not completed are run")
-    dataset.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_store_options(dataset, "study", "blocks")
 
     monitor = _command(
         commands, "monitor", command_monitor,
@@ -170,12 +166,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     monitor.add_argument("timeline", metavar="TIMELINE.yaml", help="timeline file (scenario, seed, duration_s, "
                          "record_s, vehicles, traffic_flow, scheduled, ambient, temperature, events)")
-    monitor.add_argument("--out", required=True, metavar="DIR.zarr", help="the store to write (must not exist "
-                         "unless --resume)")
-    add_execution_options(monitor, "(they must reach --out; default: a local cluster on 127.0.0.1)", "the cores")
-    monitor.add_argument("--resume", action="store_true", help="continue the store the same timeline made: only "
-                         "the records not completed are run")
-    monitor.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_store_options(monitor, "timeline", "records")
 
     from vbi.ros.run_nodes import default, run_node
 

@@ -277,13 +277,27 @@ def _format_error(error: dict) -> str:
     if message.startswith("Value error, "):
         message = message[len("Value error, ") :]
     if error["type"] == "extra_forbidden":
-        message = "unknown key (not part of the scenario schema)"
+        message = UNKNOWN_KEY
     elif error["type"] == "missing":
         message = "required field is missing"
     elif "input" in error and error["type"] not in ("value_error",):
         shown = repr(error["input"])
         message = f"{message}, got {shown if len(shown) <= 80 else shown[:77] + '...'}"
     return message if location == "(top level)" else f"{location}: {message}"
+
+
+#: What :func:`_format_error` says of a key the schema does not know.
+UNKNOWN_KEY = "unknown key (not part of the scenario schema)"
+
+
+def validation_error(error: ValidationError, source: str, unknown_key: str = UNKNOWN_KEY,
+                     separator: str = ": ") -> ScenarioError:
+    """The first problem of a schema's ``error`` as one line: ``source``, the field and what it must be, and how
+    many more problems there are; ``unknown_key`` says what an unknown key is not part of."""
+    details = error.errors(include_url=False)
+    first = _format_error(details[0]).replace(UNKNOWN_KEY, unknown_key)
+    more = f" (and {len(details) - 1} more problem(s))" if len(details) > 1 else ""
+    return ScenarioError(f"{source}{separator}{first}{more}")
 
 
 def parse_scenario(data: object, source: str = "<scenario>") -> Scenario:
@@ -293,10 +307,7 @@ def parse_scenario(data: object, source: str = "<scenario>") -> Scenario:
     try:
         return Scenario.model_validate(data)
     except ValidationError as error:
-        details = error.errors(include_url=False)
-        first = _format_error(details[0])
-        more = f" (and {len(details) - 1} more problem(s))" if len(details) > 1 else ""
-        raise ScenarioError(f"{source}: {first}{more}") from None
+        raise validation_error(error, source) from None
 
 
 def load_scenario(path: str | Path) -> Scenario:

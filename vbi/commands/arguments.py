@@ -112,3 +112,39 @@ def note_ignored_workers(args: argparse.Namespace, scheduler: str | None) -> Non
     if scheduler is not None and args.workers is not None:
         print(f"vbi: note: --workers {args.workers} ignored: the cluster at {scheduler} has its own workers",
               file=sys.stderr)
+
+
+def add_store_options(parser: argparse.ArgumentParser, what: str, parts: str) -> None:
+    """--out DIR.zarr, the execution options, --resume and --quiet of a command that writes a Zarr store of
+    ``what`` (a study, a timeline) in ``parts`` (blocks, records)."""
+    parser.add_argument("--out", required=True, metavar="DIR.zarr", help="the store to write (must not exist "
+                        "unless --resume)")
+    add_execution_options(parser, "(they must reach --out; default: a local cluster on 127.0.0.1)", "the cores")
+    parser.add_argument("--resume", action="store_true", help=f"continue the store the same {what} made: only "
+                        f"the {parts} not completed are run")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def interrupted(path, completed: int, total: int, parts: str) -> int:
+    """The line of a store's run stopped by Ctrl-C (what it kept, or that nothing was written) and its exit
+    status, 130."""
+    if not (path / "zarr.json").exists():
+        print(f"vbi: interrupted before {path} was created; nothing written", file=sys.stderr)
+    else:
+        print(f"vbi: interrupted: {completed} of {total} {parts} are in {path}; run again with --resume to finish "
+              "it", file=sys.stderr)
+    return 130
+
+
+def run_store(args: argparse.Namespace, load, run):
+    """A store command's run: ``--out`` and ``--scheduler`` checked before the input file is read (``load()``),
+    then ``run(spec, out, ...)`` on the execution options (``--workers`` noted as ignored with a scheduler)."""
+    from vbi.execution import check_scheduler_address
+    from vbi.study.run import check_out
+
+    check_out(args.out, args.resume)
+    scheduler = check_scheduler_address(args.scheduler) if args.scheduler is not None else None
+    spec = load()
+    note_ignored_workers(args, scheduler)
+    return run(spec, args.out, scheduler=scheduler, workers=None if scheduler else args.workers, resume=args.resume,
+               progress=not args.quiet, scheduler_timeout_s=args.scheduler_timeout_s)

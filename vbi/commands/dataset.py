@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from vbi.commands.arguments import note_ignored_workers
+from vbi.commands.arguments import interrupted, run_store
 
 
 def _print_failures(result) -> None:
@@ -20,24 +20,13 @@ def _print_failures(result) -> None:
 def command_dataset(args: argparse.Namespace) -> int:
     """vbi dataset: a study's labelled crossings to one Zarr store, on this machine's cores or a Dask cluster.
     Ctrl-C keeps what completed (resume with --resume) and exits 130."""
-    from vbi.execution import check_scheduler_address
-    from vbi.study.run import check_out, run_study
+    from vbi.study.run import run_study
     from vbi.study.schema import load_study
 
-    check_out(args.out, args.resume)
-    scheduler = check_scheduler_address(args.scheduler) if args.scheduler is not None else None
-    study = load_study(args.study)
-    note_ignored_workers(args, scheduler)
-    result = run_study(study, args.out, scheduler=scheduler, workers=None if scheduler else args.workers,
-                       resume=args.resume, progress=not args.quiet, scheduler_timeout_s=args.scheduler_timeout_s)
+    result = run_store(args, lambda: load_study(args.study), run_study)
     _print_failures(result)
     if result.interrupted:
-        if not (result.path / "zarr.json").exists():
-            print(f"vbi: interrupted before {result.path} was created; nothing written", file=sys.stderr)
-        else:
-            print(f"vbi: interrupted: {result.completed} of {result.crossings} crossings are in {result.path}; run "
-                  "again with --resume to finish it", file=sys.stderr)
-        return 130
+        return interrupted(result.path, result.completed, result.crossings, "crossings")
     print(f"{result.path}: {result.completed} of {result.crossings} crossings done, {result.failed} failed"
           f"{f', {result.skipped_blocks} block(s) already complete' if result.skipped_blocks else ''}; "
           f"{result.solved} solved in {result.wall_s:.1f} s wall time ({result.crossings_per_s:.1f} crossings/s)")

@@ -7,10 +7,6 @@ renamed into place; a record's task writes its chunk, then its completion, only 
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import uuid
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +14,7 @@ import numpy as np
 from vbi.monitor.model import TimelineModel
 from vbi.monitor.timeline import Timeline
 from vbi.study.series import ACCELERATION_INCLUDES_GRAVITY, SERIES, SERIES_COMPRESSOR, SERIES_DTYPE
+from vbi.study.store import whole_array
 from vbi_common.errors import InputError, ScenarioError
 
 #: Format version of a monitoring store (attribute ``vbi_monitor_store``).
@@ -64,17 +61,6 @@ def check_store_space(timeline: Timeline, path: str | Path) -> int:
     return needed
 
 
-def _array(group, name: str, values, dims: tuple[str, ...], units: str | None = None,
-           description: str | None = None) -> None:
-    """A whole array of the store, one chunk."""
-    values = np.asarray(values)
-    created = group.create_array(name, shape=values.shape, dtype=values.dtype if values.dtype.kind != "U" else str,
-                                 chunks=values.shape or (1,), dimension_names=dims)
-    if values.size:
-        created[...] = values
-    created.attrs.update({key: text for key, text in (("units", units), ("description", description)) if text})
-
-
 def _write_vehicles(group, model: TimelineModel) -> None:
     """Per vehicle: its entry, exit, lane, direction, speed, variant and static axle loads."""
     events = model.events
@@ -85,20 +71,20 @@ def _write_vehicles(group, model: TimelineModel) -> None:
     for row, variant in enumerate(variants):
         loads[row, : axles[variant].size] = axles[variant]
     dims = ("vehicle_event",)
-    _array(group, "vehicle_name", np.asarray(events.name, dtype=str), dims)
-    _array(group, "entry_time_s", np.asarray(events.entry_time_s, dtype=float), dims, "s",
+    whole_array(group, "vehicle_name", np.asarray(events.name, dtype=str), dims)
+    whole_array(group, "entry_time_s", np.asarray(events.entry_time_s, dtype=float), dims, "s",
            "when the front axle reaches its entry end of the deck (x = 0 driving +x, x = L driving -x)")
-    _array(group, "exit_time_s", np.array([m.exit_time_s for m in model.motions], dtype=float), dims, "s",
+    whole_array(group, "exit_time_s", np.array([m.exit_time_s for m in model.motions], dtype=float), dims, "s",
            "when the rear axle leaves the deck")
-    _array(group, "lane", np.asarray(events.flow_index, dtype=np.int64), dims, None,
+    whole_array(group, "lane", np.asarray(events.flow_index, dtype=np.int64), dims, None,
            "the traffic_flow entry the vehicle came from (-1: scheduled)")
-    _array(group, "lane_offset_m", np.asarray(events.lane_offset_m, dtype=float), dims, "m",
+    whole_array(group, "lane_offset_m", np.asarray(events.lane_offset_m, dtype=float), dims, "m",
            "deck y of the tyres on the vehicle's y = 0 side")
-    _array(group, "direction", np.asarray(events.direction, dtype=str), dims)
-    _array(group, "speed_m_s", np.asarray(events.speed_m_s, dtype=float), dims, "m/s")
-    _array(group, "variant", np.asarray(variants, dtype=str), dims)
-    _array(group, "axle_count", np.array([axles[v].size for v in variants], dtype=np.int64), dims)
-    _array(group, "static_axle_loads_n", loads, ("vehicle_event", "axle"), "N",
+    whole_array(group, "direction", np.asarray(events.direction, dtype=str), dims)
+    whole_array(group, "speed_m_s", np.asarray(events.speed_m_s, dtype=float), dims, "m/s")
+    whole_array(group, "variant", np.asarray(variants, dtype=str), dims)
+    whole_array(group, "axle_count", np.array([axles[v].size for v in variants], dtype=np.int64), dims)
+    whole_array(group, "static_axle_loads_n", loads, ("vehicle_event", "axle"), "N",
            "static load of each axle at rest, front first, down positive (NaN beyond the vehicle's axles)")
 
 
@@ -108,24 +94,25 @@ def _write_states(group, model: TimelineModel) -> None:
     dt, end_s = timeline.time_step_s, timeline.spec.duration_s
     intervals = states.intervals
     dims = ("state_interval",)
-    _array(group, "interval_start_s", np.array([i.start_step * dt for i in intervals]), dims, "s")
-    _array(group, "interval_end_s", np.array([min(i.stop_step * dt, end_s) for i in intervals]), dims, "s")
-    _array(group, "deck_c", np.array([i.deck_c for i in intervals]), dims, "degC",
+    whole_array(group, "interval_start_s", np.array([i.start_step * dt for i in intervals]), dims, "s")
+    whole_array(group, "interval_end_s", np.array([min(i.stop_step * dt, end_s) for i in intervals]), dims, "s")
+    whole_array(group, "deck_c", np.array([i.deck_c for i in intervals]), dims, "degC",
            "the deck temperature held over the interval")
-    _array(group, "modulus_factor", np.array([i.modulus_factor for i in intervals]), dims, "1", "E(T) / E")
-    _array(group, "state", np.array([i.structure for i in intervals], dtype=np.int64), dims, None,
+    whole_array(group, "modulus_factor", np.array([i.modulus_factor for i in intervals]), dims, "1", "E(T) / E")
+    whole_array(group, "state", np.array([i.structure for i in intervals], dtype=np.int64), dims, None,
            "the structure: 0 the scenario's damage, j that of event j")
     names = ["initial"] + [f"event_{j + 1}" for j in range(len(timeline.spec.events))]
-    _array(group, "state_name", np.array([names[i.structure] for i in intervals], dtype=str), dims)
+    whole_array(group, "state_name", np.array([names[i.structure] for i in intervals], dtype=str), dims)
     frequencies = np.array([states.model(index).modal_frequencies_hz for index in range(len(intervals))])
     ratios = np.array([states.model(index).damping_ratios for index in range(len(intervals))])
-    _array(group, "state_frequencies_hz", frequencies, ("state_interval", "mode"), "Hz",
+    whole_array(group, "state_frequencies_hz", frequencies, ("state_interval", "mode"), "Hz",
            "natural frequencies of the bridge over the interval (the eigenproblem's)")
-    _array(group, "state_damping_ratios", ratios, ("state_interval", "mode"), "1")
+    whole_array(group, "state_damping_ratios", ratios, ("state_interval", "mode"), "1")
     events = timeline.spec.events
-    _array(group, "event_time_s", np.array([event.time_s for event in events], dtype=float), ("event",), "s")
-    _array(group, "event_damage", np.array([json.dumps([r.model_dump() for r in event.damage]) for event in events],
-                                           dtype=str), ("event",), None, "the deck's damage from the event on (JSON)")
+    whole_array(group, "event_time_s", np.array([event.time_s for event in events], dtype=float), ("event",), "s")
+    damage = [json.dumps([region.model_dump() for region in event.damage]) for event in events]
+    whole_array(group, "event_damage", np.array(damage, dtype=str), ("event",), None,
+                "the deck's damage from the event on (JSON)")
 
 
 def _write_series(group, timeline: Timeline) -> None:
@@ -137,9 +124,9 @@ def _write_series(group, timeline: Timeline) -> None:
                                  dimension_names=("time",))
     created[...] = time_s
     created.attrs.update({"units": "s", "description": "time from the timeline's start"})
-    _array(group, "point", np.array([p.id for p in points], dtype=np.int64), ("point",))
-    _array(group, "point_x_m", np.array([p.x_m for p in points]), ("point",), "m")
-    _array(group, "point_y_m", np.array([p.y_m for p in points]), ("point",), "m")
+    whole_array(group, "point", np.array([p.id for p in points], dtype=np.int64), ("point",))
+    whole_array(group, "point_x_m", np.array([p.x_m for p in points]), ("point",), "m")
+    whole_array(group, "point_y_m", np.array([p.y_m for p in points]), ("point",), "m")
     for name in MONITOR_SERIES:
         _, units, description = SERIES[name]
         created = group.create_array(name, shape=(samples, len(points)), dtype=SERIES_DTYPE,
@@ -186,24 +173,15 @@ def create_store(model: TimelineModel, path: str | Path) -> Path:
     -------
     pathlib.Path
     """
-    import zarr
+    from vbi.study.store import create_whole
 
-    path = Path(path)
-    temporary = path.with_name(f".{path.name}.creating-{uuid.uuid4().hex[:8]}")
-    try:
-        group = zarr.open_group(str(temporary), mode="w-", zarr_format=3)
+    def fill(group) -> None:
         group.attrs.update(store_attributes(model))
         _write_series(group, model.timeline)
         _write_vehicles(group, model)
         _write_states(group, model)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            zarr.consolidate_metadata(str(temporary))
-        os.rename(temporary, path)
-    except BaseException:
-        shutil.rmtree(temporary, ignore_errors=True)
-        raise
-    return path
+
+    return create_whole(Path(path), fill)
 
 
 def check_store(timeline: Timeline, path: str | Path) -> None:

@@ -15,12 +15,12 @@ from pydantic import ValidationError
 
 from vbi.monitor.timeline_schema import TimelineFile
 from vbi.study.factor import deep_merge
-from vbi.study.schema import scenario_path
+from vbi.study.schema import named_scenario
 from vbi_common.bridge_schema import Bridge
 from vbi_common.choices import GENERATED_ROAD_SURFACES
 from vbi_common.errors import ScenarioError
 from vbi_common.input_files import read_yaml_file
-from vbi_common.scenario import Scenario, _format_error, load_scenario, parse_scenario
+from vbi_common.scenario import Scenario, _format_error, parse_scenario, validation_error
 from vbi_common.vehicle_schema import VehicleConfig
 
 #: Most vehicles a timeline's flows may bring on average (each is a crossing to solve).
@@ -211,11 +211,7 @@ def _check_profile(timeline: Timeline, source: str) -> None:
 
 
 def _scenario(spec: TimelineFile, path: Path, source: str) -> Scenario:
-    found = scenario_path(path, spec.scenario)
-    try:
-        scenario = load_scenario(found)
-    except ScenarioError as error:
-        raise ScenarioError(f"{source}: scenario: {error}") from None
+    found, scenario = named_scenario(path, spec.scenario, source)
     if scenario.traffic is not None:
         raise ScenarioError(f"{source}: scenario: {found} has a traffic:; a timeline's vehicles come from its "
                             "traffic_flow and scheduled (give a scenario with one vehicle: or none)")
@@ -224,6 +220,16 @@ def _scenario(spec: TimelineFile, path: Path, source: str) -> Scenario:
                             f"profile); a timeline's road is one surface over every lane: use "
                             f"{' or '.join(GENERATED_ROAD_SURFACES)}")
     return scenario
+
+
+def _spec(data: object, source: str) -> TimelineFile:
+    """The file's content as its schema, or its first problem in one line."""
+    if not isinstance(data, dict):
+        raise ScenarioError(f"{source}: the timeline must be a YAML mapping, got {type(data).__name__}")
+    try:
+        return TimelineFile.model_validate(data)
+    except ValidationError as error:
+        raise validation_error(error, source, "unknown key (not part of the timeline schema)") from None
 
 
 def parse_timeline(data: object, text: str, path: Path) -> Timeline:
@@ -248,15 +254,7 @@ def parse_timeline(data: object, text: str, path: Path) -> Timeline:
         One line naming the file and the first bad field.
     """
     source = str(path)
-    if not isinstance(data, dict):
-        raise ScenarioError(f"{source}: the timeline must be a YAML mapping, got {type(data).__name__}")
-    try:
-        spec = TimelineFile.model_validate(data)
-    except ValidationError as error:
-        details = error.errors(include_url=False)
-        first = _format_error(details[0]).replace("not part of the scenario schema", "not part of the timeline schema")
-        more = f" (and {len(details) - 1} more problem(s))" if len(details) > 1 else ""
-        raise ScenarioError(f"{source}: {first}{more}") from None
+    spec = _spec(data, source)
     scenario = _scenario(spec, path, source)
     _check_sizes(spec, scenario, source)
     variants = {name: _variant(name, value, scenario, path, source) for name, value in spec.vehicles.items()}
@@ -268,22 +266,8 @@ def parse_timeline(data: object, text: str, path: Path) -> Timeline:
 
 
 def load_timeline(path: str | Path) -> Timeline:
-    """Read and validate a timeline file.
-
-    Parameters
-    ----------
-    path : str or pathlib.Path
-        The timeline YAML file (docs/monitoring.md).
-
-    Returns
-    -------
-    Timeline
-
-    Raises
-    ------
-    ScenarioError
-        One line naming the file and the field, for every problem.
-    """
+    """Read a timeline file (docs/monitoring.md; a bounded regular file, YAML 1.2, no duplicate keys) and validate
+    it (:func:`parse_timeline`, whose ScenarioError it raises, as for a file that cannot be read)."""
     path = Path(path)
     text, data = read_yaml_file(path, "timeline")
     return parse_timeline(data, text, path)

@@ -10,8 +10,7 @@ import numpy as np
 from pydantic import Field, ValidationError
 
 from vbi.study.factor import LEVEL_NAME, SCENARIO_LEVEL, CrossingRun, NamedFactor, NamedLevel, StudyContext, deep_merge
-from vbi_common.errors import ScenarioError
-from vbi_common.scenario import SensorNoise, _format_error
+from vbi_common.scenario import SensorNoise, validation_error
 from vbi_common.sensor_noise import noisy_quantities
 
 #: Most noise levels of a study.
@@ -68,12 +67,8 @@ def _level_noise(base: SensorNoise | None, changes: dict, where: str) -> SensorN
     try:
         return SensorNoise.model_validate(deep_merge(base.model_dump() if base else {}, changes))
     except ValidationError as error:
-        details = error.errors(include_url=False)
-        first = _format_error(details[0]).replace(
-            "unknown key (not part of the scenario schema)",
-            "unknown key (a noise level has seed, displacement, velocity, acceleration; each density, bias)")
-        more = f" (and {len(details) - 1} more problem(s))" if len(details) > 1 else ""
-        raise ScenarioError(f"{where}.{first}{more}") from None
+        raise validation_error(error, where, "unknown key (a noise level has seed, displacement, velocity, "
+                               "acceleration; each density, bias)", separator=".") from None
 
 
 class NoiseFactor(NamedFactor):

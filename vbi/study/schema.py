@@ -178,13 +178,19 @@ def scenario_path(study_path: Path, text: str) -> Path:
     return path
 
 
-def _base_scenario(spec: StudyFile, path: Path, source: str) -> Scenario:
-    """The study's scenario, of one vehicle, its road made rough (the road profiles are a factor)."""
-    found = scenario_path(path, spec.scenario)
+def named_scenario(file_path: Path, text: str, source: str) -> tuple[Path, Scenario]:
+    """The scenario a study or timeline file names (:func:`scenario_path`), loaded; its errors as the file's
+    ``scenario:`` field's."""
+    found = scenario_path(file_path, text)
     try:
-        scenario = load_scenario(found)
+        return found, load_scenario(found)
     except ScenarioError as error:
         raise ScenarioError(f"{source}: scenario: {error}") from None
+
+
+def _base_scenario(spec: StudyFile, path: Path, source: str) -> Scenario:
+    """The study's scenario, of one vehicle, its road made rough (the road profiles are a factor)."""
+    found, scenario = named_scenario(path, spec.scenario, source)
     if scenario.traffic is not None or scenario.vehicle is None:
         raise ScenarioError(f"{source}: scenario: {found} has a traffic; a study needs a scenario with one "
                             "vehicle: (its speeds are the factor speed_m_s)")

@@ -115,9 +115,9 @@ def _ground_truth(study: Study, progress: bool | None = None) -> dict:
             "static_loads": [static_loads[k] for k in sorted(static_loads)]}
 
 
-def _array(group, name: str, values, dims: tuple[str, ...], units: str | None = None,
-           description: str | None = None):
-    """A whole array of the store, one chunk."""
+def whole_array(group, name: str, values, dims: tuple[str, ...], units: str | None = None,
+                description: str | None = None):
+    """An array of a store in one chunk, its dimensions named, with its units and description."""
     values = np.asarray(values)
     created = group.create_array(name, shape=values.shape, dtype=values.dtype if values.dtype.kind != "U" else str,
                                  chunks=values.shape or (1,), dimension_names=dims)
@@ -146,19 +146,19 @@ def _write_coordinates(group, study: Study, truth: dict) -> None:
     """The store's coordinates: samples, points, modes, tyres, DOFs, times and each factor's."""
     points = study.scenario.sensor_points
     modes = max(len(t["frequencies_hz"]) for t in truth["truths"])
-    _array(group, "sample", np.arange(truth["samples"], dtype=np.int64), ("sample",))
-    _array(group, "point", np.array([p.id for p in points], dtype=np.int64), ("point",))
-    _array(group, "point_x_m", np.array([p.x_m for p in points]), ("point",), "m")
-    _array(group, "point_y_m", np.array([p.y_m for p in points]), ("point",), "m")
-    _array(group, "mode", np.arange(1, modes + 1, dtype=np.int64), ("mode",))
-    _array(group, "tyre", np.array(truth["tyres"], dtype=str), ("tyre",))
-    _array(group, "dof", np.array(truth["dofs"], dtype=str), ("dof",))
-    _array(group, "time_s", np.asarray(truth["times"], dtype=float), ("sample",), "s",
+    whole_array(group, "sample", np.arange(truth["samples"], dtype=np.int64), ("sample",))
+    whole_array(group, "point", np.array([p.id for p in points], dtype=np.int64), ("point",))
+    whole_array(group, "point_x_m", np.array([p.x_m for p in points]), ("point",), "m")
+    whole_array(group, "point_y_m", np.array([p.y_m for p in points]), ("point",), "m")
+    whole_array(group, "mode", np.arange(1, modes + 1, dtype=np.int64), ("mode",))
+    whole_array(group, "tyre", np.array(truth["tyres"], dtype=str), ("tyre",))
+    whole_array(group, "dof", np.array(truth["dofs"], dtype=str), ("dof",))
+    whole_array(group, "time_s", np.asarray(truth["times"], dtype=float), ("sample",), "s",
            "sample time from the crossing's start (its first axle on the deck)")
     for factor in study.factors:
         coordinates = factor.coordinates(study.levels[factor.name], factor.name in study.given)
         for name, (values, dims, units, description) in coordinates.items():
-            _array(group, name, values, dims, units, description)
+            whole_array(group, name, values, dims, units, description)
 
 
 def _write_truth(group, study: Study, truth: dict) -> None:
@@ -173,18 +173,18 @@ def _write_truth(group, study: Study, truth: dict) -> None:
         return values.reshape(shape + values.shape[1:])
 
     truths = truth["truths"]
-    _array(group, "state_frequencies_hz", per_bridge([_padded(t["frequencies_hz"], modes) for t in truths]),
+    whole_array(group, "state_frequencies_hz", per_bridge([_padded(t["frequencies_hz"], modes) for t in truths]),
            (*bridge, "mode"), "Hz", f"natural frequencies of the bridge the crossings ran on, {ran}")
-    _array(group, "state_damping_ratios", per_bridge([_padded(t["damping_ratios"], modes) for t in truths]),
+    whole_array(group, "state_damping_ratios", per_bridge([_padded(t["damping_ratios"], modes) for t in truths]),
            (*bridge, "mode"), "1")
-    _array(group, "state_mode_shapes", per_bridge([_padded(np.asarray(t["shapes_at_points"]).T, modes)
+    whole_array(group, "state_mode_shapes", per_bridge([_padded(np.asarray(t["shapes_at_points"]).T, modes)
                                                    for t in truths]),
            (*bridge, "mode", "point"), "1", "mass-normalised mode shape at the points")
-    _array(group, "state_mode_kinds", per_bridge([np.array(list(t["kinds"]) + [""] * (modes - len(t["kinds"])),
+    whole_array(group, "state_mode_kinds", per_bridge([np.array(list(t["kinds"]) + [""] * (modes - len(t["kinds"])),
                                                            dtype=str) for t in truths]), (*bridge, "mode"))
     vehicle, shape = _dimensions(study, "vehicle")
     loads = np.stack(truth["static_loads"])
-    _array(group, "vehicle_static_tyre_loads", loads.reshape(shape + loads.shape[1:]), (*vehicle, "tyre"), "N",
+    whole_array(group, "vehicle_static_tyre_loads", loads.reshape(shape + loads.shape[1:]), (*vehicle, "tyre"), "N",
            "static tyre load of the vehicle level at rest, down positive (the loads sum to its weight)")
 
 
@@ -270,19 +270,42 @@ def create_store(study: Study, path: str | Path, progress: bool | None = None) -
     ScenarioError
         The store does not fit the free space, or a crossing model cannot be built.
     """
-    import zarr
-
     path = Path(path)
     check_store_space(study, path)
     truth = _ground_truth(study, progress)
-    temporary = path.with_name(f".{path.name}.creating-{uuid.uuid4().hex[:8]}")
-    try:
-        group = zarr.open_group(str(temporary), mode="w-", zarr_format=3)
+
+    def fill(group) -> None:
         group.attrs.update(store_attributes(study))
         _write_coordinates(group, study, truth)
         _write_truth(group, study, truth)
         _write_labels(group, study, progress)
         _create_series(group, study, truth)
+
+    return create_whole(path, fill)
+
+
+def create_whole(path: Path, fill) -> Path:
+    """A Zarr v3 store written by ``fill(group)`` beside ``path`` (``.NAME.creating-*``), its metadata consolidated,
+    then renamed into place: ``path`` only ever holds a whole store, and a failure (or a Ctrl-C) leaves nothing.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The store folder (it must not exist).
+    fill : callable
+        Writes the store's arrays and attributes into the zarr group it is given.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+    """
+    import zarr
+
+    temporary = path.with_name(f".{path.name}.creating-{uuid.uuid4().hex[:8]}")
+    try:
+        group = zarr.open_group(str(temporary), mode="w-", zarr_format=3)
+        fill(group)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             zarr.consolidate_metadata(str(temporary))
