@@ -20,6 +20,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
 import yaml
 
 from vbi.coupling import build_crossing_model, solve_events
@@ -65,12 +66,20 @@ def crossing_models(model: TimelineModel) -> dict:
     return models
 
 
-def crossings_seconds(model: TimelineModel, models: dict) -> float:
-    start = time.perf_counter()
-    for row, motion in enumerate(model.motions):
+def record_vehicles(model: TimelineModel) -> list[list[int]]:
+    """Per record, the vehicles of the groups that start inside it (each vehicle in one record)."""
+    timeline, rows = model.timeline, []
+    for record in range(timeline.record_count):
+        samples = timeline.record_samples(record)
+        first, stop = samples.start * timeline.decimation, samples.stop * timeline.decimation
+        rows.append([row for group in model.groups if first <= group.first_step < stop for row in group.vehicles])
+    return rows
+
+
+def crossings(model: TimelineModel, models: dict, rows: list[int]) -> None:
+    for row in rows:
         key = (model.variant(row), float(model.events.lane_offset_m[row]))
-        solve_events(models[key], [[dataclasses.replace(motion, entry_time_s=0.0)]])
-    return time.perf_counter() - start
+        solve_events(models[key], [[dataclasses.replace(model.motions[row], entry_time_s=0.0)]])
 
 
 def timeline_seconds(model: TimelineModel) -> float:
@@ -78,6 +87,24 @@ def timeline_seconds(model: TimelineModel) -> float:
     for record in range(model.timeline.record_count):
         solve_record(model, record)
     return time.perf_counter() - start
+
+
+def clocks(function, *args) -> tuple[float, float]:
+    """The wall time and this process's CPU time of a call [s]."""
+    wall, cpu = time.perf_counter(), time.process_time()
+    function(*args)
+    return time.perf_counter() - wall, time.process_time() - cpu
+
+
+def paired_run(model: TimelineModel, models: dict, vehicles: list[list[int]], timeline_first: bool) -> np.ndarray:
+    """The whole timeline and its vehicles' crossings, alternating record by record (the machine's load changes
+    within seconds): (wall, CPU) seconds of the crossings, then of the timeline."""
+    totals = np.zeros((2, 2))
+    for record, rows in enumerate(vehicles):
+        calls = [(1, solve_record, model, record), (0, crossings, model, models, rows)]
+        for index, function, *args in calls if timeline_first else calls[::-1]:
+            totals[index] += clocks(function, *args)
+    return totals
 
 
 def breakdown(model: TimelineModel) -> None:
@@ -117,18 +144,20 @@ def main() -> None:
               f"{model.timeline.record_count} records")
         with one_blas_thread():
             models = crossing_models(model)
-            timeline_seconds(model)  # warm-up: the states' modes, shapes and oscillators built once
-            crossings_seconds(model, models)
-            pairs = []
+            vehicles = record_vehicles(model)
+            paired_run(model, models, vehicles, True)  # warm-up: the states' modes, shapes and oscillators built
+            runs = []
             for repeat in range(repeats):
-                alone, timeline = crossings_seconds(model, models), timeline_seconds(model)
-                pairs.append((alone, timeline))
+                runs.append(paired_run(model, models, vehicles, repeat % 2 == 0))
+                (alone, alone_cpu), (timeline, timeline_cpu) = runs[-1]
+                cpu = timeline_cpu / alone_cpu
                 print(f"  repeat {repeat + 1}: crossings one by one {alone:.1f} s, timeline {timeline:.1f} s, "
-                      f"ratio {timeline / alone:.2f}, real time x{duration_s / timeline:.0f}")
-            ratio = statistics.median(timeline / alone for alone, timeline in pairs)
-            timeline = statistics.median(timeline for _, timeline in pairs)
-            print(f"median of {repeats} paired ratios timeline / crossings: {ratio:.2f} (target <= 1.5); "
-                  f"timeline median {timeline:.1f} s, x{duration_s / timeline:.0f} real time on one core")
+                      f"ratio {timeline / alone:.2f} wall, {cpu:.2f} CPU; real time x{duration_s / timeline:.0f}")
+            for clock, name in ((1, "CPU"), (0, "wall")):
+                ratio = statistics.median(run[1, clock] / run[0, clock] for run in runs)
+                timeline = statistics.median(run[1, clock] for run in runs)
+                print(f"median of {repeats} paired ratios timeline / crossings ({name} time): {ratio:.2f} "
+                      f"(target <= 1.5); timeline median {timeline:.1f} s, x{duration_s / timeline:.0f} real time")
             breakdown(model)
         seconds = command_seconds(path, Path(folder) / "monitor.zarr")
         print(f"vbi monitor --workers 2 (whole command): {seconds:.1f} s, x{duration_s / seconds:.0f} real time")

@@ -23,6 +23,7 @@ from vbi.protocol import crossing_windows
 from vbi.vehicle_client import VehicleClient
 from vbi_common.crossing import TrafficPlan
 from vehicle_sim.crossing import VehicleHalf
+from vehicle_sim.integrators import VehicleResponse, join_responses
 
 #: Longest window of a group's iteration [steps] (a long group's windows are cut so: their arrays stay small).
 MAX_WINDOW_STEPS = 2**15
@@ -62,6 +63,69 @@ class TimelineBridgeHalf:
     def commit(self, window: BridgeWindow) -> None:
         self.state = window.final_state
         self._committed = self._solving
+
+
+class HeldResponse:
+    """A vehicle's loads and state held over samples where it no longer acts on the deck (a response's
+    ``tyre_loads_n`` and ``final_state``)."""
+
+    def __init__(self, tyre_loads_n: np.ndarray, final_state: np.ndarray, samples: int):
+        self.tyre_loads_n = np.repeat(tyre_loads_n[:, -1:], samples, axis=1)
+        self.final_state = final_state
+
+
+class DeckSpanVehicleHalf(VehicleHalf):
+    """The half of a vehicle in a group of several: it costs iterations only while on the deck. Before its first
+    tyre comes on the deck it sees no deflection, in every iteration the same, so that stretch of a window is
+    integrated once (then answered again); after its last tyre has left, its loads act on nothing (the deck's
+    shapes are zero there) and its loads and state are held instead of integrated. The deck's response is the
+    same (to rounding: the integration restarts where the vehicle comes on)."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.deck_samples = (0, 0)
+        self._before_deck: dict[int, tuple[tuple[np.ndarray, ...], VehicleResponse]] = {}
+
+    def solve(self, start: int, deflection_m: np.ndarray, deflection_rate_m_s: np.ndarray,
+              initial_state: np.ndarray | None = None):
+        """As :meth:`vehicle_sim.crossing.VehicleHalf.solve` (the response of the stretches joined)."""
+        state = self.state if initial_state is None else initial_state
+        stop, (enter, leave) = start + deflection_m.shape[1] - 1, self.deck_samples
+        parts, first = [], start
+        if start < enter - 1:
+            first = min(stop, enter - 1)
+            parts.append(self._road_only(start, state, deflection_m[:, : first - start + 1],
+                                         deflection_rate_m_s[:, : first - start + 1]))
+            state = parts[-1].final_state
+        if first < stop or not parts:
+            last = max(first, min(stop, leave))
+            rows = slice(first - start, last - start + 1)
+            parts.append(super().solve(first, deflection_m[:, rows], deflection_rate_m_s[:, rows], state))
+            first, state = last, parts[-1].final_state
+        if first < stop:
+            parts.append(HeldResponse(parts[-1].tyre_loads_n, state, stop - first + 1))
+        return join_responses(parts)
+
+    def _road_only(self, start: int, state: np.ndarray, deflection_m: np.ndarray,
+                   deflection_rate_m_s: np.ndarray) -> VehicleResponse:
+        """The stretch before the deck from ``start``: integrated once, answered again while its inputs repeat."""
+        inputs = (state, deflection_m, deflection_rate_m_s)
+        last = self._before_deck.get(start)
+        if last is not None and all(np.array_equal(old, new) for old, new in zip(last[0], inputs)):
+            return last[1]
+        response = super().solve(start, deflection_m, deflection_rate_m_s, state)
+        self._before_deck[start] = (tuple(np.array(value, copy=True) for value in inputs), response)
+        return response
+
+    def commit(self, response) -> None:
+        self.state = np.array(response.final_state, copy=True)
+        self._before_deck = {}
+
+
+def _deck_samples(tyre_x: np.ndarray, deck_length_m: float) -> tuple[int, int]:
+    """The first and the last sample at which one of these tyres (samples, tyres) is on the deck."""
+    on_deck = np.flatnonzero(((tyre_x >= 0.0) & (tyre_x <= deck_length_m)).any(axis=1))
+    return (int(on_deck[0]), int(on_deck[-1])) if on_deck.size else (0, 0)
 
 
 @dataclass
@@ -125,9 +189,9 @@ def solve_group(model: TimelineModel, group: Group, background: list[tuple[int, 
         system = model.bridge_system(interval, tyre_y)
         system.crossing_shapes(tyre_x[None])  # the structure's intervals share it
         system = system.at_model(states.model(interval))
-        full = np.zeros((samples, 2 * states.mode_count))
-        full[first:last + 1] = states_here
-        pieces.append(Piece(first, last, interval, BridgeHalf(system, 1, tyre_x[None], background=full)))
+        full = np.zeros((2 * states.mode_count, samples))  # each coordinate's series contiguous, as the half adds it
+        full[:, first:last + 1] = states_here.T
+        pieces.append(Piece(first, last, interval, BridgeHalf(system, 1, tyre_x[None], background=full.T)))
     modal_states = np.zeros((samples, 2 * states.mode_count))
     modal_forces = np.zeros((samples, states.mode_count))
 
@@ -144,7 +208,11 @@ def solve_group(model: TimelineModel, group: Group, background: list[tuple[int, 
         half=TimelineBridgeHalf(pieces, states))
     clients = []
     for index, (name, variant, columns) in enumerate(zip(names, variants, plan.tyre_slices)):
-        half = VehicleHalf.on_surfaces(model.integrators[variant], [plan], index, [model.surface])
+        if len(names) > 1:
+            half = DeckSpanVehicleHalf.on_surfaces(model.integrators[variant], [plan], index, [model.surface])
+            half.deck_samples = _deck_samples(tyre_x[:, columns], scenario.bridge.length_m)
+        else:
+            half = VehicleHalf.on_surfaces(model.integrators[variant], [plan], index, [model.surface])
         tyres = [tyre.name for tyre in model.vehicles[variant].tyres]
         clients.append(VehicleClient("timeline", name, "", half, tyres, tyre_x[:, columns], speeds[columns],
                                      keep_history=False))
