@@ -47,18 +47,20 @@ class _Samples:
         self.series = RecordSeries(record, samples.start, np.zeros(shape), np.zeros(shape), np.zeros(shape),
                                    written=np.zeros(len(samples), dtype=bool))
 
-    def rows(self, first_step: int, count: int) -> tuple[np.ndarray, np.ndarray]:
-        """Of the steps first_step .. first_step + count - 1: the rows that are this record's sensor samples, and
-        their sample indices in the record."""
+    def rows(self, first_step: int, count: int) -> tuple[slice, slice]:
+        """Of the steps first_step .. first_step + count - 1: the rows that are this record's sensor samples (every
+        decimation-th), and their sample indices in the record, as slices."""
         low = max(first_step, self.first_step)
-        high = min(first_step + count, self.stop_step)
-        steps = np.arange(low + (-low) % self.decimation, high, self.decimation)
-        return steps - first_step, (steps - self.first_step) // self.decimation
+        high = max(min(first_step + count, self.stop_step), low)
+        steps = range(low + (-low) % self.decimation, high, self.decimation)
+        first_index = (steps.start - self.first_step) // self.decimation
+        return (slice(steps.start - first_step, steps.stop - first_step, self.decimation),
+                slice(first_index, first_index + len(steps)))
 
     def take(self, first_step: int, modal_states: np.ndarray, modal_forces: np.ndarray, interval: int) -> None:
         """Samples from [T, T'] and F at steps first_step, first_step + 1, ... of state interval ``interval``."""
         rows, indices = self.rows(first_step, modal_states.shape[0])
-        if rows.size == 0:
+        if indices.stop == indices.start:
             return
         states = self.model.states
         shapes = states.point_shapes(states.intervals[interval].structure)
