@@ -232,11 +232,12 @@ class ModalOscillators:
         count = self.mode_count
         return (self._conjugate * state[..., :count] - state[..., count:]) * self._modal_scale
 
-    def propagate(self, initial_state: np.ndarray, forces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def propagate(self, initial_state: np.ndarray, forces: np.ndarray, at=None) -> tuple[np.ndarray, np.ndarray]:
         """T and T' (batch, modes, samples) from initial_state [T, T'] (batch, 2M) and forces (batch, modes,
-        samples)."""
+        samples); with ``at`` (an index array or slice of the samples) only at those samples, the same values."""
         if forces.shape[2] <= _DIRECT_STEPS:
-            return self._recurrence(initial_state, forces)
+            displacement, velocity = self._recurrence(initial_state, forces)
+            return (displacement, velocity) if at is None else (displacement[:, :, at], velocity[:, :, at])
         batch, count, steps = forces.shape
         # y_{-2}, y_{-1} such that (N y)_0 = 2 eta_0, given y_0 = F_0 + 2 Re(a) y_{-1} - |a|^2 y_{-2}.
         history = (self.to_modal(initial_state) - self.end_gain[:, 0] * forces[:, :, 0]) / self._history_gain
@@ -250,6 +251,8 @@ class ModalOscillators:
         for index, pole_filter in enumerate(self._pole_filters):
             filtered[:, index, 2:], _ = lfilter([1.0], pole_filter, forces[:, index], zi=initial[:, index])
         current, previous, earlier = filtered[:, :, 2:], filtered[:, :, 1:-1], filtered[:, :, :-2]
+        if at is not None:
+            current, previous, earlier = current[:, :, at], previous[:, :, at], earlier[:, :, at]
         scratch = np.empty_like(current)
         outputs = []
         for taps in (self._displacement_taps, self._velocity_taps):

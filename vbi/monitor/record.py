@@ -60,11 +60,15 @@ class _Samples:
     def take(self, first_step: int, modal_states: np.ndarray, modal_forces: np.ndarray, interval: int) -> None:
         """Samples from [T, T'] and F at steps first_step, first_step + 1, ... of state interval ``interval``."""
         rows, indices = self.rows(first_step, modal_states.shape[0])
+        self.put(indices, modal_states[rows], modal_forces[rows], interval)
+
+    def put(self, indices: slice, modal_states: np.ndarray, modal_forces: np.ndarray, interval: int) -> None:
+        """Samples ``indices`` of the record from [T, T'] and F there (of state interval ``interval``)."""
         if indices.stop == indices.start:
             return
         states = self.model.states
         shapes = states.point_shapes(states.intervals[interval].structure)
-        response = point_response(states.model(interval), modal_states[rows], modal_forces[rows], shapes)
+        response = point_response(states.model(interval), modal_states, modal_forces, shapes)
         series = self.series
         series.displacement_m[indices] = response.displacement_m
         series.velocity_m_s[indices] = response.velocity_m_s
@@ -101,12 +105,19 @@ def free_run(model: TimelineModel, first: int, last: int, state: np.ndarray, int
             step = end
             continue
         forces = model.ambient_forces(step, end)
-        displacement, velocity = states.oscillators(owner).propagate(state[None], forces.T[None])
-        dense = np.concatenate([displacement[0], velocity[0]]).T
-        if samples is not None:
-            samples.take(step + 1, dense[1:], forces[1:], owner)
         if keep:
+            displacement, velocity = states.oscillators(owner).propagate(state[None], forces.T[None])
+            dense = np.concatenate([displacement[0], velocity[0]]).T
+            if samples is not None:
+                samples.take(step + 1, dense[1:], forces[1:], owner)
             pieces.append((step - first, end - first, owner, dense, forces))
+        else:  # the states at the sensor samples and the last step only
+            rows, indices = samples.rows(step + 1, end - step) if samples is not None else (slice(0), slice(0))
+            at = np.append(np.arange(1, end - step + 1)[rows], end - step)
+            displacement, velocity = states.oscillators(owner).propagate(state[None], forces.T[None], at)
+            dense = np.concatenate([displacement[0], velocity[0]]).T
+            if samples is not None:
+                samples.put(indices, dense[:-1], forces[1:][rows], owner)
         state = dense[-1]
         step = end
     return state, interval, pieces
