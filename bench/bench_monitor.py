@@ -1,12 +1,14 @@
-"""The speed of ``vbi monitor`` (issue 24): the 1 h timeline (300 vehicles/h on one lane, 80 % cars and 20 %
-five-axle trucks, ambient load, daily temperature, a damage event at 1800 s) solved in this process on one core
-(its records one after another, :func:`vbi.monitor.record.solve_record`) against the same vehicles' crossings one
-by one (:func:`vbi.coupling.solve_events`, each vehicle alone on a deck at rest, its own crossing model per variant
-and lane), alternating, several repeats: the median of the paired ratios timeline / crossings (target <= 1.5) and
-the timeline's multiple of real time; a breakdown of one timeline run (groups, ambient forces, free runs, sensor
-samples); then the whole command ``vbi monitor --workers 2`` (a local cluster's start included). Asserts nothing.
+"""The speed of ``vbi monitor`` (issue 24): the hour of ``msg_config/monitoring_hour.yaml`` (300 vehicles/h on one
+lane, 80 % cars and 20 % five-axle trucks, ambient load, daily temperature, a damage event at 1800 s) solved in
+this process on one core (its records one after another, :func:`vbi.monitor.record.solve_record`) against the same
+vehicles' crossings one by one (:func:`vbi.coupling.solve_events`, each vehicle alone on a deck at rest, its own
+crossing model per variant and lane), alternating record by record, several repeats: the median of the paired
+ratios timeline / crossings in CPU and wall time (target <= 1.5) and the timeline's multiple of real time; where a
+timeline run's time goes (cProfile); then the whole command ``vbi monitor --workers 2`` (a local cluster's start
+included). Asserts nothing.
 
-Run: .venv/bin/python bench/bench_monitor.py [REPEATS] [DURATION_S]   (default 3 repeats of the 3600 s timeline)
+Run: .venv/bin/python bench/bench_monitor.py [REPEATS] [DURATION_S]   (default 3 repeats of the whole hour; a shorter
+DURATION_S keeps its first seconds)
 """
 
 import cProfile
@@ -31,26 +33,13 @@ from vbi_common.scenario import parse_scenario
 from vbi_common.threads import one_blas_thread
 
 ROOT = Path(__file__).resolve().parent.parent
-TIMELINE = {
-    "scenario": str(ROOT / "msg_config" / "paper_three_span.yaml"),
-    "seed": 0, "duration_s": 3600.0, "record_s": 600.0,
-    "vehicles": {"car": {"model": "seven_dof"},
-                 "truck": str(ROOT / "msg_config" / "vehicles" / "five_axle_articulated.yaml")},
-    "traffic_flow": [{"lane_offset_m": 1.0, "direction": "+x", "vehicles_per_hour": 300,
-                      "mix": {"car": 0.8, "truck": 0.2},
-                      "speed_m_s": {"mean": 22.0, "std": 2.0, "min": 12.0, "max": 32.0}, "min_headway_s": 1.5}],
-    "scheduled": [{"time_s": 120.0, "variant": "truck", "lane_offset_m": 1.0, "direction": "+x", "speed_m_s": 20.0}],
-    "ambient": {"pressure_psd_pa2_per_hz": 1.0, "band_hz": [0.5, 50.0]},
-    "temperature": {"reference_c": 20.0, "modulus_coefficient_per_c": -0.003, "mean_c": 12.0,
-                    "daily_amplitude_c": 8.0, "start_time_of_day_h": 0.0},
-    "events": [{"time_s": 1800.0, "damage": [{"x_m": [33.0, 46.2], "y_m": [0.0, 10.7], "stiffness_factor": 0.7}]}],
-}
-#: Where the breakdown's time goes: a profile's functions, by the name of the part they belong to.
+TIMELINE = ROOT / "msg_config" / "monitoring_hour.yaml"
+#: Where a timeline's time goes: (file, function, calling function or None) of a profile, cumulative times.
 PARTS = {
-    "groups": ("vbi/monitor/group.py", "solve_group"),
-    "ambient forces": ("bridge_sim/ambient.py", "modal_forces"),
-    "sensor samples": ("vbi/monitor/record.py", "take"),
-    "free runs (propagate)": ("bridge_sim/response.py", "propagate"),
+    "groups (the tyres' iteration)": ("vbi/monitor/group.py", "solve_group", None),
+    "ambient forces": ("bridge_sim/ambient.py", "modal_forces", None),
+    "free stretches (propagation)": ("bridge_sim/response.py", "propagate", "free_run"),
+    "sensor samples": ("vbi/monitor/record.py", "put", None),
 }
 
 
@@ -113,11 +102,17 @@ def breakdown(model: TimelineModel) -> None:
     profile.runcall(timeline_seconds, model)
     stats = pstats.Stats(profile).stats
     total = max(entry[3] for entry in stats.values())
-    print(f"breakdown (cProfile, {total:.1f} s in all):")
-    for part, (path, name) in PARTS.items():
-        seconds = sum(entry[3] for (file, _, function), entry in stats.items()
-                      if file.endswith(path) and function == name)
-        print(f"  {part:24s} {seconds:7.1f} s  {100 * seconds / total:4.0f} %")
+    print(f"where the time goes (cProfile, {total:.1f} s in all):")
+    rest = total
+    for part, (path, name, caller) in PARTS.items():
+        seconds = 0.0
+        for (file, _, function), entry in stats.items():
+            if file.endswith(path) and function == name:
+                seconds += entry[3] if caller is None else sum(
+                    times[3] for (_, _, calling), times in entry[4].items() if calling == caller)
+        rest -= seconds
+        print(f"  {part:32s} {seconds:6.1f} s  {100 * seconds / total:3.0f} %")
+    print(f"  {'the rest':32s} {rest:6.1f} s  {100 * rest / total:3.0f} %")
 
 
 def command_seconds(timeline: Path, out: Path) -> float:
@@ -130,13 +125,14 @@ def command_seconds(timeline: Path, out: Path) -> float:
 
 def main() -> None:
     repeats = int(sys.argv[1]) if len(sys.argv) > 1 else 3
-    duration_s = float(sys.argv[2]) if len(sys.argv) > 2 else TIMELINE["duration_s"]
+    spec = yaml.safe_load(TIMELINE.read_text())
+    duration_s = float(sys.argv[2]) if len(sys.argv) > 2 else spec["duration_s"]
     load = os.getloadavg()
     print(f"load average at start {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}; {os.cpu_count()} cores")
     with tempfile.TemporaryDirectory() as folder:
         path = Path(folder) / "timeline.yaml"
-        events = [event for event in TIMELINE["events"] if event["time_s"] < duration_s]
-        path.write_text(yaml.safe_dump({**TIMELINE, "duration_s": duration_s, "events": events}))
+        events = [event for event in spec["events"] if event["time_s"] < duration_s]
+        path.write_text(yaml.safe_dump({**spec, "duration_s": duration_s, "events": events}))
         model = TimelineModel(load_timeline(path))
         groups = [len(group.vehicles) for group in model.groups]
         print(f"{duration_s:g} s: {len(model.motions)} vehicles in {len(groups)} groups "
