@@ -128,10 +128,12 @@ def run_group(model: TimelineModel, group: Group, state: np.ndarray, interval: i
     response, their sum sampled; returns the state at its last step, its interval and the iterations."""
     _, _, pieces = free_run(model, group.first_step, group.last_step, state, interval, None, keep=True)
     solution = solve_group(model, group, [(a, b, owner, dense) for a, b, owner, dense, _ in pieces])
-    for a, b, owner, dense, forces in pieces:
-        total = dense[1:] + solution.modal_states[a:b]
-        samples.take(group.first_step + a + 1, total, forces[1:] + solution.modal_forces[a:b], owner)
-        state, interval = total[-1], owner
+    for a, b, owner, dense, forces in pieces:  # the sum at the sensor samples and the last step only
+        rows, indices = samples.rows(group.first_step + a + 1, b - a)
+        background, tyres = dense[1:], solution.modal_states[a:b]
+        samples.put(indices, background[rows] + tyres[rows], forces[1:][rows] + solution.modal_forces[a:b][rows],
+                    owner)
+        state, interval = background[-1] + tyres[-1], owner
     return state, interval, solution.iterations
 
 
