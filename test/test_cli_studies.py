@@ -96,8 +96,9 @@ def test_campaign_on_a_dask_cluster_gives_the_in_process_numbers(tmp_path):
     assert vbi(*CAMPAIGN, "--workers", "1", "--out", str(outs["one"])).returncode == 0
     local = vbi(*CAMPAIGN, "--workers", "2", "--out", str(outs["local"]))
     assert local.returncode == 0, local.stderr
-    with LocalCluster(n_workers=1, threads_per_worker=2, processes=True, host="127.0.0.1",
-                      dashboard_address=None) as cluster:
+    # no dashboard, and the scheduler's HTTP routes on a port the OS gives (not 8787: tests bind port 0 only)
+    with LocalCluster(n_workers=1, threads_per_worker=2, processes=True, host="127.0.0.1", dashboard_address=None,
+                      scheduler_kwargs={"dashboard_address": "127.0.0.1:0"}) as cluster:
         remote = vbi(*CAMPAIGN, "--scheduler", cluster.scheduler_address, "--workers", "3", "--out",
                      str(outs["remote"]))
     assert remote.returncode == 0, remote.stderr
