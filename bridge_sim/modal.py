@@ -265,13 +265,17 @@ def uniform_load_modal_forces(model, pressure_pa: float) -> np.ndarray:
 MIN_SPAN_OVER_DEFLECTION = 100.0
 
 
-def _plate_stiffness(e: dict, f: dict, aspect: float, nu: float) -> np.ndarray:
-    """The strain-energy matrix of eq 13 (divided by D) from the integrals E, F of eq 14 over one region."""
+def _plate_stiffness(e: dict, f: dict, aspect: float, ratios: tuple[float, float, float, float]) -> np.ndarray:
+    """The strain-energy matrix of eq 13 (divided by D_x) from the integrals E, F of eq 14 over one region.
+
+    ``ratios`` are (D_x, D_y, D_1, D_xy) / D_x of U = 1/2 int [D_x w_xx^2 + 2 D_1 w_xx w_yy + D_y w_yy^2 +
+    4 D_xy w_xy^2] dA; the isotropic (1, 1, nu, (1 - nu) / 2) give eq 13 exactly."""
+    d_x, d_y, d_1, d_xy = ratios
     return (
-        np.kron(e[2, 2], f[0, 0])
-        + aspect**4 * np.kron(e[0, 0], f[2, 2])
-        + nu * aspect**2 * (np.kron(e[0, 2], f[2, 0]) + np.kron(e[2, 0], f[0, 2]))
-        + 2.0 * (1.0 - nu) * aspect**2 * np.kron(e[1, 1], f[1, 1])
+        d_x * np.kron(e[2, 2], f[0, 0])
+        + d_y * aspect**4 * np.kron(e[0, 0], f[2, 2])
+        + d_1 * aspect**2 * (np.kron(e[0, 2], f[2, 0]) + np.kron(e[2, 0], f[0, 2]))
+        + 4.0 * d_xy * aspect**2 * np.kron(e[1, 1], f[1, 1])
     )
 
 
@@ -287,7 +291,9 @@ def plate_modal_model(bridge: Bridge, terms: tuple[int, int] | None = None) -> P
     """Solve eq 13 for the scenario's plate with I x J terms.
 
     D(x, y) is D times the temperature's modulus factor, times each damage cell's factor on that cell
-    (:func:`stiffness_cells`, the eq 14 integrals over the cell, exact by Gauss–Legendre per piece).
+    (:func:`stiffness_cells`, the eq 14 integrals over the cell, exact by Gauss–Legendre per piece). An
+    orthotropic deck (``bridge.orthotropy``) has D_x, D_y, D_1, D_xy in eq 13's place (:func:`_plate_stiffness`),
+    and the factors multiply all four.
 
     Parameters
     ----------
@@ -314,12 +320,12 @@ def plate_modal_model(bridge: Bridge, terms: tuple[int, int] | None = None) -> P
     e = overlap_integrals(x_functions)
     f = overlap_integrals(y_functions)
     aspect = length / width
-    nu = bridge.poisson_ratio
-    stiffness = _plate_stiffness(e, f, aspect, nu)
+    ratios = bridge.rigidity_ratios
+    stiffness = _plate_stiffness(e, f, aspect, ratios)
     for x_start, x_stop, y_start, y_stop, factor in stiffness_cells(bridge):
         stiffness += (factor - 1.0) * _plate_stiffness(
             interval_overlap_integrals(x_functions, x_start / length, x_stop / length),
-            interval_overlap_integrals(y_functions, y_start / width, y_stop / width), aspect, nu)
+            interval_overlap_integrals(y_functions, y_start / width, y_stop / width), aspect, ratios)
     mass = np.kron(e[0, 0], f[0, 0])
     stiffness = 0.5 * (stiffness + stiffness.T)
     mass = 0.5 * (mass + mass.T)
@@ -347,9 +353,9 @@ DAMAGED_BEAM_TERMS_PER_MODE = 12
 def continuous_beam_modal_model(bridge: Bridge, modes: int | None = None) -> ContinuousBeamModalModel:
     """The beam model of Table 1: omega_k = (k_k / L)^2 sqrt(EI / m b) with EI = E b h^3 / 12.
 
-    EI carries the temperature's modulus factor. With damage, EI(x) is the width average of the damage cells'
-    factors, and the modes are the Ritz solution on the uniform beam's functions, which are mass-orthonormal
-    (M = I; K_ij = integral of EI phi_i'' phi_j'', eq 14).
+    E is E_x on an orthotropic deck; EI carries the temperature's modulus factor. With damage, EI(x) is the width
+    average of the damage cells' factors, and the modes are the Ritz solution on the uniform beam's functions, which
+    are mass-orthonormal (M = I; K_ij = integral of EI phi_i'' phi_j'', eq 14).
 
     Parameters
     ----------
@@ -371,7 +377,7 @@ def continuous_beam_modal_model(bridge: Bridge, modes: int | None = None) -> Con
     modes = modes or bridge.modal_basis.modes
     damping = bridge.damping
     solved = max(modes, damping.mode_a, damping.mode_b) if isinstance(damping, RayleighDamping) else modes
-    bending_stiffness = (bridge.youngs_modulus_pa * bridge.temperature.modulus_factor * bridge.width_m
+    bending_stiffness = (bridge.youngs_modulus_x_pa * bridge.temperature.modulus_factor * bridge.width_m
                          * bridge.thickness_m**3 / 12.0)
     mass_per_length = bridge.mass_per_area_kg_m2 * bridge.width_m
     cells = stiffness_cells(bridge)

@@ -86,7 +86,7 @@ def baseline_differences(scenario: Scenario, baseline: Scenario) -> tuple[list[s
     if points and not refused:
         refused.append(points)
     noted = [f"bridge.{name} {_shown(getattr(deck, name))} against {_shown(getattr(other, name))}"
-             for name in ("thickness_m", "youngs_modulus_pa", "poisson_ratio", "mass_per_area_kg_m2")
+             for name in ("thickness_m", "youngs_modulus_pa", "poisson_ratio", "orthotropy", "mass_per_area_kg_m2")
              if getattr(deck, name) != getattr(other, name)]
     basis, base = deck.modal_basis, other.modal_basis
     if basis != base:

@@ -256,7 +256,8 @@ def check_linear_validity(scenario: Scenario, modal_model, source: str, bridge_m
     if found.vehicle_m > found.own_weight_m:
         blame = "vehicle: its weight" if scenario.traffic is None else "traffic: a vehicle's weight"
     else:
-        blame = "bridge.youngs_modulus_pa, thickness_m and mass_per_area_kg_m2"
+        material = "youngs_modulus_pa" if bridge.orthotropy is None else "orthotropy"
+        blame = f"bridge.{material}, thickness_m and mass_per_area_kg_m2"
     raise ScenarioError(f"{source}: {blame}: {where}")
 
 

@@ -133,15 +133,65 @@ class Temperature(Strict):
         return self
 
 
+class Orthotropy(Strict):
+    """A specially orthotropic plate's material, x along the span and y across it (issue 26).
+
+    With the thickness h and nu_yx = nu_xy E_y / E_x (Timoshenko & Woinowsky-Krieger, Theory of Plates and Shells,
+    §86; Szilard, Theories and Applications of Plate Analysis, on orthotropic plates):
+    D_x = E_x h^3 / 12 (1 - nu_xy nu_yx), D_y = E_y h^3 / 12 (1 - nu_xy nu_yx), D_1 = nu_xy D_y (= nu_yx D_x) and
+    D_xy = G_xy h^3 / 12, in the strain energy U = 1/2 int [D_x w_xx^2 + 2 D_1 w_xx w_yy + D_y w_yy^2 + 4 D_xy w_xy^2]
+    dA (eq 13's place). It is positive definite if E_x, E_y, G_xy > 0 and nu_xy^2 < E_x / E_y (refused otherwise).
+    """
+
+    youngs_modulus_x_pa: PositiveFloat
+    youngs_modulus_y_pa: PositiveFloat
+    shear_modulus_pa: PositiveFloat
+    poisson_ratio_xy: FiniteFloat
+
+    @model_validator(mode="after")
+    def _positive_definite(self) -> Orthotropy:
+        ratio = self.youngs_modulus_x_pa / self.youngs_modulus_y_pa
+        if not self.poisson_ratio_xy**2 < ratio:
+            raise ValueError(f"poisson_ratio_xy^2 must be less than youngs_modulus_x_pa / youngs_modulus_y_pa = "
+                             f"{ratio:.6g} (a positive definite strain energy), got {self.poisson_ratio_xy:g}")
+        return self
+
+    @property
+    def poisson_ratio_yx(self) -> float:
+        """nu_yx = nu_xy E_y / E_x."""
+        return self.poisson_ratio_xy * self.youngs_modulus_y_pa / self.youngs_modulus_x_pa
+
+    def rigidities_n_m(self, thickness_m: float) -> tuple[float, float, float, float]:
+        """(D_x, D_y, D_1, D_xy) [N m] of a plate of thickness h (the class's formulas).
+
+        Parameters
+        ----------
+        thickness_m : float
+            h [m].
+
+        Returns
+        -------
+        tuple of float
+            D_x, D_y, D_1, D_xy [N m].
+        """
+        cube = thickness_m**3 / 12.0
+        denominator = 1.0 - self.poisson_ratio_xy * self.poisson_ratio_yx
+        d_y = self.youngs_modulus_y_pa * cube / denominator
+        return (self.youngs_modulus_x_pa * cube / denominator, d_y, self.poisson_ratio_xy * d_y,
+                self.shear_modulus_pa * cube)
+
+
 class Bridge(Strict):
-    """N-span continuous isotropic Kirchhoff plate (§2.2, Figure 2; data of §3.1), in a state: regions of reduced
-    stiffness (``damage``, overlapping rectangles multiply) and a uniform temperature."""
+    """N-span continuous Kirchhoff plate (§2.2, Figure 2; data of §3.1), in a state: regions of reduced stiffness
+    (``damage``, overlapping rectangles multiply) and a uniform temperature. Its material is isotropic
+    (``youngs_modulus_pa``, ``poisson_ratio``) or orthotropic (``orthotropy``): one of the two, never both."""
 
     span_lengths_m: list[PositiveFloat] = Field(min_length=1, max_length=20)
     width_m: PositiveFloat
     thickness_m: PositiveFloat
-    youngs_modulus_pa: PositiveFloat
-    poisson_ratio: float = Field(gt=-1.0, lt=0.5, allow_inf_nan=False)
+    youngs_modulus_pa: PositiveFloat | None = None
+    poisson_ratio: float | None = Field(None, gt=-1.0, lt=0.5, allow_inf_nan=False)
+    orthotropy: Orthotropy | None = None
     mass_per_area_kg_m2: PositiveFloat
     modal_basis: ModalBasis = ModalBasis()
     damping: Damping = RayleighDamping()
@@ -161,9 +211,37 @@ class Bridge(Strict):
         return positions
 
     @property
+    def youngs_modulus_x_pa(self) -> float:
+        """E along the span: ``youngs_modulus_pa``, or the orthotropy's E_x (the beam model of Table 1 bends with
+        it)."""
+        return self.youngs_modulus_pa if self.orthotropy is None else self.orthotropy.youngs_modulus_x_pa
+
+    @property
     def flexural_rigidity_n_m(self) -> float:
-        """Plate flexural stiffness D = E h^3 / 12(1 - nu^2) (eq 9)."""
+        """Plate flexural stiffness D = E h^3 / 12(1 - nu^2) (eq 9); orthotropic, D_x (:class:`Orthotropy`)."""
+        if self.orthotropy is not None:
+            return self.orthotropy.rigidities_n_m(self.thickness_m)[0]
         return self.youngs_modulus_pa * self.thickness_m**3 / (12.0 * (1.0 - self.poisson_ratio**2))
+
+    @property
+    def rigidity_ratios(self) -> tuple[float, float, float, float]:
+        """(D_x, D_y, D_1, D_xy) / :attr:`flexural_rigidity_n_m`; isotropic (1, 1, nu, (1 - nu) / 2), eq 13's."""
+        if self.orthotropy is None:
+            return 1.0, 1.0, self.poisson_ratio, 0.5 * (1.0 - self.poisson_ratio)
+        d_x, d_y, d_1, d_xy = self.orthotropy.rigidities_n_m(self.thickness_m)
+        return 1.0, d_y / d_x, d_1 / d_x, d_xy / d_x
+
+    @model_validator(mode="after")
+    def _one_material(self) -> Bridge:
+        isotropic = [name for name in ("youngs_modulus_pa", "poisson_ratio") if getattr(self, name) is not None]
+        if self.orthotropy is not None and isotropic:
+            raise ValueError(f"give either youngs_modulus_pa and poisson_ratio (isotropic) or orthotropy, not both "
+                             f"(got orthotropy and {' and '.join(isotropic)})")
+        if self.orthotropy is None and len(isotropic) < 2:
+            missing = "youngs_modulus_pa" if "youngs_modulus_pa" not in isotropic else "poisson_ratio"
+            raise ValueError(f"{missing}: required field is missing (or give orthotropy instead of youngs_modulus_pa "
+                             "and poisson_ratio)")
+        return self
 
     @field_validator("modal_basis", mode="before")
     @classmethod
